@@ -1,0 +1,187 @@
+"""Controller configuration: YAML → validated frozen dataclasses (see ``fc_common.schema``).
+
+``configs/paper.yaml`` holds the paper's values (§4, Table 2) under ``controller:``. Everything the
+controller uses (gains, bounds, horizons, weights, membership functions) comes from here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from fc_common.schema import ConfigError, load_file, load_mapping, param  # noqa: F401  (re-exported)
+
+from .types import CHANNELS
+
+
+@dataclass(frozen=True)
+class Channels:
+    """One non-negative value per channel (x, y, z, φ, θ, ψ)."""
+
+    x: float = param(1.0, lo=0.0, hi=1e4)
+    y: float = param(1.0, lo=0.0, hi=1e4)
+    z: float = param(1.0, lo=0.0, hi=1e4)
+    phi: float = param(1.0, lo=0.0, hi=1e4)
+    theta: float = param(1.0, lo=0.0, hi=1e4)
+    psi: float = param(1.0, lo=0.0, hi=1e4)
+
+    def as_tuple(self) -> tuple[float, ...]:
+        return tuple(getattr(self, c) for c in CHANNELS)
+
+    @staticmethod
+    def of(x: float, y: float, z: float, phi: float, theta: float, psi: float) -> "Channels":
+        return Channels(x=x, y=y, z=z, phi=phi, theta=theta, psi=psi)
+
+
+@dataclass(frozen=True)
+class SlidingConfig:
+    """Integral sliding surfaces (eq. 17–21) and laws (eq. 23–28)."""
+
+    lam: Channels = param(default_factory=lambda: Channels.of(1.0, 1.0, 1.6, 1.0, 1.0, 1.0),
+                          doc="sliding slopes λ (φ, θ used only when the fuzzy slopes are off)")
+    k_i: Channels = param(default_factory=lambda: Channels.of(1.0, 1.0, 2.0, 1.0, 1.0, 0.14),
+                          doc="integral gains k_I (§4)")
+    beta: Channels = param(default_factory=lambda: Channels.of(1.0, 1.0, 1.0, 1.0, 1.0, 1.0),
+                           doc="boundary-layer widths β (§4: 1 on all channels)")
+    k_fixed: Channels = param(default_factory=lambda: Channels.of(1.0, 1.0, 1.0, 1.0, 1.0, 1.0),
+                              doc="switching gains when the MPC is off (fixed-gain ISMC-BL)")
+    integral_limit: Channels = param(default_factory=lambda: Channels.of(2.0, 2.0, 2.0, 1.0, 1.0, 2.0),
+                                     doc="clamp on |∫e dt| (m·s or rad·s), anti-windup backstop")
+
+    def __post_init__(self) -> None:
+        for c in CHANNELS:
+            if getattr(self.beta, c) <= 0.0:
+                raise ValueError(f"beta.{c} must be > 0")
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    thrust_min_n: float = param(0.5, lo=0.0, hi=1e3, unit="N", doc="lowest collective thrust commanded")
+    thrust_max_n: float = param(14.5, lo=0.0, hi=1e3, lo_open=True, unit="N",
+                                doc="highest collective thrust commanded")
+    tilt_max_rad: float = param(0.6, lo=0.05, hi=1.4, unit="rad", doc="max |φ_d|, |θ_d|")
+    ang_acc_max_rad_s2: tuple[float, ...] = param((200.0, 200.0, 50.0), lo=0.0, hi=1e4, lo_open=True,
+                                                  length=3, unit="rad/s²",
+                                                  doc="max |u_φ|, |u_θ|, |u_ψ| (torque = J·u)")
+    rate_max_rad_s: tuple[float, ...] = param((3.5, 3.5, 2.0), lo=0.0, hi=50.0, lo_open=True, length=3,
+                                              unit="rad/s", doc="max |p|, |q|, |r| of rate commands")
+
+    def __post_init__(self) -> None:
+        if self.thrust_min_n >= self.thrust_max_n:
+            raise ValueError("thrust_min_n must be below thrust_max_n")
+
+
+@dataclass(frozen=True)
+class CommandFilterConfig:
+    """Second-order filter giving φ_d, θ_d and their derivatives (PAPER_NOTES, eq. 12–13)."""
+
+    omega_rad_s: float = param(40.0, lo=1.0, hi=500.0, unit="rad/s", doc="natural frequency")
+    zeta: float = param(1.0, lo=0.3, hi=3.0, doc="damping ratio")
+    feedforward: str = param("average", choices=("average", "instant", "none"),
+                             doc="φ̈_d fed forward: mean over the hold interval, instantaneous, or none")
+
+
+@dataclass(frozen=True)
+class OsqpConfig:
+    """OSQP settings. The defaults (eps 1e-3, no polish) miss the exact solution by ~1e-2;
+    these reach it to < 1e-6 (tests/test_gains_mpc.py)."""
+
+    eps_abs: float = param(1e-6, lo=1e-12, hi=1e-2, lo_open=True)
+    eps_rel: float = param(1e-6, lo=1e-12, hi=1e-2, lo_open=True)
+    polish: bool = param(True)
+    max_iter: int = param(4000, lo=10, hi=100000)
+    check_termination: int = param(5, lo=1, hi=1000)
+    scaling: int = param(10, lo=0, hi=100)
+    adaptive_rho: bool = param(True)
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Switching-gain MPC (eq. 29–35, Table 2)."""
+
+    enabled: bool = param(True, doc="off: fixed gains sliding.k_fixed (ISMC-BL baseline)")
+    variant: str = param("faithful", choices=("faithful", "effort"),
+                         doc="faithful: eq. 29 as written; effort: adds mu_effort·k² (a named variant)")
+    sample_time_s: float = param(0.1, lo=0.001, hi=10.0, unit="s", doc="T_s")
+    horizon: int = param(10, lo=1, hi=200, doc="prediction horizon N_p")
+    control_horizon: int = param(2, lo=1, hi=50, doc="control horizon N_c (k held after it)")
+    gamma: Channels = param(default_factory=lambda: Channels.of(1.0, 1.0, 1.0, 1.0, 1.0, 1.0),
+                            doc="disturbance bound γ (eq. 35)")
+    eta: Channels = param(default_factory=lambda: Channels.of(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                          doc="margin η (eq. 35): k_min = γ + η")
+    k_max: Channels = param(default_factory=lambda: Channels.of(15.0, 15.0, 15.0, 10.0, 10.0, 15.0),
+                            doc="upper gain bounds (Table 2; 10 for φ and θ)")
+    mu_s: float = param(1.0, lo=0.0, hi=1e6, doc="weight on s² (eq. 29)")
+    mu_k: float = param(0.1, lo=0.0, hi=1e6, lo_open=True, doc="weight on Δk² (eq. 29)")
+    mu_effort: float = param(0.0, lo=0.0, hi=1e6, doc="weight on k² (variant 'effort' only)")
+    disturbance_smoothing: float = param(1.0, lo=0.0, hi=1.0, lo_open=True,
+                                         doc="weight of the newest d̂ sample (1 = no smoothing)")
+    osqp: OsqpConfig = param(default_factory=OsqpConfig)
+
+    def __post_init__(self) -> None:
+        if self.control_horizon > self.horizon:
+            raise ValueError("control_horizon must not exceed horizon")
+        for c in CHANNELS:
+            lo = getattr(self.gamma, c) + getattr(self.eta, c)
+            if lo > getattr(self.k_max, c):
+                raise ValueError(f"k_min = gamma + eta of channel {c} ({lo}) exceeds k_max ({getattr(self.k_max, c)})")
+
+    def k_min(self) -> tuple[float, ...]:
+        return tuple(getattr(self.gamma, c) + getattr(self.eta, c) for c in CHANNELS)
+
+
+@dataclass(frozen=True)
+class FuzzyConfig:
+    """Fuzzy slopes λ_φ, λ_θ (Table 1). Input e ∈ [−e_max, e_max] with triangular N, Z, P;
+    output sets S and L are triangles centred on lambda_small and lambda_large."""
+
+    enabled: bool = param(True, doc="off: λ_φ, λ_θ fixed at sliding.lam")
+    error_max_rad: float = param(0.2, lo=1e-3, hi=3.0, unit="rad", doc="input universe half-width")
+    lambda_small: float = param(1.0, lo=0.01, hi=100.0, doc="peak of output set S")
+    lambda_large: float = param(3.0, lo=0.01, hi=100.0, doc="peak of output set L")
+    output_halfwidth: float = param(1.0, lo=1e-3, hi=100.0, doc="half-width of the S and L triangles")
+    table_points: int = param(801, lo=11, hi=100001, doc="points of the precomputed lookup table")
+    universe_points: int = param(2001, lo=11, hi=100001, doc="resolution of the scikit-fuzzy universes")
+
+    def __post_init__(self) -> None:
+        if self.lambda_small >= self.lambda_large:
+            raise ValueError("lambda_small must be below lambda_large")
+        if self.lambda_small - self.output_halfwidth < 0.0:
+            raise ValueError("lambda_small - output_halfwidth must be >= 0 (slopes stay positive)")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything the MPFISMC-BL controller needs; the vehicle model is the controller's own."""
+
+    kind: str = param("mpfismc_bl", choices=("mpfismc_bl", "ismc_bl", "pid"), doc="controller law")
+    mass_kg: float = param(0.74, lo=0.01, hi=100.0, unit="kg")
+    gravity_m_s2: float = param(9.81, lo=1.0, hi=30.0, unit="m/s²")
+    inertia_kg_m2: tuple[float, ...] = param((0.004, 0.004, 0.0084), lo=1e-6, hi=100.0, length=3,
+                                             unit="kg·m²", doc="Jx, Jy, Jz")
+    sliding: SlidingConfig = param(default_factory=SlidingConfig)
+    limits: LimitsConfig = param(default_factory=LimitsConfig)
+    command_filter: CommandFilterConfig = param(default_factory=CommandFilterConfig)
+    mpc: MpcConfig = param(default_factory=MpcConfig)
+    fuzzy: FuzzyConfig = param(default_factory=FuzzyConfig)
+    pid: "PidConfig" = param(default_factory=lambda: PidConfig())
+
+
+@dataclass(frozen=True)
+class PidConfig:
+    """PX4-style cascade (mc_pos_control + mc_att_control + mc_rate_control structure).
+
+    Position and velocity gains are PX4's defaults (MPC_XY_P, MPC_XY_VEL_*_ACC, MPC_Z_P,
+    MPC_Z_VEL_*_ACC; SI, m/s² per m/s). PX4's attitude P (MC_*_P) is kept; its rate gains are
+    normalised to its actuator range, so the rate loop here is placed in SI (rad/s² per rad/s) at the
+    bandwidth that the 100 Hz hold allows. See README "Baselines" for how they were tuned."""
+
+    pos_p: tuple[float, ...] = param((0.95, 0.95, 1.0), lo=0.0, hi=100.0, length=3, unit="1/s")
+    vel_p: tuple[float, ...] = param((1.8, 1.8, 4.0), lo=0.0, hi=100.0, length=3, unit="1/s")
+    vel_i: tuple[float, ...] = param((0.4, 0.4, 2.0), lo=0.0, hi=100.0, length=3, unit="1/s²")
+    vel_d: tuple[float, ...] = param((0.2, 0.2, 0.0), lo=0.0, hi=100.0, length=3, unit="-")
+    vel_i_limit: float = param(2.0, lo=0.0, hi=100.0, unit="m/s²")
+    vel_max_m_s: tuple[float, ...] = param((12.0, 12.0, 3.0), lo=0.1, hi=100.0, length=3, unit="m/s")
+    att_p: tuple[float, ...] = param((6.5, 6.5, 2.8), lo=0.0, hi=100.0, length=3, unit="1/s")
+    rate_p: tuple[float, ...] = param((20.0, 20.0, 10.0), lo=0.0, hi=1000.0, length=3, unit="1/s")
+    rate_i: tuple[float, ...] = param((20.0, 20.0, 5.0), lo=0.0, hi=1000.0, length=3, unit="1/s²")
+    rate_d: tuple[float, ...] = param((0.0, 0.0, 0.0), lo=0.0, hi=10.0, length=3, unit="-")
+    rate_i_limit: float = param(50.0, lo=0.0, hi=1e4, unit="rad/s²")
