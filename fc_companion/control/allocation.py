@@ -1,0 +1,133 @@
+"""Thrust and desired attitude from the translational laws (eq. 9–13, corrected), and the
+second-order command filter that gives φ_d, θ_d and their derivatives.
+
+Deviation from eq. 11–13 (PAPER_NOTES): the paper's eq. 12–13 drop the U/m normalisation and divide
+by cos ψ. We invert eq. 9 exactly: rotate (u_x, u_y) by −ψ into
+    a = u_x cos ψ + u_y sin ψ = sθ cφ U/m,   b = u_x sin ψ − u_y cos ψ = sφ U/m,   c = u_z + g = cθ cφ U/m,
+so θ_d = atan2(a, c), φ_d = atan2(b cos θ_d, c), U = m √(a² + b² + c²). Limits as PX4's position
+controller applies them: c ≥ U_min/m (never push down), the thrust vector's tilt ≤ tilt_max (the
+horizontal part is scaled down, vertical has priority), then U ≤ U_max by shortening the horizontal
+part first.
+"""
+from __future__ import annotations
+
+import cmath
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class ThrustAttitude:
+    thrust_n: float
+    roll_rad: float
+    pitch_rad: float
+    thrust_saturated: bool
+    tilt_saturated: bool
+
+
+def invert_thrust(u_x: float, u_y: float, u_z: float, yaw_rad: float, mass_kg: float, g: float,
+                  thrust_min_n: float, thrust_max_n: float, tilt_max_rad: float) -> ThrustAttitude:
+    """(u_x, u_y, u_z, ψ) → (U, φ_d, θ_d) with thrust and tilt limits (see module docstring)."""
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    a = u_x * cy + u_y * sy
+    b = u_x * sy - u_y * cy
+    c = u_z + g
+    thrust_sat = tilt_sat = False
+    c_min = thrust_min_n / mass_kg
+    c_max = thrust_max_n / mass_kg
+    if c < c_min:
+        c, thrust_sat = c_min, True
+    elif c > c_max:
+        c, thrust_sat = c_max, True
+    h = math.sqrt(a * a + b * b)
+    h_tilt = c * math.tan(tilt_max_rad)
+    if h > h_tilt:
+        scale = h_tilt / h
+        a, b, h, tilt_sat = a * scale, b * scale, h_tilt, True
+    n2 = a * a + b * b + c * c
+    if n2 > c_max * c_max:
+        # Vertical priority: keep c, shorten the horizontal part to fit the thrust bound.
+        h_room = math.sqrt(max(0.0, c_max * c_max - c * c))
+        if h > 0.0:
+            scale = h_room / h
+            a, b = a * scale, b * scale
+        thrust_sat = True
+        n2 = a * a + b * b + c * c
+    pitch = math.atan2(a, c)
+    roll = math.atan2(b * math.cos(pitch), c)
+    return ThrustAttitude(mass_kg * math.sqrt(n2), roll, pitch, thrust_sat, tilt_sat)
+
+
+def forward_thrust(thrust_n: float, roll_rad: float, pitch_rad: float, yaw_rad: float, mass_kg: float,
+                   g: float) -> tuple[float, float, float]:
+    """Eq. 9: (u_x, u_y, u_z) produced by thrust U at attitude (φ, θ, ψ)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    k = thrust_n / mass_kg
+    return ((cy * sp * cr + sy * sr) * k, (sy * sp * cr - cy * sr) * k, cp * cr * k - g)
+
+
+class SecondOrderFilter:
+    """ẍ = ω²(r − x) − 2ζω ẋ, propagated exactly for a piecewise-constant input r.
+
+    ``advance(r, dt)`` moves the state over dt with r held; ``mean_accel(r, dt)`` is the average of ẍ
+    over the next dt if r is held — the feed-forward that does not overshoot at reference kinks when
+    the control is held for a whole period (PAPER_NOTES).
+    """
+
+    __slots__ = ("omega", "zeta", "x", "v", "_cache")
+
+    def __init__(self, omega_rad_s: float, zeta: float):
+        self.omega = omega_rad_s
+        self.zeta = zeta
+        self.x = 0.0
+        self.v = 0.0
+        self._cache: dict[float, tuple[float, float, float, float]] = {}
+
+    def reset(self, x: float, v: float = 0.0) -> None:
+        self.x, self.v = x, v
+
+    def _transition(self, dt: float) -> tuple[float, float, float, float]:
+        """e^{A dt} for A = [[0, 1], [−ω², −2ζω]] by Cayley–Hamilton, cached per dt (rounded to 1 ns)."""
+        key = round(dt, 9)
+        phi = self._cache.get(key)
+        if phi is not None:
+            return phi
+        w, z = self.omega, self.zeta
+        disc = z * z - 1.0
+        if abs(disc) < 1e-12:                      # repeated root −ω
+            lam = -w
+            e = math.exp(lam * dt)
+            a1 = dt * e
+            a0 = (1.0 - lam * dt) * e
+        else:
+            root = cmath.sqrt(disc)
+            l1, l2 = w * (-z + root), w * (-z - root)
+            e1, e2 = cmath.exp(l1 * dt), cmath.exp(l2 * dt)
+            a1 = ((e1 - e2) / (l1 - l2)).real
+            a0 = ((l1 * e2 - l2 * e1) / (l1 - l2)).real
+        # e^{A dt} = a0·I + a1·A
+        phi = (a0, a1, -a1 * w * w, a0 - 2.0 * z * w * a1)
+        if len(self._cache) >= 64:
+            self._cache.clear()
+        self._cache[key] = phi
+        return phi
+
+    def predict(self, r: float, dt: float) -> tuple[float, float]:
+        """State after dt with r held, without changing the filter."""
+        p00, p01, p10, p11 = self._transition(dt)
+        ex = self.x - r
+        return r + p00 * ex + p01 * self.v, p10 * ex + p11 * self.v
+
+    def advance(self, r: float, dt: float) -> None:
+        self.x, self.v = self.predict(r, dt)
+
+    def accel(self, r: float) -> float:
+        """Instantaneous ẍ with input r."""
+        w = self.omega
+        return w * w * (r - self.x) - 2.0 * self.zeta * w * self.v
+
+    def mean_accel(self, r: float, dt: float) -> float:
+        """(ẋ(t+dt) − ẋ(t))/dt with r held."""
+        return (self.predict(r, dt)[1] - self.v) / dt

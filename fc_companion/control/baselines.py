@@ -1,0 +1,133 @@
+"""Baselines with the controller's interface (``reset()``, ``update(t, state, ref) -> Command``).
+
+* fixed-gain ISMC-BL: the same sliding laws with the MPC and the fuzzy slopes off, switching gains
+  held at k_min or at k_max (Table 2 bounds), slopes λ_φ = λ_θ = 1 (§4's "other slopes");
+* a PX4-style cascade: position P → velocity PID → thrust vector (the same inversion and limits as
+  the sliding controller) → attitude P → body-rate PID → torque. Gains: see ``PidConfig``.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+from fc_common.frames import body_rates_from_euler, wrap_pi
+
+from ..config import Channels, ControllerConfig
+from ..types import Command, ControlDiagnostics, Reference, VehicleState
+from .allocation import invert_thrust
+from .mpfismc import MPFISMC, check_inputs
+
+
+def ismc_bl(cfg: ControllerConfig, gains: str = "min", control_period_s: float = 0.01) -> MPFISMC:
+    """Fixed-gain ISMC-BL with k = k_min (γ + η) or k = k_max of every channel."""
+    if gains not in ("min", "max"):
+        raise ValueError("gains must be 'min' or 'max'")
+    k = cfg.mpc.k_min() if gains == "min" else cfg.mpc.k_max.as_tuple()
+    sliding = dataclasses.replace(cfg.sliding, k_fixed=Channels.of(*k))
+    fixed = dataclasses.replace(cfg, kind="ismc_bl", sliding=sliding,
+                                mpc=dataclasses.replace(cfg.mpc, enabled=False),
+                                fuzzy=dataclasses.replace(cfg.fuzzy, enabled=False))
+    return MPFISMC(fixed, control_period_s, name=f"ismc_bl_k{gains}")
+
+
+def _clip(x: float, lim: float) -> float:
+    return lim if x > lim else (-lim if x < -lim else x)
+
+
+class CascadedPid:
+    """PX4-style cascaded PID (mc_pos_control → mc_att_control → mc_rate_control structure)."""
+
+    name = "pid_cascade"
+
+    def __init__(self, cfg: ControllerConfig, control_period_s: float = 0.01):
+        self.cfg = cfg
+        self.p = cfg.pid
+        self.dt_nominal = control_period_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._vel_i = [0.0, 0.0, 0.0]
+        self._rate_i = [0.0, 0.0, 0.0]
+        self._t_prev: float | None = None
+        self._vel_prev: tuple[float, float, float] | None = None
+        self._rate_prev: tuple[float, float, float] | None = None
+        self._freeze_vel = [False, False, False]
+        self._freeze_rate = [False, False, False]
+
+    @property
+    def mpc_failures(self) -> int:
+        return 0
+
+    def update(self, t: float, state: VehicleState, ref: Reference) -> Command:
+        check_inputs(t, state, ref)
+        if self._t_prev is not None and t < self._t_prev:
+            raise ValueError(f"time went backwards ({t} < {self._t_prev}): reset() the controller first")
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        P, cfg, lim = self.p, self.cfg, self.cfg.limits
+        pos, vel = state.pos_m, state.vel_m_s
+        err = [pos[i] - ref.pos_m[i] for i in range(3)]
+        # position P → velocity setpoint (with the reference velocity fed forward), clipped
+        vsp = [_clip(ref.vel_m_s[i] - P.pos_p[i] * err[i], P.vel_max_m_s[i]) for i in range(3)]
+        verr = [vsp[i] - vel[i] for i in range(3)]
+        # velocity PID → acceleration setpoint; D acts on the measured acceleration (as PX4)
+        acc_meas = ([(vel[i] - self._vel_prev[i]) / dt for i in range(3)]
+                    if dt > 0.0 and self._vel_prev is not None else [0.0, 0.0, 0.0])
+        if dt > 0.0:
+            for i in range(3):
+                if not self._freeze_vel[i]:
+                    self._vel_i[i] = _clip(self._vel_i[i] + P.vel_i[i] * verr[i] * dt, P.vel_i_limit)
+        acc = [ref.acc_m_s2[i] + P.vel_p[i] * verr[i] + self._vel_i[i] - P.vel_d[i] * acc_meas[i]
+               for i in range(3)]
+        phi, theta, psi = state.euler_rad
+        ta = invert_thrust(acc[0], acc[1], acc[2], psi, cfg.mass_kg, cfg.gravity_m_s2,
+                           lim.thrust_min_n, lim.thrust_max_n, lim.tilt_max_rad)
+        self._freeze_vel = [ta.tilt_saturated or ta.thrust_saturated] * 2 + [ta.thrust_saturated]
+        # attitude P → Euler-rate setpoint → body rates (yaw rate fed forward)
+        att_err = (ta.roll_rad - phi, ta.pitch_rad - theta, wrap_pi(ref.yaw_rad - psi))
+        deuler = (P.att_p[0] * att_err[0], P.att_p[1] * att_err[1], P.att_p[2] * att_err[2] + ref.yaw_rate_rad_s)
+        rsp = body_rates_from_euler(phi, theta, *deuler)
+        rmax = lim.rate_max_rad_s
+        rsp = tuple(_clip(rsp[i], rmax[i]) for i in range(3))
+        # body-rate PID → angular acceleration → torque τ = J·ω̇ (gyroscopic terms neglected)
+        rates = state.body_rate_rad_s
+        rerr = [rsp[i] - rates[i] for i in range(3)]
+        dmeas = ([(rates[i] - self._rate_prev[i]) / dt for i in range(3)]
+                 if dt > 0.0 and self._rate_prev is not None else [0.0, 0.0, 0.0])
+        if dt > 0.0:
+            for i in range(3):
+                if not self._freeze_rate[i]:
+                    self._rate_i[i] = _clip(self._rate_i[i] + P.rate_i[i] * rerr[i] * dt, P.rate_i_limit)
+        umax = lim.ang_acc_max_rad_s2
+        u_rot, sat_rot = [], []
+        for i in range(3):
+            u = P.rate_p[i] * rerr[i] + self._rate_i[i] - P.rate_d[i] * dmeas[i]
+            sat_rot.append(abs(u) > umax[i])
+            u_rot.append(_clip(u, umax[i]))
+        self._freeze_rate = sat_rot
+        J = cfg.inertia_kg_m2
+        torque = (J[0] * u_rot[0], J[1] * u_rot[1], J[2] * u_rot[2])
+        self._t_prev, self._vel_prev, self._rate_prev = t, tuple(vel), tuple(rates)
+        e_att = (phi - ta.roll_rad, theta - ta.pitch_rad, wrap_pi(psi - ref.yaw_rad))
+        zero6 = (0.0,) * 6
+        diag = ControlDiagnostics(tuple(err) + e_att, zero6, zero6, zero6, tuple(acc) + tuple(u_rot), "off", 0,
+                                  ta.thrust_saturated, ta.tilt_saturated, any(sat_rot))
+        return Command(t, ta.thrust_n, (ta.roll_rad, ta.pitch_rad, ref.yaw_rad), tuple(rsp), torque,
+                       tuple(u_rot), diag)
+
+
+def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 0.01, fuzzy=None):
+    """Controllers by name: mpfismc_bl, ismc_bl_kmin, ismc_bl_kmax, pid_cascade."""
+    if name == "mpfismc_bl":
+        return MPFISMC(cfg, control_period_s, fuzzy=fuzzy, name=name)
+    if name == "mpfismc_bl_effort":
+        eff = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, variant="effort"))
+        return MPFISMC(eff, control_period_s, fuzzy=fuzzy, name=name)
+    if name == "ismc_bl_kmin":
+        return ismc_bl(cfg, "min", control_period_s)
+    if name == "ismc_bl_kmax":
+        return ismc_bl(cfg, "max", control_period_s)
+    if name == "pid_cascade":
+        return CascadedPid(cfg, control_period_s)
+    raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLER_NAMES)})")
+
+
+CONTROLLER_NAMES = ("mpfismc_bl", "mpfismc_bl_effort", "ismc_bl_kmin", "ismc_bl_kmax", "pid_cascade")

@@ -1,0 +1,263 @@
+"""MPFISMC-BL: integral sliding-mode control with boundary layer on six channels, switching gains
+from a small MPC (eq. 29–35), roll/pitch slopes from fuzzy logic (Table 1).
+
+One ``update(t, state, ref)`` per control tick:
+1. translational errors, integrals, sliding variables s_x, s_y, s_z (eq. 17–18, y added);
+2. laws u_x, u_y, u_z (eq. 23–25) → thrust U and raw φ_d, θ_d (eq. 9–13, corrected; allocation.py);
+3. a second-order command filter gives φ_d, θ_d, their rates, and the mean of their acceleration
+   over the hold interval (PAPER_NOTES: instantaneous feed-forward overshoots at reference kinks);
+4. rotational errors (φ̇, θ̇, ψ̇ from body rates by eq. 6), fuzzy slopes λ_φ, λ_θ, s_φ, s_θ, s_ψ
+   (eq. 19–21) and laws u_φ, u_θ, u_ψ (eq. 26–28), τ = J·u (eq. 8 with B = I, eq. 15);
+5. every T_s the MPC chooses the six switching gains from s, σ = sat(s/β) and the disturbance
+   estimate d̂ = Δs/T + mean(k·σ) (from ṡ = d − kσ).
+The controller is pure: time arrives as ``t``; it raises ``ValueError`` on non-finite input or time
+going backwards and then changes nothing.
+"""
+from __future__ import annotations
+
+import math
+
+from fc_common.frames import body_rates_from_euler, euler_rates_from_body, wrap_pi
+
+from ..config import ControllerConfig
+from ..types import Command, ControlDiagnostics, Reference, VehicleState
+from .allocation import SecondOrderFilter, invert_thrust
+from .sliding import integrate, sat
+
+_isfinite = math.isfinite
+
+
+def _finite(*vecs) -> bool:
+    for v in vecs:
+        for x in v:
+            if not _isfinite(x):
+                return False
+    return True
+
+
+def check_inputs(t: float, state: VehicleState, ref: Reference) -> None:
+    """Raise ValueError if any input is non-finite."""
+    if not (_isfinite(t) and _finite(state.pos_m, state.vel_m_s, state.euler_rad, state.body_rate_rad_s,
+                                     ref.pos_m, ref.vel_m_s, ref.acc_m_s2)
+            and _isfinite(ref.yaw_rad) and _isfinite(ref.yaw_rate_rad_s) and _isfinite(ref.yaw_acc_rad_s2)):
+        raise ValueError("non-finite state or reference: command refused, controller unchanged")
+
+
+class MPFISMC:
+    """The paper's controller. With ``cfg.mpc.enabled`` and ``cfg.fuzzy.enabled`` false it is the
+    fixed-gain ISMC-BL baseline (gains ``cfg.sliding.k_fixed``, slopes ``cfg.sliding.lam``)."""
+
+    def __init__(self, cfg: ControllerConfig, control_period_s: float = 0.01, fuzzy=None, name: str | None = None):
+        if not control_period_s > 0.0:
+            raise ValueError("control_period_s must be > 0")
+        self.cfg = cfg
+        self.name = name or ("mpfismc_bl" if cfg.mpc.enabled or cfg.fuzzy.enabled else "ismc_bl")
+        self.dt_nominal = control_period_s
+        sl = cfg.sliding
+        self._lam = sl.lam.as_tuple()
+        self._ki = sl.k_i.as_tuple()
+        self._beta = sl.beta.as_tuple()
+        self._ilim = sl.integral_limit.as_tuple()
+        self._k_fixed = sl.k_fixed.as_tuple()
+        self._m = cfg.mass_kg
+        self._g = cfg.gravity_m_s2
+        self._J = tuple(cfg.inertia_kg_m2)
+        lim = cfg.limits
+        self._umax = tuple(lim.ang_acc_max_rad_s2)
+        self._rmax = tuple(lim.rate_max_rad_s)
+        self._wr = cfg.rate_loop_bandwidth_rad_s
+        cf = cfg.command_filter
+        self._ff = cf.feedforward
+        self._filt = (SecondOrderFilter(cf.omega_rad_s, cf.zeta), SecondOrderFilter(cf.omega_rad_s, cf.zeta))
+        self._mpc = None
+        if cfg.mpc.enabled:
+            from .gains_mpc import SwitchingGainMpc
+            self._mpc = SwitchingGainMpc(cfg.mpc)
+            self._ts = cfg.mpc.sample_time_s
+        self._fuzzy = None
+        if cfg.fuzzy.enabled:
+            if fuzzy is None:
+                from .fuzzy_slope import FuzzySlope
+                fuzzy = FuzzySlope(cfg.fuzzy)
+            self._fuzzy = fuzzy
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget integrals, filters, gains history and time (e.g. after an autopilot reboot)."""
+        self._I = [0.0] * 6
+        self._t_prev: float | None = None
+        self._raw_prev = (0.0, 0.0)
+        self._freeze = [False] * 6
+        if self._mpc is not None:
+            self._mpc.reset()
+            self._k = tuple(self._mpc.k)
+        else:
+            self._k = self._k_fixed
+        self._mpc_status = "off" if self._mpc is None else "held"
+        self._t_mpc: float | None = None
+        self._s_mpc = (0.0,) * 6
+        self._ksig = [0.0] * 6
+
+    @property
+    def gains(self) -> tuple[float, ...]:
+        return self._k
+
+    @property
+    def mpc_failures(self) -> int:
+        return self._mpc.failures if self._mpc is not None else 0
+
+    # ------------------------------------------------------------------ tick
+    def update(self, t: float, state: VehicleState, ref: Reference) -> Command:
+        check_inputs(t, state, ref)
+        t_prev = self._t_prev
+        if t_prev is not None and t < t_prev:
+            raise ValueError(f"time went backwards ({t} < {t_prev}): reset() the controller first")
+        dt = 0.0 if t_prev is None else t - t_prev
+        lam, ki, beta, I, fr, ilim = self._lam, self._ki, self._beta, self._I, self._freeze, self._ilim
+        k = self._k
+
+        # 1. translational channels (eq. 17–18, 22)
+        px, py, pz = state.pos_m
+        vx, vy, vz = state.vel_m_s
+        rx, ry, rz = ref.pos_m
+        wx, wy, wz = ref.vel_m_s
+        ex, ey, ez = px - rx, py - ry, pz - rz
+        dex, dey, dez = vx - wx, vy - wy, vz - wz
+        if dt > 0.0:
+            I[0] = integrate(I[0], ex, dt, fr[0], ilim[0])
+            I[1] = integrate(I[1], ey, dt, fr[1], ilim[1])
+            I[2] = integrate(I[2], ez, dt, fr[2], ilim[2])
+        sx = dex + lam[0] * ex + ki[0] * I[0]
+        sy = dey + lam[1] * ey + ki[1] * I[1]
+        sz = dez + lam[2] * ez + ki[2] * I[2]
+        sig_t = (sat(sx / beta[0]), sat(sy / beta[1]), sat(sz / beta[2]))
+
+        # rotational errors need the filtered desired attitude: advance the filter over the last
+        # interval with the raw command that was held during it (seeded on the first tick below).
+        phi, theta, psi = state.euler_rad
+        p, q, r = state.body_rate_rad_s
+        dphi, dtheta, dpsi = euler_rates_from_body(phi, theta, p, q, r)
+        fphi, fth = self._filt
+        first = t_prev is None
+        if not first:
+            if dt > 0.0:
+                fphi.advance(self._raw_prev[0], dt)
+                fth.advance(self._raw_prev[1], dt)
+            rot = self._rotational(dt, phi, theta, psi, dphi, dtheta, dpsi, ref)
+            # 5. the MPC chooses the gains from s and σ before any law uses them
+            if self._mpc is not None:
+                self._mpc_tick(t, dt, (sx, sy, sz) + rot[0], sig_t + rot[1])
+                k = self._k
+
+        # 2. laws for x, y, z (eq. 23–25), then thrust / attitude inversion (eq. 9–13, corrected)
+        acc = ref.acc_m_s2
+        ux = acc[0] - lam[0] * dex - ki[0] * ex - k[0] * sig_t[0]
+        uy = acc[1] - lam[1] * dey - ki[1] * ey - k[1] * sig_t[1]
+        uz = acc[2] - lam[2] * dez - ki[2] * ez - k[2] * sig_t[2]
+        lim = self.cfg.limits
+        ta = invert_thrust(ux, uy, uz, psi, self._m, self._g, lim.thrust_min_n, lim.thrust_max_n,
+                           lim.tilt_max_rad)
+        raw_phi, raw_theta = ta.roll_rad, ta.pitch_rad
+        if first:
+            fphi.reset(raw_phi)
+            fth.reset(raw_theta)
+            rot = self._rotational(dt, phi, theta, psi, dphi, dtheta, dpsi, ref)
+            if self._mpc is not None:
+                self._mpc_tick(t, dt, (sx, sy, sz) + rot[0], sig_t + rot[1])
+                k = self._k
+        (sphi, sth, spsi), (sgphi, sgth, sgpsi), (ephi, eth, epsi), (dephi, deth, depsi), (lphi, lth) = rot
+
+        # 3. desired attitude, rate and (mean) acceleration from the command filter
+        dtn = self.dt_nominal
+        phid, thd = fphi.x, fth.x
+        if self._ff == "average":
+            ddphid, ddthd = fphi.mean_accel(raw_phi, dtn), fth.mean_accel(raw_theta, dtn)
+        elif self._ff == "instant":
+            ddphid, ddthd = fphi.accel(raw_phi), fth.accel(raw_theta)
+        else:
+            ddphid = ddthd = 0.0
+
+        # 4. rotational laws (eq. 26–28)
+        lpsi = lam[5]
+        uphi = ddphid - lphi * dephi - ki[3] * ephi - k[3] * sgphi
+        uth = ddthd - lth * deth - ki[4] * eth - k[4] * sgth
+        upsi = ref.yaw_acc_rad_s2 - lpsi * depsi - ki[5] * epsi - k[5] * sgpsi
+        umax = self._umax
+        tsat = [False, False, False]
+        if abs(uphi) > umax[0]:
+            uphi, tsat[0] = math.copysign(umax[0], uphi), True
+        if abs(uth) > umax[1]:
+            uth, tsat[1] = math.copysign(umax[1], uth), True
+        if abs(upsi) > umax[2]:
+            upsi, tsat[2] = math.copysign(umax[2], upsi), True
+        J = self._J
+        torque = (J[0] * uphi, J[1] * uth, J[2] * upsi)
+
+        # rate-level form: an inner rate loop of bandwidth ω_r gives ω̇ ≈ ω_r (ω_c − ω), so the
+        # command ω_c = ω + u/ω_r realises the sliding law's acceleration u (README: "rates mode").
+        wr = self._wr
+        rates = body_rates_from_euler(phi, theta, dphi + uphi / wr, dtheta + uth / wr, dpsi + upsi / wr)
+        rmax = self._rmax
+        rates = (max(-rmax[0], min(rmax[0], rates[0])), max(-rmax[1], min(rmax[1], rates[1])),
+                 max(-rmax[2], min(rmax[2], rates[2])))
+
+        # anti-windup flags for the next tick
+        fr[0] = fr[1] = ta.tilt_saturated or ta.thrust_saturated
+        fr[2] = ta.thrust_saturated
+        fr[3], fr[4], fr[5] = tsat
+        self._raw_prev = (raw_phi, raw_theta)
+        self._t_prev = t
+
+        diag = ControlDiagnostics(
+            (ex, ey, ez, ephi, eth, epsi), (sx, sy, sz, sphi, sth, spsi), k, (lam[0], lam[1], lam[2], lphi, lth, lpsi),
+            (ux, uy, uz, uphi, uth, upsi), self._mpc_status, self.mpc_failures,
+            ta.thrust_saturated, ta.tilt_saturated, tsat[0] or tsat[1] or tsat[2])
+        return Command(t, ta.thrust_n, (phid, thd, ref.yaw_rad), rates, torque, (uphi, uth, upsi), diag)
+
+    def _rotational(self, dt, phi, theta, psi, dphi, dtheta, dpsi, ref):
+        """Errors against the filtered φ_d, θ_d and ψ_ref (yaw wrapped to (−π, π]), fuzzy slopes,
+        integrals and sliding variables of φ, θ, ψ (eq. 19–22)."""
+        fphi, fth = self._filt
+        lam, ki, beta, I, fr, ilim = self._lam, self._ki, self._beta, self._I, self._freeze, self._ilim
+        ephi, eth, epsi = phi - fphi.x, theta - fth.x, wrap_pi(psi - ref.yaw_rad)
+        dephi, deth, depsi = dphi - fphi.v, dtheta - fth.v, dpsi - ref.yaw_rate_rad_s
+        fz = self._fuzzy
+        if fz is not None:
+            lphi, lth = fz(ephi), fz(eth)
+        else:
+            lphi, lth = lam[3], lam[4]
+        if dt > 0.0:
+            I[3] = integrate(I[3], ephi, dt, fr[3], ilim[3])
+            I[4] = integrate(I[4], eth, dt, fr[4], ilim[4])
+            I[5] = integrate(I[5], epsi, dt, fr[5], ilim[5])
+        sphi = dephi + lphi * ephi + ki[3] * I[3]
+        sth = deth + lth * eth + ki[4] * I[4]
+        spsi = depsi + lam[5] * epsi + ki[5] * I[5]
+        sig = (sat(sphi / beta[3]), sat(sth / beta[4]), sat(spsi / beta[5]))
+        return (sphi, sth, spsi), sig, (ephi, eth, epsi), (dephi, deth, depsi), (lphi, lth)
+
+    def _mpc_tick(self, t: float, dt: float, s: tuple, sig: tuple) -> None:
+        """Accumulate ∫kσ dt; every T_s estimate d̂ and let the MPC choose new gains."""
+        ksig, k = self._ksig, self._k
+        if dt > 0.0:
+            for i in range(6):
+                ksig[i] += k[i] * sig[i] * dt
+        t_mpc = self._t_mpc
+        if t_mpc is None:
+            d_hat = (0.0,) * 6               # no history yet: assume no disturbance
+        elif t - t_mpc >= self._ts - 1e-9:
+            span = t - t_mpc
+            s0 = self._s_mpc
+            d_hat = tuple((s[i] - s0[i]) / span + ksig[i] / span for i in range(6))
+        else:
+            self._mpc_status = "held"
+            return
+        k_new, status = self._mpc.update(s, sig, d_hat)
+        self._k = tuple(k_new)
+        self._mpc_status = status
+        self._t_mpc = t
+        self._s_mpc = s
+        for i in range(6):
+            ksig[i] = 0.0
+
