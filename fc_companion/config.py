@@ -57,7 +57,7 @@ class LimitsConfig:
     thrust_min_n: float = param(0.5, lo=0.0, hi=1e3, unit="N", doc="lowest collective thrust commanded")
     thrust_max_n: float = param(14.5, lo=0.0, hi=1e3, lo_open=True, unit="N",
                                 doc="highest collective thrust commanded")
-    tilt_max_rad: float = param(0.6, lo=0.05, hi=1.4, unit="rad", doc="max |φ_d|, |θ_d|")
+    tilt_max_rad: float = param(0.6, lo=0.05, hi=1.4, unit="rad", doc="max tilt of the thrust vector (bounds |φ_d| and |θ_d|)")
     ang_acc_max_rad_s2: tuple[float, ...] = param((200.0, 200.0, 50.0), lo=0.0, hi=1e4, lo_open=True,
                                                   length=3, unit="rad/s²",
                                                   doc="max |u_φ|, |u_θ|, |u_ψ| (torque = J·u)")
@@ -157,6 +157,9 @@ class ControllerConfig:
     gravity_m_s2: float = param(9.81, lo=1.0, hi=30.0, unit="m/s²")
     inertia_kg_m2: tuple[float, ...] = param((0.004, 0.004, 0.0084), lo=1e-6, hi=100.0, length=3,
                                              unit="kg·m²", doc="Jx, Jy, Jz")
+    rate_loop_bandwidth_rad_s: float = param(
+        20.0, lo=1.0, hi=500.0, unit="rad/s",
+        doc="assumed bandwidth ω_r of the autopilot's rate loop, for the rate-level command ω + u/ω_r")
     sliding: SlidingConfig = param(default_factory=SlidingConfig)
     limits: LimitsConfig = param(default_factory=LimitsConfig)
     command_filter: CommandFilterConfig = param(default_factory=CommandFilterConfig)
