@@ -114,13 +114,13 @@ class CascadedPid:
                        tuple(u_rot), diag)
 
 
-def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 0.01, fuzzy=None):
-    """Controllers by name: mpfismc_bl, ismc_bl_kmin, ismc_bl_kmax, pid_cascade."""
+def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 0.01, fuzzy=None, mpc=None):
+    """Controllers by name: mpfismc_bl, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade."""
     if name == "mpfismc_bl":
-        return MPFISMC(cfg, control_period_s, fuzzy=fuzzy, name=name)
+        return MPFISMC(cfg, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name)
     if name == "mpfismc_bl_effort":
         eff = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, variant="effort"))
-        return MPFISMC(eff, control_period_s, fuzzy=fuzzy, name=name)
+        return MPFISMC(eff, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name)
     if name == "ismc_bl_kmin":
         return ismc_bl(cfg, "min", control_period_s)
     if name == "ismc_bl_kmax":

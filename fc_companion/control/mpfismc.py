@@ -47,7 +47,10 @@ class MPFISMC:
     """The paper's controller. With ``cfg.mpc.enabled`` and ``cfg.fuzzy.enabled`` false it is the
     fixed-gain ISMC-BL baseline (gains ``cfg.sliding.k_fixed``, slopes ``cfg.sliding.lam``)."""
 
-    def __init__(self, cfg: ControllerConfig, control_period_s: float = 0.01, fuzzy=None, name: str | None = None):
+    def __init__(self, cfg: ControllerConfig, control_period_s: float = 0.01, fuzzy=None, mpc=None,
+                 name: str | None = None):
+        """``fuzzy`` and ``mpc`` may be passed prebuilt (a shared fuzzy table, an instrumented MPC);
+        by default they are built from ``cfg``."""
         if not control_period_s > 0.0:
             raise ValueError("control_period_s must be > 0")
         self.cfg = cfg
@@ -71,8 +74,10 @@ class MPFISMC:
         self._filt = (SecondOrderFilter(cf.omega_rad_s, cf.zeta), SecondOrderFilter(cf.omega_rad_s, cf.zeta))
         self._mpc = None
         if cfg.mpc.enabled:
-            from .gains_mpc import SwitchingGainMpc
-            self._mpc = SwitchingGainMpc(cfg.mpc)
+            if mpc is None:
+                from .gains_mpc import SwitchingGainMpc
+                mpc = SwitchingGainMpc(cfg.mpc)
+            self._mpc = mpc
             self._ts = cfg.mpc.sample_time_s
         self._fuzzy = None
         if cfg.fuzzy.enabled:

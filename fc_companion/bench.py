@@ -1,0 +1,125 @@
+"""``fc-companion bench``: figures of the in-process controller and experiment (a benchmark, not a test).
+
+Reports the paper scenario's real-time factor, the controller's ``update`` time on ticks without an
+MPC solve, the 6-channel MPC update time, the fuzzy lookup time and the plant's chunk time. The VM is
+shared and noisy: medians and p99 over many samples, best-of-N for whole runs.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import random
+import time
+
+import numpy as np
+
+from . import metrics
+from .repro import ScenarioConfig, run_flight
+
+log = logging.getLogger(__name__)
+
+TARGETS = {"scenario_realtime_factor": ">= 100", "controller_update_us.median": "<= 30",
+           "mpc_update_us.median": "<= 60", "fuzzy_us.median": "<= 2"}
+
+
+class TimedMpc:
+    """Wraps the switching-gain MPC and times each ``update`` (the wrapper owns the clock, the pure
+    MPC does not)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.ns: list[int] = []
+
+    def update(self, *args):
+        t0 = time.perf_counter_ns()
+        out = self.inner.update(*args)
+        self.ns.append(time.perf_counter_ns() - t0)
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def bench_fuzzy(fuzzy, n_batches: int = 200, batch: int = 1000) -> dict:
+    rng = random.Random(1)
+    emax = fuzzy.cfg.error_max_rad if hasattr(fuzzy, "cfg") else 0.2
+    es = [rng.uniform(-1.5 * emax, 1.5 * emax) for _ in range(batch)]
+    per_call = []
+    for _ in range(n_batches):
+        t0 = time.perf_counter_ns()
+        for e in es:
+            fuzzy(e)
+        per_call.append((time.perf_counter_ns() - t0) / batch / 1e3)
+    return metrics.timing_stats(per_call)
+
+
+def bench_plant(sc: ScenarioConfig, n_chunks: int = 5000) -> dict:
+    from sim.disturbances import DisturbanceGenerator
+    from sim.plant import Plant
+    plant = Plant(sc.plant)
+    dt = 1.0 / sc.plant.rate_hz
+    sub = int(round(sc.plant.rate_hz / sc.control_rate_hz))
+    rows = DisturbanceGenerator(sc.disturbances, sc.plant.vehicle.inertia_kg_m2).generate(0.0, dt, sub * n_chunks)
+    x = plant.initial_state((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    u = plant.input_from_wrench(sc.plant.vehicle.mass_kg * 9.81, (0.0, 0.0, 0.0))
+    x = plant.step(x, u, rows[:sub], dt)  # compile / load
+    ns = np.empty(n_chunks)
+    for i in range(n_chunks):
+        t0 = time.perf_counter_ns()
+        x = plant.step(x, u, rows[i * sub:(i + 1) * sub], dt)
+        ns[i] = time.perf_counter_ns() - t0
+    st = metrics.timing_stats(ns / 1e3)
+    st["steps_per_chunk"] = sub
+    return st
+
+
+def run_bench(sc: ScenarioConfig, repeats: int = 5) -> dict:
+    from .control.fuzzy_slope import FuzzySlope
+    from .control.gains_mpc import SwitchingGainMpc
+    t0 = time.perf_counter()
+    fuzzy = FuzzySlope(sc.controller.fuzzy)
+    fuzzy_build_s = time.perf_counter() - t0
+    # warm-up (numba cache load, first allocations) on a short stretch
+    run_flight(sc, "mpfismc_bl", fuzzy=fuzzy)
+    walls, upd, mpc_ns = [], [], []
+    for r in range(repeats):
+        timed = TimedMpc(SwitchingGainMpc(sc.controller.mpc))
+        rec = run_flight(sc, "mpfismc_bl", fuzzy=fuzzy, mpc=timed)
+        if rec.status != "ok":
+            raise RuntimeError(f"benchmark flight failed: {rec.reason}")
+        walls.append(rec.wall_s)
+        upd.append(rec.update_us[~rec.mpc_solved])
+        mpc_ns.extend(timed.ns)
+        log.info("bench run %d/%d: %.3f s wall for %.0f s flown", r + 1, repeats, rec.wall_s, sc.trajectory.duration_s)
+    duration = sc.trajectory.duration_s
+    best = min(walls)
+    out = {
+        "scenario": sc.name,
+        "scenario_duration_s": duration,
+        "scenario_wall_s": {"best": best, "median": float(np.median(walls)), "runs": walls},
+        "scenario_realtime_factor": duration / best,
+        "scenario_realtime_factor_median": duration / float(np.median(walls)),
+        "controller_update_us": metrics.timing_stats(np.concatenate(upd)),
+        "mpc_update_us": metrics.timing_stats(np.asarray(mpc_ns) / 1e3),
+        "fuzzy_us": bench_fuzzy(fuzzy),
+        "fuzzy_table_build_s": fuzzy_build_s,
+        "plant_chunk_us": bench_plant(sc),
+        "targets": TARGETS,
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
+    }
+    return out
+
+
+def format_bench(res: dict) -> str:
+    cu, mu, fu, pu = res["controller_update_us"], res["mpc_update_us"], res["fuzzy_us"], res["plant_chunk_us"]
+    return "\n".join([
+        f"paper scenario ({res['scenario_duration_s']:.0f} s, 1 kHz plant, 100 Hz control): "
+        f"best {res['scenario_wall_s']['best']:.3f} s wall = {res['scenario_realtime_factor']:.0f}x real time "
+        f"(median {res['scenario_realtime_factor_median']:.0f}x)   target >= 100x",
+        f"controller update without MPC solve: median {cu['median']:.1f} us, p99 {cu['p99']:.1f} us   target median <= 30 us",
+        f"6-channel MPC update:                median {mu['median']:.1f} us, p99 {mu['p99']:.1f} us   target median <= 60 us",
+        f"fuzzy slope lookup:                  median {fu['median']:.2f} us, p99 {fu['p99']:.2f} us   target <= 2 us",
+        f"plant chunk ({pu['steps_per_chunk']} RK4 steps):        median {pu['median']:.1f} us, p99 {pu['p99']:.1f} us",
+        f"fuzzy table build (scikit-fuzzy):    {res['fuzzy_table_build_s']:.2f} s",
+    ])

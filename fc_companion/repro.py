@@ -1,0 +1,277 @@
+"""The paper's §4 experiment in one process: plant (sim/plant.py), disturbances, reference, and every
+controller, compared on the paper's indices (Tables 3–4).
+
+This is the one module of ``fc_companion`` that imports ``sim`` (ARCHITECTURE.md): the in-process
+experiment needs the plant without MAVLink in between.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fc_common.schema import ConfigError, load_file, param
+from sim.disturbances import DisturbanceConfig, DisturbanceGenerator
+from sim.plant import Plant, PlantConfig
+
+from . import metrics
+from .config import ControllerConfig
+from .control.baselines import CONTROLLER_NAMES, make_controller
+from .trajectory import TrajectoryConfig, make_trajectory
+from .types import VehicleState
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper.yaml"
+
+
+@dataclass(frozen=True)
+class InitialState:
+    pos_m: tuple[float, ...] = param((0.0, 0.5, 0.5), lo=-1e4, hi=1e4, length=3, unit="m")
+    vel_m_s: tuple[float, ...] = param((0.0, 0.0, 0.0), lo=-100.0, hi=100.0, length=3, unit="m/s")
+    euler_rad: tuple[float, ...] = param((0.5, 0.0, 0.0), lo=-math.pi, hi=math.pi, length=3, unit="rad",
+                                         doc="roll, pitch, yaw; PAPER_NOTES: roll 0.5 (default reading)")
+    body_rate_rad_s: tuple[float, ...] = param((0.0, 0.0, 0.0), lo=-50.0, hi=50.0, length=3, unit="rad/s")
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """One in-process experiment (configs/paper.yaml, configs/rigid_body_dryden.yaml)."""
+
+    name: str = param("paper", doc="label of the scenario in tables and figures")
+    control_rate_hz: float = param(100.0, lo=1.0, hi=2000.0, unit="Hz")
+    comparison_window_s: tuple[float, ...] = param((0.0, 40.0), lo=0.0, hi=1e5, length=2, unit="s",
+                                                   doc="window of the paper-comparable indices")
+    controllers: tuple[str, ...] = param(CONTROLLER_NAMES, choices=CONTROLLER_NAMES,
+                                         doc="controllers flown, in table order")
+    variants: tuple[str, ...] = param(("yaw_offset",), choices=("yaw_offset",),
+                                      doc="extra runs of mpfismc_bl: yaw_offset = §4's literal ψ(0) = 0.5")
+    fly_away_m: float = param(50.0, lo=1.0, hi=1e5, unit="m", doc="abort when the error exceeds this")
+    initial: InitialState = param(default_factory=InitialState)
+    trajectory: TrajectoryConfig = param(default_factory=TrajectoryConfig)
+    controller: ControllerConfig = param(default_factory=ControllerConfig)
+    plant: PlantConfig = param(default_factory=PlantConfig)
+    disturbances: DisturbanceConfig = param(default_factory=DisturbanceConfig)
+
+
+def load_scenario(path: str | Path = DEFAULT_CONFIG) -> ScenarioConfig:
+    return load_file(ScenarioConfig, path)
+
+
+@dataclass
+class FlightRecord:
+    """Histories of one in-process flight, sampled at the control rate."""
+
+    controller: str
+    status: str                    # "ok", "nan", "fly_away"
+    reason: str
+    t: np.ndarray
+    pos: np.ndarray                # (n, 3)
+    ref_pos: np.ndarray
+    euler: np.ndarray
+    att_cmd: np.ndarray            # φ_d, θ_d, ψ_d
+    error: np.ndarray              # (n, 6) actual − desired
+    thrust_n: np.ndarray
+    torque_nm: np.ndarray
+    ang_acc: np.ndarray
+    s: np.ndarray
+    k: np.ndarray
+    lam: np.ndarray
+    mpc_failures: int
+    wall_s: float
+    update_us: np.ndarray          # controller.update wall time per tick
+    mpc_solved: np.ndarray         # ticks on which the MPC ran
+
+
+def run_flight(sc: ScenarioConfig, controller_name: str, initial: InitialState | None = None,
+               fuzzy=None, mpc=None, progress: bool = False) -> FlightRecord:
+    """Fly the scenario in-process with one controller; plant at its own rate, control at
+    ``sc.control_rate_hz`` with a zero-order hold."""
+    initial = initial or sc.initial
+    plant = Plant(sc.plant)
+    dt_plant = 1.0 / sc.plant.rate_hz
+    dt_ctrl = 1.0 / sc.control_rate_hz
+    sub = int(round(dt_ctrl / dt_plant))
+    if abs(sub * dt_plant - dt_ctrl) > 1e-9 or sub < 1:
+        raise ConfigError("scenario", "control_rate_hz",
+                          f"the plant rate ({sc.plant.rate_hz} Hz) must be a multiple of the control rate")
+    duration = sc.trajectory.duration_s
+    n_ticks = int(round(duration / dt_ctrl))
+    ctrl = make_controller(sc.controller, controller_name, dt_ctrl, fuzzy=fuzzy, mpc=mpc)
+    traj = make_trajectory(sc.trajectory, tuple(initial.pos_m), initial.euler_rad[2])
+    dist = DisturbanceGenerator(sc.disturbances, sc.plant.vehicle.inertia_kg_m2)
+    rows = dist.generate(0.0, dt_plant, n_ticks * sub)
+    x = plant.initial_state(initial.pos_m, initial.vel_m_s, initial.euler_rad, initial.body_rate_rad_s)
+
+    rec: list[tuple] = []
+    upd_ns = np.empty(n_ticks)
+    solved = np.zeros(n_ticks, bool)
+    status, reason = "ok", ""
+    perf = time.perf_counter_ns
+    t_wall = time.perf_counter()
+    last_log = t_wall
+    for i in range(n_ticks):
+        t = i * dt_ctrl
+        pos, vel, eul, rates = plant.observe(x)
+        ref = traj(t)
+        state = VehicleState(t, pos, vel, eul, rates)
+        t0 = perf()
+        try:
+            cmd = ctrl.update(t, state, ref)
+        except ValueError as exc:                  # non-finite state: the flight diverged
+            status, reason = "nan", f"t={t:.2f}s: {exc}"
+            break
+        upd_ns[i] = perf() - t0
+        d = cmd.diag
+        solved[i] = d.mpc_status in ("solved", "failed")
+        rec.append((t, pos, ref.pos_m, eul, cmd.attitude_rad, d.error, cmd.thrust_n, cmd.torque_nm,
+                    cmd.ang_acc_rad_s2, d.s, d.k, d.lam))
+        if abs(d.error[0]) + abs(d.error[1]) + abs(d.error[2]) > sc.fly_away_m:
+            status, reason = "fly_away", f"t={t:.2f}s: position error beyond {sc.fly_away_m} m"
+            break
+        u = plant.input_from_wrench(cmd.thrust_n, cmd.torque_nm)
+        x = plant.step(x, u, rows[i * sub:(i + 1) * sub], dt_plant)
+        if progress and time.perf_counter() - last_log > 2.0:
+            last_log = time.perf_counter()
+            log.info("%s: t = %.1f / %.1f s", controller_name, t, duration)
+    wall = time.perf_counter() - t_wall
+    n = len(rec)
+    cols = list(zip(*rec)) if rec else [[] for _ in range(12)]
+
+    def arr(j, width=None):
+        a = np.asarray(cols[j], float)
+        return a.reshape(n, width) if width else a
+
+    return FlightRecord(controller_name, status, reason, arr(0), arr(1, 3), arr(2, 3), arr(3, 3), arr(4, 3),
+                        arr(5, 6), arr(6), arr(7, 3), arr(8, 3), arr(9, 6), arr(10, 6), arr(11, 6),
+                        ctrl.mpc_failures, wall, upd_ns[:n] / 1e3, solved[:n])
+
+
+def indices(rec: FlightRecord, t0: float, t1: float) -> dict:
+    """ISE / ISE (paper sampling) per state and IADU per signal over [t0, t1]."""
+    errors = {name: rec.error[:, i] for i, name in enumerate(metrics.STATES)}
+    signals = {"U": rec.thrust_n, "tau_phi": rec.torque_nm[:, 0], "tau_theta": rec.torque_nm[:, 1],
+               "tau_psi": rec.torque_nm[:, 2]}
+    out = metrics.tracking_indices(rec.t, errors, signals, t0, t1)
+    acc = {"u_phi": rec.ang_acc[:, 0], "u_theta": rec.ang_acc[:, 1], "u_psi": rec.ang_acc[:, 2]}
+    out["iadu_ang_acc"] = metrics.tracking_indices(rec.t, {}, acc, t0, t1)["iadu"]
+    return out
+
+
+def gain_bound_fractions(rec: FlightRecord, k_min: tuple, k_max: tuple) -> dict:
+    """Fraction of control ticks each gain sits at its lower / upper bound (PAPER_NOTES)."""
+    if rec.k.size == 0:
+        return {}
+    out = {}
+    for i, name in enumerate(metrics.STATES):
+        kk = rec.k[:, i]
+        out[name] = {"at_min": float(np.mean(kk <= k_min[i] + 1e-6)), "at_max": float(np.mean(kk >= k_max[i] - 1e-6))}
+    return out
+
+
+def summarize(sc: ScenarioConfig, rec: FlightRecord) -> dict:
+    t0, t1 = sc.comparison_window_s
+    out = indices(rec, t0, t1)
+    out["window_s"] = [t0, t1]
+    out["whole_run"] = indices(rec, 0.0, float("inf"))
+    out["whole_run"]["window_s"] = [0.0, float(rec.t[-1]) if rec.t.size else 0.0]
+    out["status"] = rec.status
+    if rec.reason:
+        out["reason"] = rec.reason
+    out["mpc_failures"] = rec.mpc_failures
+    out["wall_s"] = rec.wall_s
+    out["realtime_factor"] = (rec.t[-1] + 1.0 / sc.control_rate_hz) / rec.wall_s if rec.t.size and rec.wall_s > 0 else 0.0
+    if rec.controller.startswith("mpfismc"):
+        out["gain_bounds"] = gain_bound_fractions(rec, sc.controller.mpc.k_min(), sc.controller.mpc.k_max.as_tuple())
+    out["max_abs_error"] = {n: float(np.max(np.abs(rec.error[:, i]))) if rec.t.size else float("nan")
+                            for i, n in enumerate(metrics.STATES)}
+    return out
+
+
+def run_experiment(sc: ScenarioConfig, progress: bool = True) -> tuple[dict, dict[str, FlightRecord]]:
+    """Every controller of the scenario plus the named variants; returns (results, records)."""
+    fuzzy = None
+    if sc.controller.fuzzy.enabled:
+        from .control.fuzzy_slope import FuzzySlope
+        fuzzy = FuzzySlope(sc.controller.fuzzy)        # built once, shared by the runs
+    records: dict[str, FlightRecord] = {}
+    for name in sc.controllers:
+        log.info("flying %s on scenario %s", name, sc.name)
+        records[name] = run_flight(sc, name, fuzzy=fuzzy, progress=progress)
+    for variant in sc.variants:
+        if variant == "yaw_offset":
+            # §4 read literally: ψ(0) = 0.5 rad instead of φ(0) (PAPER_NOTES, "Scenario of §4")
+            e = sc.initial.euler_rad
+            init = dataclasses.replace(sc.initial, euler_rad=(0.0, 0.0, e[0] if e[0] else 0.5))
+            records["mpfismc_bl@yaw_offset"] = run_flight(sc, "mpfismc_bl", initial=init, fuzzy=fuzzy,
+                                                          progress=progress)
+    results = {"scenario": sc.name,
+               "controllers": {name: summarize(sc, rec) for name, rec in records.items()},
+               "paper": metrics.PAPER_TABLES}
+    return results, records
+
+
+# ---------------------------------------------------------------------- table
+def format_table(results: dict) -> str:
+    """Our controllers beside the paper's Tables 3 and 4."""
+    ctrls = list(results["controllers"])
+    paper = results["paper"]
+    pcols = list(paper["ise_paper"])
+    lines = []
+
+    def section(title, key, rows, sub=None, with_paper=True):
+        cols = ctrls + ([f"paper:{p}" for p in pcols] if with_paper else [])
+        width = max(12, max(len(c) for c in cols) + 1)
+        lines.append("")
+        lines.append(title)
+        lines.append(f"{'':10s}" + "".join(f"{c:>{width}s}" for c in cols))
+        for r in rows:
+            vals = []
+            for c in ctrls:
+                res = results["controllers"][c]
+                res = res[sub] if sub else res
+                v = res.get(key, {}).get(r, float("nan"))
+                vals.append(f"{v:>{width}.4f}")
+            if with_paper:
+                vals += [f"{paper[key][p][r]:>{width}.4f}" for p in pcols]
+            lines.append(f"{r:10s}" + "".join(vals))
+
+    first = results["controllers"][ctrls[0]]
+    w0, w1 = first["window_s"]
+    wr = first["whole_run"]["window_s"]
+    lines.append(f"scenario {results.get('scenario', '')}: paper-comparable window {w0:g}-{w1:g} s; "
+                 f"whole run 0-{wr[1]:g} s")
+    section(f"ISE_paper = sum e^2 at 10 ms, {w0:g}-{w1:g} s (Table 3)", "ise_paper", metrics.STATES)
+    section(f"ISE = integral e^2 dt [m^2 s, rad^2 s], {w0:g}-{w1:g} s", "ise", metrics.STATES, with_paper=False)
+    section(f"IADU = sum |du|, {w0:g}-{w1:g} s (Table 4): U [N], tau [N m]", "iadu", metrics.SIGNALS)
+    section(f"IADU of u = tau/J [rad/s^2], {w0:g}-{w1:g} s", "iadu_ang_acc", ("u_phi", "u_theta", "u_psi"),
+            with_paper=False)
+    section(f"ISE_paper, whole run 0-{wr[1]:g} s", "ise_paper", metrics.STATES, sub="whole_run")
+    section(f"ISE, whole run 0-{wr[1]:g} s", "ise", metrics.STATES, sub="whole_run", with_paper=False)
+    section(f"IADU, whole run 0-{wr[1]:g} s", "iadu", metrics.SIGNALS, sub="whole_run")
+    lines.append("")
+    for c in ctrls:
+        res = results["controllers"][c]
+        extra = f" ({res['reason']})" if res.get("reason") else ""
+        gb = res.get("gain_bounds")
+        gbt = ""
+        if gb:
+            gbt = "; k at k_max: " + ", ".join(f"{n} {v['at_max'] * 100:.0f}%" for n, v in gb.items())
+        lines.append(f"{c}: status {res['status']}{extra}; {res['realtime_factor']:.0f}x real time; "
+                     f"MPC failures {res['mpc_failures']}{gbt}")
+    return "\n".join(lines)
+
+
+def best_by_channel(results: dict, key: str = "ise_paper", rows=metrics.STATES) -> dict[str, str]:
+    """For each state, the controller with the lowest index (the honest win/loss summary)."""
+    out = {}
+    for r in rows:
+        vals = {c: v[key][r] for c, v in results["controllers"].items() if v["status"] == "ok"}
+        if vals:
+            out[r] = min(vals, key=vals.get)
+    return out
