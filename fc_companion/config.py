@@ -81,16 +81,27 @@ class CommandFilterConfig:
 
 @dataclass(frozen=True)
 class OsqpConfig:
-    """OSQP settings. The defaults (eps 1e-3, no polish) miss the exact solution by ~1e-2;
-    these reach it to < 1e-6 (tests/test_gains_mpc.py)."""
+    """OSQP settings of the switching-gain MPC (control/gains_mpc.py).
 
-    eps_abs: float = param(1e-6, lo=1e-12, hi=1e-2, lo_open=True)
-    eps_rel: float = param(1e-6, lo=1e-12, hi=1e-2, lo_open=True)
-    polish: bool = param(True)
+    OSQP's own defaults (eps 1e-3, no polishing) miss the exact gains by up to ~0.2. Polishing does
+    not rescue loose tolerances: OSQP skips it whenever no bound is active (all gains interior), and
+    eps 1e-6 alone then leaves errors of ~3e-4; it also prints an unguarded line to stdout on each
+    such solve (osqp/osqp#785). The dual residual test is eps_abs + eps_rel·max(‖Px‖, ‖q‖, ‖Aᵀy‖)
+    with ‖q‖ ~ 10 here, and a gain error is up to that residual over λ_min(P) ≥ μ_k·λ_min(DᵀD)
+    (0.38·μ_k for N_c = 2): hence the small eps_rel. With these defaults the gains are within ~3e-7
+    of the exact optimum for the paper's weights, and within 1e-4 even for μ_k = 0.001 or N_p = 50
+    (tests/test_gains_mpc.py)."""
+
+    eps_abs: float = param(1e-8, lo=1e-12, hi=1e-2, lo_open=True)
+    eps_rel: float = param(1e-9, lo=1e-12, hi=1e-2, lo_open=True)
+    polish: bool = param(False, doc="OSQP 'polishing' (skipped by OSQP when no bound is active)")
     max_iter: int = param(4000, lo=10, hi=100000)
-    check_termination: int = param(5, lo=1, hi=1000)
+    check_termination: int = param(10, lo=1, hi=1000, doc="iterations between termination checks")
     scaling: int = param(10, lo=0, hi=100)
     adaptive_rho: bool = param(True)
+    adaptive_rho_interval: int = param(10, lo=0, hi=100000,
+                                       doc="iterations between ρ updates (0: OSQP chooses)")
+    warm_start: bool = param(True, doc="start each solve from the previous solution")
 
 
 @dataclass(frozen=True)
@@ -111,7 +122,8 @@ class MpcConfig:
                             doc="upper gain bounds (Table 2; 10 for φ and θ)")
     mu_s: float = param(1.0, lo=0.0, hi=1e6, doc="weight on s² (eq. 29)")
     mu_k: float = param(0.1, lo=0.0, hi=1e6, lo_open=True, doc="weight on Δk² (eq. 29)")
-    mu_effort: float = param(0.0, lo=0.0, hi=1e6, doc="weight on k² (variant 'effort' only)")
+    mu_effort: float = param(0.01, lo=0.0, hi=1e6,
+                             doc="weight on Σ_{j<N_p} k[j]² (variant 'effort' only; > 0 there)")
     disturbance_smoothing: float = param(1.0, lo=0.0, hi=1.0, lo_open=True,
                                          doc="weight of the newest d̂ sample (1 = no smoothing)")
     osqp: OsqpConfig = param(default_factory=OsqpConfig)
@@ -119,6 +131,8 @@ class MpcConfig:
     def __post_init__(self) -> None:
         if self.control_horizon > self.horizon:
             raise ValueError("control_horizon must not exceed horizon")
+        if self.variant == "effort" and self.mu_effort <= 0.0:
+            raise ValueError("variant 'effort' needs mu_effort > 0 (with 0 it is the faithful cost)")
         for c in CHANNELS:
             lo = getattr(self.gamma, c) + getattr(self.eta, c)
             if lo > getattr(self.k_max, c):
@@ -139,13 +153,17 @@ class FuzzyConfig:
     lambda_large: float = param(3.0, lo=0.01, hi=100.0, doc="peak of output set L")
     output_halfwidth: float = param(1.0, lo=1e-3, hi=100.0, doc="half-width of the S and L triangles")
     table_points: int = param(801, lo=11, hi=100001, doc="points of the precomputed lookup table")
-    universe_points: int = param(2001, lo=11, hi=100001, doc="resolution of the scikit-fuzzy universes")
+    universe_points: int = param(201, lo=11, hi=100001,
+                                 doc="resolution of the scikit-fuzzy universes (the triangles' "
+                                     "breakpoints are always added: exact at any resolution)")
 
     def __post_init__(self) -> None:
         if self.lambda_small >= self.lambda_large:
             raise ValueError("lambda_small must be below lambda_large")
         if self.lambda_small - self.output_halfwidth < 0.0:
             raise ValueError("lambda_small - output_halfwidth must be >= 0 (slopes stay positive)")
+        if self.table_points % 2 == 0:
+            raise ValueError("table_points must be odd, so that e = 0 (the kink of λ(|e|)) is a node")
 
 
 @dataclass(frozen=True)
