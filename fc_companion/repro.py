@@ -104,8 +104,7 @@ def run_flight(sc: ScenarioConfig, controller_name: str, initial: InitialState |
     n_ticks = int(round(duration / dt_ctrl))
     ctrl = make_controller(sc.controller, controller_name, dt_ctrl, fuzzy=fuzzy, mpc=mpc)
     traj = make_trajectory(sc.trajectory, tuple(initial.pos_m), initial.euler_rad[2])
-    dist = DisturbanceGenerator(sc.disturbances, sc.plant.vehicle.inertia_kg_m2)
-    rows = dist.generate(0.0, dt_plant, n_ticks * sub)
+    rows = DisturbanceGenerator.for_plant(sc.disturbances, sc.plant).rows_at(0, n_ticks * sub)
     x = plant.initial_state(initial.pos_m, initial.vel_m_s, initial.euler_rad, initial.body_rate_rad_s)
 
     rec: list[tuple] = []
