@@ -68,6 +68,115 @@ def cmd_bench(args) -> int:
     return 0
 
 
+PROFILE_CONFIGS = {"sim": "companion.yaml", "px4": "px4.yaml", "ardupilot": "ardupilot.yaml"}
+
+
+def load_companion_config(args):
+    """The run configuration: --config or the profile's bundled file, then command-line overrides."""
+    from fc_common.schema import load_file, load_mapping, read_yaml, replace_path
+    from .config import CompanionConfig
+    from .trajectory import TrajectoryConfig
+    path = config_path(args.config, PROFILE_CONFIGS[args.profile or "sim"])
+    cfg = load_file(CompanionConfig, path)
+    if args.profile and args.config and cfg.profile_name != args.profile:
+        raise ConfigError("--profile", "profile", f"{args.profile!r} given but {path} is for {cfg.profile_name!r}")
+    overrides = [("link.connect", args.connect, "--connect"), ("output.mode", args.mode, "--mode"),
+                 ("loop.rate_hz", args.rate, "--rate"), ("log_dir", args.log_dir, "--log-dir"),
+                 ("link.signing_key_file", args.signing_key, "--signing-key")]
+    if args.lockstep:
+        overrides.append(("loop.lockstep", True, "--lockstep"))
+    for key, value, flag in overrides:
+        if value is not None:
+            cfg = replace_path(cfg, key, value, flag)
+    if args.trajectory:
+        if args.trajectory in ("paper", "hover", "waypoints", "helix"):
+            cfg = replace_path(cfg, "trajectory.kind", args.trajectory, "--trajectory")
+        else:
+            data = read_yaml(args.trajectory)
+            data = data.get("trajectory", data) if isinstance(data, dict) else data
+            traj = load_mapping(TrajectoryConfig, data, args.trajectory)
+            cfg = dataclasses.replace(cfg, trajectory=traj)
+    try:
+        cfg = dataclasses.replace(cfg)      # re-run cross-field checks after the overrides
+    except ValueError as exc:
+        raise ConfigError(str(path), "(overrides)", str(exc)) from exc
+    return cfg
+
+
+def format_run_summary(s: dict) -> str:
+    lines = [f"mission: exit {s['exit_code']} - {s['reason']}",
+             f"profile {s['profile']}, output {s['output_mode']}, {s['rate_hz']:g} Hz"
+             f"{' lockstep' if s['lockstep'] else ''}, trajectory {s['trajectory']}, controller {s['controller']}"]
+    f = s.get("flight")
+    if f:
+        w, a = f["window_0_40"], f["whole_run"]
+        lines.append(f"flown {f['t_end_s']:.2f} s, {f['ticks']} control ticks")
+        lines.append(f"{'':8s}{'ISE_paper 0-40':>16s}{'ISE_paper all':>16s}{'ISE all':>12s}{'max |e|':>10s}")
+        for n in metrics_states():
+            lines.append(f"{n:8s}{w['ise_paper'][n]:16.4f}{a['ise_paper'][n]:16.4f}{a['ise'][n]:12.4f}"
+                         f"{f['max_abs_error'][n]:10.3f}")
+        lines.append(f"{'':8s}{'IADU 0-40':>16s}{'IADU all':>16s}")
+        for n in ("U", "tau_phi", "tau_theta", "tau_psi"):
+            lines.append(f"{n:8s}{w['iadu'][n]:16.4f}{a['iadu'][n]:16.4f}")
+    lp = s["loop"]
+    la, bare, cu, lat = lp["lateness_us"], lp["bare_timer_lateness_us"], lp["compute_us"], lp["state_to_setpoint_us"]
+    lines.append(f"loop: {lp['ticks']} ticks, {lp['overruns']} overruns; lateness p50 {la['median']:.0f} us "
+                 f"p99 {la['p99']:.0f} us (bare timer p50 {bare['median']:.0f} p99 {bare['p99']:.0f}); "
+                 f"compute p50 {cu['median']:.0f} us p99 {cu['p99']:.0f} us; "
+                 f"state->setpoint p50 {lat['median']:.0f} us p99 {lat['p99']:.0f} us")
+    c = s["counters"]
+    lines.append(f"counters: setpoints {c['setpoints_sent']}, controller errors {c['controller_errors']}, "
+                 f"non-finite {c['nonfinite_outputs']}, level-hover ticks {c['level_hover_ticks']}, "
+                 f"MPC failures {c['mpc_failures']}, refused frames {sum(c['refused_frames'].values())}")
+    return "\n".join(lines)
+
+
+def metrics_states():
+    from .metrics import STATES
+    return STATES
+
+
+def cmd_run(args) -> int:
+    import time
+    from .daemon import Daemon, install_signal_handlers, write_summary
+    from .link import LinkError
+    from fc_common.mav import SigningKeyError
+    cfg = load_companion_config(args)
+    try:
+        daemon = Daemon(cfg)
+    except (LinkError, OSError, SigningKeyError) as exc:
+        log.error("cannot open the link %s: %s", cfg.link.connect, exc)
+        return 2
+    install_signal_handlers(daemon)
+    if cfg.log_dir:
+        daemon.open_records(cfg.log_dir)
+    daemon.tick(time.monotonic())           # first heartbeat out before the heavy imports
+    daemon.build_controller()
+    if not cfg.loop.lockstep:
+        daemon.calibrate_timer(cfg.loop.calibrate_timer_s)
+    try:
+        code = daemon.run()
+    finally:
+        daemon.close()
+    summary = daemon.summary()
+    print(format_run_summary(summary))
+    if args.json:
+        write_summary(daemon, args.json)
+    if cfg.log_dir:
+        write_summary(daemon, Path(cfg.log_dir) / "summary.json")
+    return code
+
+
+def cmd_plot(args) -> int:
+    from .flightlog import read_flight_csv
+    from .plots import plot_flights
+    d = Path(args.dir)
+    rec = read_flight_csv(d / "flight.csv")
+    files = plot_flights({"flight": rec}, args.out or d / "plots", title=d.name)
+    print("\n".join(str(f) for f in files))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fc-companion", description=__doc__.splitlines()[0])
     ap.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
@@ -86,6 +195,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="write the figures as JSON to PATH")
     p.add_argument("--repeats", type=int, default=5)
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("run", help="fly a vehicle over MAVLink (bundled sim, PX4 OFFBOARD, ArduPilot GUIDED_NOGPS)")
+    p.add_argument("--config", help="YAML (default: the profile's configs/companion.yaml, px4.yaml, ardupilot.yaml)")
+    p.add_argument("--connect", help="MAVLink URL, e.g. udpin:127.0.0.1:14540, tcp:HOST:PORT, /dev/ttyACM0,921600")
+    p.add_argument("--profile", choices=("sim", "px4", "ardupilot"))
+    p.add_argument("--mode", choices=("attitude", "rates", "torque"), help="output mode")
+    p.add_argument("--trajectory", help="paper, hover, waypoints, helix, or a YAML file with a trajectory")
+    p.add_argument("--rate", type=float, help="control rate, Hz")
+    p.add_argument("--lockstep", action="store_true", help="tick on each sim state, echo its stamp")
+    p.add_argument("--log-dir", help="write flight.csv, flight.tlog and summary.json here")
+    p.add_argument("--json", help="write the summary as JSON to PATH")
+    p.add_argument("--signing-key", help="file with the 32-byte MAVLink 2 signing key")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("plot", help="paper-style figures from a flight's CSV (a run's --log-dir)")
+    p.add_argument("dir", help="the run's log directory (holding flight.csv)")
+    p.add_argument("--out", help="figure directory (default DIR/plots)")
+    p.set_defaults(func=cmd_plot)
     return ap
 
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 from fc_common.schema import ConfigError, load_file, load_mapping, param  # noqa: F401  (re-exported)
 
+from .trajectory import TrajectoryConfig
 from .types import CHANNELS
 
 
@@ -206,3 +207,112 @@ class PidConfig:
     rate_i: tuple[float, ...] = param((20.0, 20.0, 5.0), lo=0.0, hi=1000.0, length=3, unit="1/s²")
     rate_d: tuple[float, ...] = param((0.0, 0.0, 0.0), lo=0.0, hi=10.0, length=3, unit="-")
     rate_i_limit: float = param(50.0, lo=0.0, hi=1e4, unit="rad/s²")
+
+
+# ====================================================================== the daemon (fc-companion run)
+@dataclass(frozen=True)
+class LinkConfig:
+    """MAVLink link to the autopilot."""
+
+    connect: str = param("udpin:127.0.0.1:14540",
+                         doc="pymavlink-style URL: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+                             "tcpin:HOST:PORT, or a serial device DEVICE[,BAUD]")
+    source_system: int = param(1, lo=1, hi=255, doc="our sysid (PX4/MAVSDK companions share the vehicle's)")
+    source_component: int = param(191, lo=1, hi=255, doc="our compid: 191 = MAV_COMP_ID_ONBOARD_COMPUTER")
+    target_system: int = param(0, lo=0, hi=255, doc="autopilot sysid; 0 = learn it from its heartbeat")
+    target_component: int = param(1, lo=0, hi=255, doc="autopilot compid (1 = MAV_COMP_ID_AUTOPILOT1)")
+    signing_key_file: str = param("", doc="file holding the 32-byte MAVLink 2 signing key; empty = no signing")
+    heartbeat_timeout_s: float = param(3.0, lo=0.5, hi=60.0, unit="s", doc="autopilot heartbeat lost after")
+    connect_timeout_s: float = param(30.0, lo=0.5, hi=3600.0, unit="s", doc="give up waiting for the autopilot")
+    command_timeout_s: float = param(0.5, lo=0.05, hi=10.0, unit="s", doc="COMMAND_LONG retry period (MAVSDK: 0.5)")
+    command_retries: int = param(3, lo=0, hi=20, doc="retries of an unacknowledged command")
+    state_source: str = param("auto", choices=("auto", "odometry", "attitude_position"),
+                              doc="ODOMETRY, or ATTITUDE_QUATERNION + LOCAL_POSITION_NED; auto: ODOMETRY if seen")
+    reboot_backstep_s: float = param(1.0, lo=0.01, hi=3600.0, unit="s",
+                                     doc="autopilot time going back by more than this is a reboot")
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    rate_hz: float = param(100.0, lo=1.0, hi=1000.0, unit="Hz", doc="control rate")
+    lockstep: bool = param(False, doc="tick on each new state and echo its stamp (bundled sim --lockstep)")
+    overrun_log_every: int = param(100, lo=1, hi=1_000_000, doc="log one overrun line per this many overruns")
+    calibrate_timer_s: float = param(1.0, lo=0.0, hi=60.0, unit="s",
+                                     doc="bare timer loop run before the flight, for the lateness comparison")
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    mode: str = param("attitude", choices=("attitude", "rates", "torque"),
+                      doc="attitude: quaternion + thrust; rates: body rates + thrust; torque: actuator controls")
+    hover_thrust: float = param(0.5, lo=0.05, hi=0.95, doc="normalised thrust that holds m·g (used unless read)")
+    hover_thrust_param: str = param("MPC_THR_HOVER", doc="parameter to read the hover thrust from; empty: config")
+    torque_max_nm: tuple[float, ...] = param((0.5, 0.5, 0.08), lo=1e-4, hi=100.0, length=3, unit="N·m",
+                                             doc="torque at ±1 of the actuator-control group (torque mode)")
+    torque_max_params: tuple[str, ...] = param(("SIM_TQ_MAX_R", "SIM_TQ_MAX_P", "SIM_TQ_MAX_Y"), length=3,
+                                               doc="parameters holding torque_max_nm on the bundled sim")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    on_ground: str = param("takeoff", choices=("takeoff", "abort"),
+                           doc="landed at start: arm and take off, or refuse")
+    takeoff_by: str = param("autopilot", choices=("autopilot", "controller"),
+                            doc="autopilot takeoff (PX4 NAV_TAKEOFF), or climb flown by our controller")
+    takeoff_alt_m: float = param(1.0, lo=0.2, hi=500.0, unit="m", doc="takeoff height above home")
+    takeoff_timeout_s: float = param(30.0, lo=1.0, hi=600.0, unit="s")
+    pre_stream_s: float = param(0.5, lo=0.05, hi=10.0, unit="s", doc="setpoints streamed before asking for offboard")
+    engage_timeout_s: float = param(3.0, lo=0.5, hi=60.0, unit="s", doc="wait for the mode to show (MAVSDK: 3 s)")
+    health_timeout_s: float = param(20.0, lo=0.5, hi=600.0, unit="s", doc="wait for a healthy, fresh state")
+    on_complete: str = param("land", choices=("land", "hold"), doc="after the trajectory")
+    land_timeout_s: float = param(60.0, lo=1.0, hi=3600.0, unit="s", doc="wait for touchdown and disarm")
+
+
+@dataclass(frozen=True)
+class FailsafeConfig:
+    stale_state_s: float = param(0.2, lo=0.01, hi=10.0, unit="s", doc="state older than this is stale")
+    stale_grace_s: float = param(0.5, lo=0.0, hi=10.0, unit="s", doc="level-hover command before asking the autopilot")
+    action: str = param("hold", choices=("hold", "land"), doc="what the daemon asks for on its own failsafes")
+    after_link_loss: str = param("hold", choices=("hold", "land", "resume"),
+                                 doc="when the autopilot left offboard after a link loss: leave it, ask LAND, "
+                                     "or re-engage through the lifecycle")
+    link_loss_memory_s: float = param(5.0, lo=0.1, hi=600.0, unit="s",
+                                      doc="a mode change this soon after link trouble is the autopilot's failsafe")
+    on_signal: str = param("hold", choices=("hold", "land"), doc="SIGINT/SIGTERM: ask for HOLD or LAND")
+    max_consecutive_errors: int = param(20, lo=1, hi=100000, doc="controller errors in a row before a failsafe")
+
+
+@dataclass(frozen=True)
+class ProfileConfig:
+    """Autopilot dialect: mode numbers and handshake."""
+
+    autopilot: str = param("px4", choices=("px4", "ardupilot"), doc="mode encoding and handshake")
+    offboard_main_mode: int = param(6, lo=0, hi=255, doc="PX4 main mode OFFBOARD")
+    guided_mode: int = param(20, lo=0, hi=255, doc="ArduPilot Copter GUIDED_NOGPS")
+    hold_mode: int = param(2, lo=0, hi=255, doc="ArduPilot mode asked for HOLD (ALT_HOLD = 2)")
+    land_mode: int = param(9, lo=0, hi=255, doc="ArduPilot LAND")
+    allow_thrust_option: bool = param(True, doc="ArduPilot: set GUID_OPTIONS bit 3 (thrust as thrust) if unset")
+    allowed_outputs: tuple[str, ...] = param(("attitude", "rates", "torque"), choices=("attitude", "rates", "torque"),
+                                             doc="output modes this autopilot accepts")
+
+
+@dataclass(frozen=True)
+class CompanionConfig:
+    """``fc-companion run`` (configs/companion.yaml, px4.yaml, ardupilot.yaml)."""
+
+    profile_name: str = param("sim", choices=("sim", "px4", "ardupilot"), doc="label of the profile")
+    link: LinkConfig = param(default_factory=LinkConfig)
+    loop: LoopConfig = param(default_factory=LoopConfig)
+    output: OutputConfig = param(default_factory=OutputConfig)
+    profile: ProfileConfig = param(default_factory=ProfileConfig)
+    mission: MissionConfig = param(default_factory=MissionConfig)
+    failsafe: FailsafeConfig = param(default_factory=FailsafeConfig)
+    trajectory: TrajectoryConfig = param(default_factory=TrajectoryConfig)
+    controller: ControllerConfig = param(default_factory=ControllerConfig)
+    log_dir: str = param("", doc="flight CSV and tlog go here; empty = no records")
+
+    def __post_init__(self) -> None:
+        if self.output.mode not in self.profile.allowed_outputs:
+            raise ValueError(f"output.mode {self.output.mode!r} is not accepted by this autopilot profile "
+                             f"(allowed: {', '.join(self.profile.allowed_outputs)})")
+

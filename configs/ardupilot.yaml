@@ -1,0 +1,49 @@
+# fc-companion run, profile "ardupilot": ArduPilot Copter in GUIDED_NOGPS (mode 20).
+# SET_ATTITUDE_TARGET thrust is a climb rate unless GUID_OPTIONS bit 3 (8) is set: the daemon sets
+# it when allow_thrust_option is true and refuses to fly otherwise. Hover thrust from MOT_THST_HOVER
+# (measured on ArduPilot SITL: about 0.36). ArduPilot needs the mode before arming; thrust has no
+# effect for ~2.5 s after arming (spool-up).
+profile_name: ardupilot
+link:
+  connect: udpin:0.0.0.0:14550
+  source_system: 1
+  source_component: 191
+  target_system: 0
+  target_component: 1
+  state_source: attitude_position     # ArduPilot streams ATTITUDE_QUATERNION and LOCAL_POSITION_NED
+loop:
+  rate_hz: 50
+output:
+  mode: attitude
+  hover_thrust: 0.36
+  hover_thrust_param: MOT_THST_HOVER
+profile:
+  autopilot: ardupilot
+  guided_mode: 20                     # GUIDED_NOGPS
+  hold_mode: 2                        # ALT_HOLD
+  land_mode: 9                        # LAND
+  allow_thrust_option: true
+  allowed_outputs: [attitude, rates]
+mission:
+  on_ground: takeoff
+  takeoff_by: controller              # in GUIDED_NOGPS the climb is flown by our controller
+  takeoff_alt_m: 2.0
+  pre_stream_s: 0.5
+  engage_timeout_s: 5.0
+  on_complete: land
+failsafe:
+  action: land
+  after_link_loss: hold
+  on_signal: land
+trajectory:
+  kind: hover
+  duration_s: 20.0
+  hover:
+    pos_m: [0.0, 0.0, 2.0]
+controller:
+  kind: mpfismc_bl
+  mass_kg: 1.5
+  inertia_kg_m2: [0.03, 0.03, 0.05]
+  limits:
+    thrust_max_n: 30.0
+    tilt_max_rad: 0.5

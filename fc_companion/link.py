@@ -1,0 +1,241 @@
+"""MAVLink link to the autopilot: transports, framing, signing, encoding (the daemon's I/O edge).
+
+Transports (``LinkConfig.connect``, pymavlink-style URLs):
+* ``udpin:HOST:PORT``  bind and listen; replies go to the address the autopilot's heartbeat came
+  from (not to whoever wrote last, so a stray datagram cannot redirect our setpoints);
+* ``udpout:HOST:PORT`` send first to HOST:PORT from an ephemeral port;
+* ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, or a serial device ``/dev/ttyX[,BAUD]`` through pymavlink's
+  own connection classes (byte streams: there the parser necessarily keeps state across reads).
+
+UDP datagrams are parsed one by one with a reset parser (``fc_common.mav.DatagramParser``). Every
+frame sent or received can be written to a tlog (8-byte big-endian µs timestamp + frame, the format
+pymavlink and MAVProxy read).
+"""
+from __future__ import annotations
+
+import logging
+import select
+import socket
+import struct
+import time
+from collections import Counter
+from typing import Callable
+
+from fc_common.mav import DatagramParser, load_signing_key, mavlink2, new_mav, setup_signing
+
+log = logging.getLogger(__name__)
+
+_TLOG_STAMP = struct.Struct(">Q")
+
+
+class LinkError(RuntimeError):
+    pass
+
+
+def _host_port(rest: str) -> tuple[str, int]:
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit():
+        raise LinkError(f"expected HOST:PORT, got {rest!r}")
+    return host, int(port)
+
+
+class UdpTransport:
+    """udpin / udpout on a plain non-blocking socket."""
+
+    is_datagram = True
+
+    def __init__(self, url: str):
+        kind, _, rest = url.partition(":")
+        host, port = _host_port(rest)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        if kind == "udpin":
+            self.sock.bind((host, port))
+            self.peer: tuple[str, int] | None = None
+            self.fixed_peer = False
+        else:
+            self.sock.bind(("127.0.0.1" if host.startswith("127.") else "0.0.0.0", 0))
+            self.peer = (host, port)
+            self.fixed_peer = True
+        self.sock.setblocking(False)
+        self.local_address = self.sock.getsockname()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def recv_all(self) -> list[tuple[bytes, object]]:
+        out = []
+        recv = self.sock.recvfrom
+        while True:
+            try:
+                data, addr = recv(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except ConnectionRefusedError:      # ICMP port unreachable from an earlier send
+                continue
+            out.append((data, addr))
+
+    def set_peer(self, addr) -> None:
+        if not self.fixed_peer and addr != self.peer:
+            log.info("autopilot address %s:%d", *addr)
+            self.peer = addr
+
+    def send(self, data: bytes) -> bool:
+        if self.peer is None:
+            return False
+        try:
+            self.sock.sendto(data, self.peer)
+            return True
+        except (BlockingIOError, ConnectionRefusedError, OSError):
+            return False
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class StreamTransport:
+    """TCP or serial through pymavlink's connection classes (used for their transport only)."""
+
+    is_datagram = False
+
+    def __init__(self, url: str):
+        from pymavlink import mavutil
+        try:
+            self.conn = mavutil.mavlink_connection(url, dialect="common", autoreconnect=True)
+        except Exception as exc:  # noqa: BLE001 - pyserial / socket errors of many kinds
+            raise LinkError(f"cannot open {url!r}: {exc}") from exc
+        self.local_address = url
+
+    def fileno(self) -> int:
+        fd = getattr(self.conn, "fd", None)
+        return -1 if fd is None else fd
+
+    def recv_all(self) -> list[tuple[bytes, object]]:
+        out = []
+        for _ in range(64):
+            data = self.conn.recv(4096)
+            if not data:
+                break
+            out.append((bytes(data), None))
+        return out
+
+    def set_peer(self, addr) -> None:
+        pass
+
+    def send(self, data: bytes) -> bool:
+        try:
+            self.conn.write(data)
+            return True
+        except OSError:
+            return False
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def open_transport(url: str):
+    kind = url.partition(":")[0]
+    if kind in ("udpin", "udpout", "udp"):
+        return UdpTransport(url if kind != "udp" else "udpin" + url[3:])
+    return StreamTransport(url)
+
+
+class MavLink:
+    """Framing, signing and counters over a transport. ``receive()`` returns every good message
+    with its arrival time; ``send(msg)`` packs (signs) and sends one."""
+
+    def __init__(self, url: str, source_system: int, source_component: int, signing_key_file: str = "",
+                 clock: Callable[[], float] = time.monotonic, transport=None):
+        self.transport = transport if transport is not None else open_transport(url)
+        self.mav = new_mav(source_system, source_component)
+        self.parser = DatagramParser(self.mav)
+        self.clock = clock
+        self.signed = bool(signing_key_file)
+        if signing_key_file:
+            setup_signing(self.mav, load_signing_key(signing_key_file))
+        self.sent = Counter()
+        self.received = Counter()
+        self.send_failures = 0
+        self.tlog = None
+
+    # ------------------------------------------------------------------ records
+    def open_tlog(self, path) -> None:
+        self.tlog = open(path, "wb", buffering=1 << 16)
+
+    def _tlog(self, frame: bytes) -> None:
+        self.tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + frame)
+
+    def flush(self) -> None:
+        if self.tlog is not None:
+            self.tlog.flush()
+
+    def close(self) -> None:
+        if self.tlog is not None:
+            self.tlog.close()
+            self.tlog = None
+        self.transport.close()
+
+    # ------------------------------------------------------------------ I/O
+    def fileno(self) -> int:
+        return self.transport.fileno()
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block until data is readable or the timeout passes; True if readable."""
+        fd = self.transport.fileno()
+        if fd < 0:
+            time.sleep(max(0.0, timeout_s))
+            return False
+        r, _, _ = select.select([fd], [], [], max(0.0, timeout_s))
+        return bool(r)
+
+    def receive(self) -> list[tuple[object, float, object]]:
+        """Every good message waiting, as (message, arrival time, source address)."""
+        out = []
+        clock = self.clock
+        for data, addr in self.transport.recv_all():
+            t = clock()
+            if self.transport.is_datagram:
+                msgs = self.parser.parse(data)
+            else:
+                msgs = self._parse_stream(data)
+            for m in msgs:
+                self.received[m.get_type()] += 1
+                if self.tlog is not None:
+                    self._tlog(bytes(m.get_msgbuf()))
+                out.append((m, t, addr))
+        return out
+
+    def _parse_stream(self, data: bytes) -> list:
+        out = []
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception as exc:  # noqa: BLE001
+            self.parser.errors["stream_error"] += 1
+            log.debug("stream parse error: %s", exc)
+            return out
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.parser.errors["bad_data"] += 1
+            elif m.get_msgId() < 0:
+                self.parser.errors["unknown_msgid"] += 1
+            else:
+                out.append(m)
+        return out
+
+    def send(self, msg) -> bool:
+        frame = msg.pack(self.mav)
+        ok = self.transport.send(frame)
+        if ok:
+            self.sent[msg.get_type()] += 1
+            if self.tlog is not None:
+                self._tlog(frame)
+        else:
+            self.send_failures += 1
+        return ok
+
+    @property
+    def refused(self) -> Counter:
+        return self.parser.errors
+
+
+M = mavlink2

@@ -1,0 +1,268 @@
+"""What the daemon knows of the autopilot, built from its messages (pure: arrival times come in).
+
+* identity learnt from the first autopilot heartbeat (or configured), messages of other systems
+  ignored and counted;
+* mode, armed state, landed state, sensor health, parameters, command ACKs, STATUSTEXT;
+* the vehicle state, converted once from NED/FRD into the paper frame (``fc_common.frames``), from
+  ODOMETRY or from ATTITUDE_QUATERNION + LOCAL_POSITION_NED; only the newest sample of each message
+  is kept; a sample older than the one held is refused as out of order; time going back by more
+  than ``reboot_backstep_s`` is an autopilot reboot.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from dataclasses import dataclass
+
+from fc_common.frames import ned_to_paper, quat_ned_to_paper, quat_to_euler
+
+from .link import M
+from .types import VehicleState
+
+MAV_AUTOPILOT_INVALID = 8
+MAV_TYPE_GCS = 6
+NON_VEHICLE_TYPES = {6, 18, 26, 27}     # GCS, onboard controller, gimbal, ADSB... not autopilots
+
+PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED",
+            8: "RATTITUDE"}
+PX4_AUTO_SUB = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW",
+                9: "PRECLAND"}
+ARDUCOPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
+                    9: "LAND", 16: "POSHOLD", 17: "BRAKE", 20: "GUIDED_NOGPS"}
+
+
+def px4_mode(custom_mode: int) -> tuple[int, int]:
+    return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+
+
+def mode_name(autopilot: str, custom_mode: int) -> str:
+    if autopilot == "px4":
+        main, sub = px4_mode(custom_mode)
+        name = PX4_MAIN.get(main, f"MAIN{main}")
+        return f"{name}.{PX4_AUTO_SUB.get(sub, sub)}" if main == 4 else name
+    return ARDUCOPTER_MODES.get(custom_mode, f"MODE{custom_mode}")
+
+
+@dataclass(frozen=True, slots=True)
+class StateSample:
+    state: VehicleState        # paper frame; t_s = autopilot time (s since its boot)
+    stamp_ms: int              # autopilot time of the sample, ms (lockstep echo)
+    rx_s: float                # our arrival time (monotonic)
+
+
+class VehicleView:
+    def __init__(self, autopilot: str = "px4", target_system: int = 0, target_component: int = 1,
+                 reboot_backstep_s: float = 1.0, state_source: str = "auto", our_system: int = 1,
+                 our_component: int = 191):
+        self.autopilot = autopilot
+        self.our_system = our_system
+        self.our_component = our_component
+        self.target_system = target_system
+        self.target_component = target_component
+        self.reboot_backstep_ms = int(reboot_backstep_s * 1000)
+        self.state_source = state_source
+        self.hb_rx_s: float | None = None
+        self.hb_count = 0
+        self.base_mode = 0
+        self.custom_mode = 0
+        self.system_status = 0
+        self.landed_state = 0          # MAV_LANDED_STATE
+        self.sensors_ok: bool | None = None
+        self.params: dict[str, float] = {}
+        self.acks: dict[int, tuple[int, float]] = {}
+        self.statustext: deque[tuple[float, int, str]] = deque(maxlen=50)
+        self.sample: StateSample | None = None
+        self._att = None               # (stamp_ms, q, rates, rx)
+        self._pos = None               # (stamp_ms, pos, vel, rx)
+        self._last_ms: dict[str, int] = {}   # newest autopilot time per stamped message type
+        self.saw_odometry = False
+        self.counters = Counter()
+        self.peer = None               # address of the autopilot's last heartbeat
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def known(self) -> bool:
+        return self.hb_rx_s is not None
+
+    @property
+    def armed(self) -> bool:
+        return bool(self.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def mode(self) -> str:
+        return mode_name(self.autopilot, self.custom_mode)
+
+    def heartbeat_age(self, now: float) -> float:
+        return math.inf if self.hb_rx_s is None else now - self.hb_rx_s
+
+    def state_age(self, now: float) -> float:
+        return math.inf if self.sample is None else now - self.sample.rx_s
+
+    def in_mode(self, px4_main: int, ardu_mode: int) -> bool:
+        if self.autopilot == "px4":
+            return px4_mode(self.custom_mode)[0] == px4_main
+        return self.custom_mode == ardu_mode
+
+    # ------------------------------------------------------------------ input
+    def handle(self, msg, rx_s: float, addr=None) -> list[str]:
+        """Take one message; returns events: 'heartbeat', 'state', 'reboot', 'ack', 'param'."""
+        src_sys = msg.get_srcSystem()
+        src_comp = msg.get_srcComponent()
+        tp = msg.get_type()
+        if self.target_system == 0:
+            if tp == "HEARTBEAT" and msg.autopilot != MAV_AUTOPILOT_INVALID and msg.type not in NON_VEHICLE_TYPES \
+                    and src_comp == self.target_component:
+                self.target_system = src_sys
+            else:
+                self.counters["before_identity"] += 1
+                return []
+        if src_sys != self.target_system or (src_comp != self.target_component and tp != "STATUSTEXT"):
+            self.counters["foreign"] += 1
+            return []
+        h = getattr(self, "_on_" + tp, None)
+        if h is None:
+            return []
+        return h(msg, rx_s, addr)
+
+    def _on_HEARTBEAT(self, m, rx, addr):
+        self.hb_rx_s = rx
+        self.hb_count += 1
+        self.base_mode, self.custom_mode, self.system_status = m.base_mode, m.custom_mode, m.system_status
+        self.peer = addr
+        return ["heartbeat"]
+
+    def _on_EXTENDED_SYS_STATE(self, m, rx, addr):
+        self.landed_state = m.landed_state
+        return []
+
+    def _on_SYS_STATUS(self, m, rx, addr):
+        need = m.onboard_control_sensors_present & m.onboard_control_sensors_enabled
+        self.sensors_ok = (m.onboard_control_sensors_health & need) == need
+        return []
+
+    def _on_PARAM_VALUE(self, m, rx, addr):
+        pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
+        self.params[pid.rstrip("\x00")] = float(m.param_value)
+        return ["param"]
+
+    def _on_COMMAND_ACK(self, m, rx, addr):
+        ts, tc = getattr(m, "target_system", 0), getattr(m, "target_component", 0)
+        if ts not in (0, self.our_system) or tc not in (0, self.our_component):
+            self.counters["ack_not_ours"] += 1
+            return []
+        self.acks[m.command] = (m.result, rx)
+        return ["ack"]
+
+    def _on_STATUSTEXT(self, m, rx, addr):
+        text = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
+        self.statustext.append((rx, m.severity, text.rstrip("\x00")))
+        return ["statustext"]
+
+    def _stamp(self, tp: str, stamp_ms: int) -> str:
+        """'new'; 'old' (not newer than the sample held: refused, counted); or 'reboot' (time went
+        back by more than reboot_backstep_s)."""
+        last = self._last_ms.get(tp)
+        if last is None or stamp_ms > last:
+            self._last_ms[tp] = stamp_ms
+            return "new"
+        if last - stamp_ms > self.reboot_backstep_ms:
+            return "reboot"
+        self.counters["stale_sample"] += 1
+        return "old"
+
+    def _reboot(self) -> list[str]:
+        self.counters["reboots"] += 1
+        self._last_ms.clear()
+        self.sample = None
+        self._att = self._pos = None
+        self.landed_state = 0
+        self.sensors_ok = None
+        return ["reboot"]
+
+    def _on_ODOMETRY(self, m, rx, addr):
+        if self.state_source == "attitude_position":
+            return []
+        stamp_ms = m.time_usec // 1000
+        verdict = self._stamp("ODOMETRY", stamp_ms)
+        if verdict != "new":
+            return self._reboot() if verdict == "reboot" else []
+        self.saw_odometry = True
+        values = (m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed) + tuple(m.q)
+        if not all(math.isfinite(v) for v in values):
+            self.counters["nonfinite_state"] += 1
+            return []
+        q = quat_ned_to_paper(tuple(m.q))
+        n = math.sqrt(sum(c * c for c in q))
+        if abs(n - 1.0) > 1e-2:
+            self.counters["bad_quaternion"] += 1
+            return []
+        q = tuple(c / n for c in q)
+        # velocity is in the child frame (body FRD) as PX4 sends it: rotate into the world (paper)
+        vb = ned_to_paper((m.vx, m.vy, m.vz))
+        if m.child_frame_id in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_FRD):
+            vel = vb
+        else:
+            vel = _rotate(q, vb)
+        st = VehicleState(stamp_ms / 1000.0, ned_to_paper((m.x, m.y, m.z)), vel, quat_to_euler(q),
+                          ned_to_paper((m.rollspeed, m.pitchspeed, m.yawspeed)))
+        self.sample = StateSample(st, stamp_ms, rx)
+        return ["state"]
+
+    def _on_ATTITUDE_QUATERNION(self, m, rx, addr):
+        if self.state_source == "odometry" or (self.state_source == "auto" and self.saw_odometry):
+            return []
+        values = (m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed)
+        if not all(math.isfinite(v) for v in values):
+            self.counters["nonfinite_state"] += 1
+            return []
+        verdict = self._stamp("ATTITUDE_QUATERNION", m.time_boot_ms)
+        if verdict != "new":
+            return self._reboot() if verdict == "reboot" else []
+        self._att = (m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed), rx)
+        return self._combine()
+
+    def _on_LOCAL_POSITION_NED(self, m, rx, addr):
+        if self.state_source == "odometry" or (self.state_source == "auto" and self.saw_odometry):
+            return []
+        values = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
+        if not all(math.isfinite(v) for v in values):
+            self.counters["nonfinite_state"] += 1
+            return []
+        verdict = self._stamp("LOCAL_POSITION_NED", m.time_boot_ms)
+        if verdict != "new":
+            return self._reboot() if verdict == "reboot" else []
+        self._pos = (m.time_boot_ms, (m.x, m.y, m.z), (m.vx, m.vy, m.vz), rx)
+        return self._combine()
+
+    def _combine(self) -> list[str]:
+        """A state from the newest attitude and position samples; its stamp is the older of the two
+        (in lockstep both carry the same stamp and the state appears once both have arrived)."""
+        if self._att is None or self._pos is None:
+            return []
+        a, p = self._att, self._pos
+        stamp = min(a[0], p[0])
+        if self.sample is not None and stamp <= self.sample.stamp_ms:
+            return []
+        q = quat_ned_to_paper(a[1])
+        n = math.sqrt(sum(c * c for c in q))
+        if abs(n - 1.0) > 1e-2:
+            self.counters["bad_quaternion"] += 1
+            return []
+        q = tuple(c / n for c in q)
+        st = VehicleState(stamp / 1000.0, ned_to_paper(p[1]), ned_to_paper(p[2]), quat_to_euler(q),
+                          ned_to_paper(a[2]))
+        self.sample = StateSample(st, stamp, max(a[3], p[3]))
+        return ["state"]
+
+
+def _rotate(q, v):
+    """v rotated by unit quaternion q = (w, x, y, z) (body → world)."""
+    w, x, y, z = q
+    vx, vy, vz = v
+    # t = 2 q_vec × v ; v' = v + w t + q_vec × t
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + (y * tz - z * ty),
+            vy + w * ty + (z * tx - x * tz),
+            vz + w * tz + (x * ty - y * tx))

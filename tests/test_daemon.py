@@ -1,0 +1,366 @@
+"""The daemon's lifecycle and failsafes with a fake clock and a scripted autopilot (no sockets)."""
+import math
+import os
+import signal
+
+import pytest
+
+from fc_common.frames import euler_to_quat, quat_ned_to_paper, quat_to_euler
+from fc_common.mav import mavlink2 as M
+from fc_common.schema import load_mapping
+from fc_companion.config import CompanionConfig
+from fc_companion.daemon import Daemon, Phase
+from fc_companion.link import MavLink
+from fc_companion.types import Command, ControlDiagnostics
+
+from fake_autopilot import HOLD, LAND, OFFBOARD, FakeAutopilot, FakeClock, FakeTransport, px4_custom_mode
+
+ZERO6 = (0.0,) * 6
+
+
+class StubController:
+    """Hover thrust, level attitude; counts resets; can be told to emit NaN or raise."""
+
+    name = "stub"
+    mpc_failures = 0
+
+    def __init__(self, thrust_n=0.74 * 9.81):
+        self.thrust_n = thrust_n
+        self.resets = 0
+        self.calls = 0
+        self.nan = False
+        self.raise_exc = False
+
+    def reset(self):
+        self.resets += 1
+
+    def update(self, t, state, ref):
+        self.calls += 1
+        if self.raise_exc:
+            raise RuntimeError("boom")
+        thrust = math.nan if self.nan else self.thrust_n
+        diag = ControlDiagnostics(ZERO6, ZERO6, ZERO6, ZERO6, ZERO6)
+        return Command(t, thrust, (0.1, -0.05, 0.2), (0.3, -0.2, 0.1), (0.01, -0.02, 0.003), (0, 0, 0), diag)
+
+
+def make(overrides=None, controller=None, autopilot=None, key_file=""):
+    base = {"trajectory": {"kind": "hover", "duration_s": 1.0, "hover": {"pos_m": [0, 0, 1]}},
+            "loop": {"rate_hz": 100, "calibrate_timer_s": 0.0}}
+    for k, v in (overrides or {}).items():
+        base.setdefault(k, {}).update(v) if isinstance(v, dict) else base.__setitem__(k, v)
+    cfg = load_mapping(CompanionConfig, base, "test.yaml")
+    ap = autopilot or FakeAutopilot()
+    clock = FakeClock()
+    link = MavLink("udpin:fake", cfg.link.source_system, cfg.link.source_component, key_file, clock=clock,
+                   transport=FakeTransport(ap))
+    d = Daemon(cfg, link=link, clock=clock, controller=controller or StubController())
+    return d, ap, clock
+
+
+def fly(d, ap, clock, seconds, odometry=True, heartbeat=True, pos=(0.0, 0.0, 1.0), stop_on_exit=True):
+    for _ in range(int(round(seconds * 100))):
+        clock.advance(0.01)
+        ap.t_ms += 10
+        if heartbeat and ap.t_ms % 500 == 0:
+            ap.heartbeat()
+            ap.status()
+        if odometry:
+            ap.odometry(ap.t_ms, pos)
+        d.tick(clock())
+        if stop_on_exit and d.exit_code is not None:
+            return
+
+
+def setpoints(ap):
+    return ap.of_type("SET_ATTITUDE_TARGET") + ap.of_type("SET_ACTUATOR_CONTROL_TARGET")
+
+
+def test_airborne_lifecycle_engages_offboard_flies_and_lands():
+    d, ap, clock = make()
+    ap.heartbeat()
+    fly(d, ap, clock, 0.3)
+    assert d.phase in (Phase.PREPARE, Phase.STREAM)
+    # streams asked for with SET_MESSAGE_INTERVAL at the control rate, hover thrust read
+    intervals = {int(m.param1): m.param2 for m in ap.commands(M.MAV_CMD_SET_MESSAGE_INTERVAL)}
+    assert intervals[M.MAVLINK_MSG_ID_ODOMETRY] == pytest.approx(10_000)
+    assert ap.of_type("PARAM_REQUEST_READ")
+    fly(d, ap, clock, 0.7)
+    # setpoints streamed before the mode switch, as PX4 wants
+    modes = ap.commands(M.MAV_CMD_DO_SET_MODE)
+    assert modes and int(modes[0].param2) == 6
+    first_mode_t = ap.received.index(modes[0])
+    assert len([m for m in ap.received[:first_mode_t] if m.get_type() == "SET_ATTITUDE_TARGET"]) >= 40
+    assert d.phase == Phase.FLY and d.controller.resets == 1
+    fly(d, ap, clock, 1.2)
+    # trajectory done → LAND requested; the fake lands and disarms
+    assert ap.custom_mode == LAND and d.phase == Phase.LAND
+    ap.armed = False
+    fly(d, ap, clock, 1.0)
+    assert d.exit_code == 0, d.exit_reason
+    s = d.summary()
+    assert s["flight"]["ticks"] >= 95 and s["counters"]["setpoints_sent"] > 100
+
+
+def test_setpoints_echo_state_stamp_and_encode_frames():
+    d, ap, clock = make({"loop": {"lockstep": True}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY
+    sp = ap.of_type("SET_ATTITUDE_TARGET")[-1]
+    assert sp.time_boot_ms == ap.t_ms                      # lockstep echo
+    assert sp.type_mask == 0b111 and sp.target_system == 1 and sp.target_component == 1
+    roll, pitch, yaw = quat_to_euler(quat_ned_to_paper(tuple(sp.q)))
+    assert (roll, pitch, yaw) == pytest.approx((0.1, -0.05, 0.2), abs=1e-6)   # paper frame out again
+    assert sp.thrust == pytest.approx(0.5, abs=1e-6)       # m·g at MPC_THR_HOVER = 0.5
+
+
+@pytest.mark.parametrize("hover,thrust_n,expected", [(0.4, 0.74 * 9.81, 0.4), (0.4, 0.74 * 9.81 * 2, 0.8),
+                                                     (0.6, 0.74 * 9.81 * 2, 1.0), (0.5, 0.0, 0.0)])
+def test_thrust_normalisation(hover, thrust_n, expected):
+    d, ap, clock = make()
+    d.hover_thrust = hover
+    assert d.thrust_norm(thrust_n) == pytest.approx(expected)
+
+
+def test_rates_and_torque_modes_encode_frd():
+    d, ap, clock = make({"output": {"mode": "rates"}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    sp = ap.of_type("SET_ATTITUDE_TARGET")[-1]
+    assert sp.type_mask == 128
+    assert (sp.body_roll_rate, sp.body_pitch_rate, sp.body_yaw_rate) == pytest.approx((0.3, 0.2, -0.1))
+    ap2 = FakeAutopilot()
+    ap2.params.update({"SIM_TQ_MAX_R": 0.2, "SIM_TQ_MAX_P": 0.2, "SIM_TQ_MAX_Y": 0.03})
+    d2, ap2, clock2 = make({"output": {"mode": "torque"}}, autopilot=ap2)
+    ap2.heartbeat()
+    fly(d2, ap2, clock2, 1.5)
+    act = ap2.of_type("SET_ACTUATOR_CONTROL_TARGET")[-1]
+    assert list(act.controls[:3]) == pytest.approx([0.01 / 0.2, 0.02 / 0.2, -0.003 / 0.03], abs=1e-6)
+    assert act.controls[3] == pytest.approx(0.5, abs=1e-6)
+
+
+def test_offboard_refused_exits_1_with_reason():
+    ap = FakeAutopilot()
+    ap.ack_results[M.MAV_CMD_DO_SET_MODE] = M.MAV_RESULT_DENIED
+    d, ap, clock = make(autopilot=ap)
+    ap.heartbeat()
+    fly(d, ap, clock, 2.0)
+    assert d.exit_code == 1 and "refused" in d.exit_reason and "DENIED" in d.exit_reason
+
+
+def test_on_ground_arms_and_takes_off():
+    ap = FakeAutopilot()
+    ap.armed, ap.landed = False, M.MAV_LANDED_STATE_ON_GROUND
+    d, ap, clock = make(autopilot=ap)
+    ap.heartbeat()
+    fly(d, ap, clock, 0.5, pos=(0, 0, 0))
+    assert ap.commands(M.MAV_CMD_COMPONENT_ARM_DISARM) and ap.armed
+    fly(d, ap, clock, 0.2, pos=(0, 0, 0))
+    assert d.phase == Phase.TAKEOFF and ap.commands(M.MAV_CMD_NAV_TAKEOFF)
+    assert [m for m in ap.of_type("PARAM_SET") if m.param_id == "MIS_TAKEOFF_ALT"]
+    ap.landed = M.MAV_LANDED_STATE_IN_AIR
+    fly(d, ap, clock, 0.3, pos=(0, 0, 1.0))
+    assert d.phase in (Phase.STREAM, Phase.ENGAGE, Phase.FLY)
+
+
+def test_arming_refused_reports_statustext():
+    ap = FakeAutopilot()
+    ap.armed, ap.landed = False, M.MAV_LANDED_STATE_ON_GROUND
+    ap.ack_results[M.MAV_CMD_COMPONENT_ARM_DISARM] = M.MAV_RESULT_DENIED
+    d, ap, clock = make(autopilot=ap)
+    ap.heartbeat()
+    ap.send(ap.mav.statustext_encode(M.MAV_SEVERITY_CRITICAL, b"Arming denied: not level"))
+    fly(d, ap, clock, 1.0, pos=(0, 0, 0))
+    assert d.exit_code == 1 and "arming refused" in d.exit_reason
+
+
+def test_stale_state_level_hover_then_hold():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY
+    ap.clear()
+    fly(d, ap, clock, 0.4, odometry=False)                    # > stale_state_s 0.2, < grace
+    assert d.phase == Phase.STALE
+    sps = ap.of_type("SET_ATTITUDE_TARGET")
+    assert sps and sps[-1].thrust == pytest.approx(0.5)       # level hover at the hover thrust
+    assert quat_to_euler(quat_ned_to_paper(tuple(sps[-1].q)))[:2] == pytest.approx((0.0, 0.0), abs=1e-9)
+    fly(d, ap, clock, 0.6, odometry=False)
+    holds = [m for m in ap.commands(M.MAV_CMD_DO_SET_MODE) if (int(m.param2), int(m.param3)) == (4, 3)]
+    assert holds, "HOLD requested after the grace period"
+    fly(d, ap, clock, 1.0, odometry=False)
+    assert d.exit_code == 1 and "failsafe" in d.exit_reason
+
+
+def test_stale_state_recovers_within_grace():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    fly(d, ap, clock, 0.3, odometry=False)
+    assert d.phase == Phase.STALE
+    fly(d, ap, clock, 0.2)
+    assert d.phase == Phase.FLY
+
+
+def test_heartbeat_lost_stops_commanding():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY
+    fly(d, ap, clock, 3.2, heartbeat=False, odometry=False)
+    assert d.phase == Phase.LINK_LOST
+    ap.clear()
+    fly(d, ap, clock, 1.0, heartbeat=False, odometry=False)
+    assert not setpoints(ap) and not ap.of_type("COMMAND_LONG")
+    assert ap.of_type("HEARTBEAT")                            # still alive, still listening
+
+
+def test_pilot_takeover_yields_for_good():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY
+    ap.custom_mode = px4_custom_mode(3)                      # POSCTL from the RC/GCS
+    ap.heartbeat()
+    ap.clear()
+    fly(d, ap, clock, 1.0, stop_on_exit=False)
+    assert d.exit_code == 1 and "pilot" in d.exit_reason
+    assert not setpoints(ap) and not ap.commands(M.MAV_CMD_DO_SET_MODE)   # never fights back
+
+
+def test_autopilot_failsafe_after_outage_then_land():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}, "failsafe": {"after_link_loss": "land"}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    fly(d, ap, clock, 0.4, odometry=False, heartbeat=False)  # outage: stale
+    ap.custom_mode = HOLD                                    # the autopilot's offboard-loss failsafe
+    fly(d, ap, clock, 0.5)
+    assert d.phase == Phase.LAND
+    assert [m for m in ap.commands(M.MAV_CMD_DO_SET_MODE) if (int(m.param2), int(m.param3)) == (4, 6)]
+
+
+def test_autopilot_failsafe_after_outage_resume():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}, "failsafe": {"after_link_loss": "resume"}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    t_before = d.flight_time(clock())
+    fly(d, ap, clock, 0.4, odometry=False, heartbeat=False)
+    ap.custom_mode = HOLD
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY and ap.custom_mode == OFFBOARD
+    assert d.flight_time(clock()) > t_before                 # trajectory time continues
+
+
+def test_reboot_resets_controller_and_stops():
+    ctrl = StubController()
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}}, controller=ctrl)
+    ap.heartbeat()
+    fly(d, ap, clock, 2.0)
+    assert d.phase == Phase.FLY
+    resets = ctrl.resets
+    ap.t_ms = 0                                              # the autopilot restarted: time backwards
+    ap.clear()
+    fly(d, ap, clock, 0.5, stop_on_exit=False)
+    assert ctrl.resets == resets + 1
+    assert d.exit_code == 1 and "reboot" in d.exit_reason
+    assert not setpoints(ap)
+
+
+def test_out_of_order_samples_refused():
+    d, ap, clock = make()
+    ap.heartbeat()
+    fly(d, ap, clock, 0.2)
+    ap.odometry(ap.t_ms - 50, (5.0, 5.0, 5.0))               # older than the held sample
+    d.tick(clock())
+    assert d.view.sample.state.pos_m != (5.0, 5.0, 5.0)
+    assert d.view.counters["stale_sample"] >= 1
+
+
+def test_nonfinite_output_level_hover_and_error_counted():
+    ctrl = StubController()
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}}, controller=ctrl)
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    ctrl.nan = True
+    ap.clear()
+    fly(d, ap, clock, 0.05)
+    assert d.stats.nonfinite_outputs == 5
+    sp = ap.of_type("SET_ATTITUDE_TARGET")[-1]
+    assert math.isfinite(sp.thrust) and sp.thrust == pytest.approx(0.5)
+    ctrl.nan, ctrl.raise_exc = False, True
+    fly(d, ap, clock, 0.05)
+    assert d.stats.controller_errors == 5 and d.phase == Phase.FLY
+    fly(d, ap, clock, 0.2)                                    # 20 errors in a row → failsafe HOLD
+    assert d.phase in (Phase.FAILSAFE, Phase.DONE)
+
+
+def test_sigterm_requests_hold_and_exits_0():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    d.request_stop(signal.SIGTERM)
+    fly(d, ap, clock, 0.05)
+    assert d.exit_code == 0
+    assert [m for m in ap.commands(M.MAV_CMD_DO_SET_MODE) if (int(m.param2), int(m.param3)) == (4, 3)]
+
+
+def test_signing_refuses_unsigned_frames(tmp_path):
+    key = os.urandom(32)
+    kf = tmp_path / "key"
+    kf.write_bytes(key)
+    signed_ap = FakeAutopilot(signing_key=key)
+    d, ap, clock = make(autopilot=signed_ap, key_file=str(kf))
+    ap.heartbeat()
+    fly(d, ap, clock, 0.2)
+    assert d.view.known
+    # an unsigned injector on the same link: refused and counted, state unchanged
+    from fc_common.mav import new_mav
+    rogue = new_mav(1, 1)
+    ap.outbox.append(rogue.odometry_encode(10_000_000, 1, 1, 9, 9, 9, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0,
+                                           [math.nan] * 21, [math.nan] * 21, 0, 0, 0).pack(rogue))
+    d.tick(clock())
+    assert d.link.refused["bad_signature"] >= 1
+    assert d.view.sample.state.pos_m[0] != pytest.approx(9.0)
+    # and what the daemon sends is signed: the keyed fake parsed it
+    assert ap.of_type("HEARTBEAT") and all(m._signed for m in ap.of_type("HEARTBEAT"))
+
+
+def test_wrong_sysid_ignored():
+    d, ap, clock = make()
+    ap.heartbeat()
+    fly(d, ap, clock, 0.2)
+    other = FakeAutopilot(sysid=7)
+    other.odometry(99_000, (7.0, 7.0, 7.0))
+    ap.outbox.extend(other.outbox)
+    d.tick(clock())
+    assert d.view.counters["foreign"] >= 1 and d.view.sample.state.pos_m[0] != pytest.approx(7.0)
+
+
+def test_ardupilot_sets_guid_options_or_refuses():
+    ap = FakeAutopilot(autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    ap.custom_mode = 2
+    ap.params = {"MOT_THST_HOVER": 0.36, "GUID_OPTIONS": 0.0}
+    over = {"profile": {"autopilot": "ardupilot", "allowed_outputs": ["attitude", "rates"]},
+            "output": {"hover_thrust_param": "MOT_THST_HOVER"}, "profile_name": "ardupilot"}
+    d, ap, clock = make(over, autopilot=ap)
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    assert [m for m in ap.of_type("PARAM_SET") if m.param_id == "GUID_OPTIONS" and int(m.param_value) & 8]
+    modes = ap.commands(M.MAV_CMD_DO_SET_MODE)
+    assert modes and int(modes[0].param2) == 20               # GUIDED_NOGPS
+    assert d.hover_thrust == pytest.approx(0.36)
+    ap2 = FakeAutopilot(autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    ap2.params = {"MOT_THST_HOVER": 0.36, "GUID_OPTIONS": 0.0}
+    over2 = dict(over, profile=dict(over["profile"], allow_thrust_option=False))
+    d2, ap2, clock2 = make(over2, autopilot=ap2)
+    ap2.heartbeat()
+    fly(d2, ap2, clock2, 1.0)
+    assert d2.exit_code == 1 and "GUID_OPTIONS" in d2.exit_reason
+    assert not ap2.of_type("PARAM_SET") and not setpoints(ap2)
+
+
+def test_torque_mode_refused_for_px4_profile():
+    from fc_common.schema import ConfigError
+    with pytest.raises(ConfigError, match="not accepted"):
+        load_mapping(CompanionConfig, {"profile": {"allowed_outputs": ["attitude", "rates"]},
+                                       "output": {"mode": "torque"}}, "px4.yaml")
