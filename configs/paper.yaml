@@ -3,7 +3,7 @@
 name: paper
 control_rate_hz: 100            # controller period 10 ms, zero-order hold on the plant
 comparison_window_s: [0, 40]    # the paper's U figure fits 0-40 s: the paper-comparable window
-controllers: [mpfismc_bl, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade]
+controllers: [mpfismc_bl, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade, pid_px4_defaults]
 variants: [yaw_offset]          # also fly §4 read literally: psi(0) = 0.5 rad instead of phi(0)
 
 initial:                        # §4: [x y z] = [0 0.5 0.5] m, one angle at 0.5 rad (roll, PAPER_NOTES)
@@ -65,6 +65,12 @@ controller:
     mu_s: 1.0                   # not given by the paper (PAPER_NOTES defaults)
     mu_k: 0.1
     mu_effort: 0.05             # used by the 'effort' variant only
+  pid:                          # pid_cascade: PX4 defaults scaled by tools/tune_pid.py (s_pos 2, s_att 2):
+    pos_p: [1.9, 1.9, 2.0]      # equal effort with MPFISMC-BL on configs/tuning.yaml (rigid body, Dryden,
+    vel_p: [3.6, 3.6, 8.0]      # another trajectory and gust times); never tuned on this scenario
+    vel_i: [1.6, 1.6, 8.0]
+    vel_d: [0.4, 0.4, 0.0]
+    att_p: [13.0, 13.0, 5.6]
   fuzzy:                        # Table 1; Fig. 4's shapes are not given numerically
     enabled: true
     error_max_rad: 0.2

@@ -191,10 +191,12 @@ class ControllerConfig:
 class PidConfig:
     """PX4-style cascade (mc_pos_control + mc_att_control + mc_rate_control structure).
 
-    Position and velocity gains are PX4's defaults (MPC_XY_P, MPC_XY_VEL_*_ACC, MPC_Z_P,
-    MPC_Z_VEL_*_ACC; SI, m/s² per m/s). PX4's attitude P (MC_*_P) is kept; its rate gains are
-    normalised to its actuator range, so the rate loop here is placed in SI (rad/s² per rad/s) at the
-    bandwidth that the 100 Hz hold allows. See README "Baselines" for how they were tuned."""
+    Defaults: PX4's position and velocity gains (MPC_XY_P 0.95, MPC_XY_VEL_P/I/D_ACC 1.8/0.4/0.2,
+    MPC_Z_P 1, MPC_Z_VEL_P/I_ACC 4/2; SI, m/s² per m/s) and attitude P (MC_ROLL_P, MC_PITCH_P 6.5,
+    MC_YAW_P 2.8). PX4's rate gains are normalised to its actuator range, so the rate loop is set in
+    SI (rad/s² per rad/s) for this airframe: P 20 (≈ 20 rad/s, well inside the 100 Hz hold and the
+    30 ms motor lag), I = P (PX4's roll I/P ratio is 1.3). tools/tune_pid.py scales these for the
+    ``pid_cascade`` baseline (README "Baselines")."""
 
     pos_p: tuple[float, ...] = param((0.95, 0.95, 1.0), lo=0.0, hi=100.0, length=3, unit="1/s")
     vel_p: tuple[float, ...] = param((1.8, 1.8, 4.0), lo=0.0, hi=100.0, length=3, unit="1/s")

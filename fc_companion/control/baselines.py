@@ -3,7 +3,9 @@
 * fixed-gain ISMC-BL: the same sliding laws with the MPC and the fuzzy slopes off, switching gains
   held at k_min or at k_max (Table 2 bounds), slopes λ_φ = λ_θ = 1 (§4's "other slopes");
 * a PX4-style cascade: position P → velocity PID → thrust vector (the same inversion and limits as
-  the sliding controller) → attitude P → body-rate PID → torque. Gains: see ``PidConfig``.
+  the sliding controller) → attitude P → body-rate PID → torque. ``pid_px4_defaults`` flies PX4's
+  default gains (``PidConfig()``); ``pid_cascade`` the gains of the config, which configs/paper.yaml
+  sets from tools/tune_pid.py (equal effort, tuned on configs/tuning.yaml, not on the paper scenario).
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import dataclasses
 
 from fc_common.frames import body_rates_from_euler, wrap_pi
 
-from ..config import Channels, ControllerConfig
+from ..config import Channels, ControllerConfig, PidConfig
 from ..types import Command, ControlDiagnostics, Reference, VehicleState
 from .allocation import invert_thrust
 from .mpfismc import MPFISMC, check_inputs
@@ -127,7 +129,12 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
         return ismc_bl(cfg, "max", control_period_s)
     if name == "pid_cascade":
         return CascadedPid(cfg, control_period_s)
+    if name == "pid_px4_defaults":
+        pid = CascadedPid(dataclasses.replace(cfg, pid=PidConfig()), control_period_s)
+        pid.name = name
+        return pid
     raise ValueError(f"unknown controller {name!r} (known: {', '.join(CONTROLLER_NAMES)})")
 
 
-CONTROLLER_NAMES = ("mpfismc_bl", "mpfismc_bl_effort", "ismc_bl_kmin", "ismc_bl_kmax", "pid_cascade")
+CONTROLLER_NAMES = ("mpfismc_bl", "mpfismc_bl_effort", "ismc_bl_kmin", "ismc_bl_kmax", "pid_cascade",
+                    "pid_px4_defaults")
