@@ -78,6 +78,8 @@ class CommandFilterConfig:
     zeta: float = param(1.0, lo=0.3, hi=3.0, doc="damping ratio")
     feedforward: str = param("average", choices=("average", "instant", "none"),
                              doc="φ̈_d fed forward: mean over the hold interval, instantaneous, or none")
+    slew_rad_s: float = param(10.0, lo=0.0, hi=1e4, unit="rad/s",
+                              doc="slew-rate limit on the raw φ_d, θ_d entering the filter (0: none)")
 
 
 @dataclass(frozen=True)

@@ -76,7 +76,7 @@ class SecondOrderFilter:
     the control is held for a whole period (PAPER_NOTES).
     """
 
-    __slots__ = ("omega", "zeta", "x", "v", "_cache")
+    __slots__ = ("omega", "zeta", "x", "v", "_cache", "_dt_last", "_phi_last")
 
     def __init__(self, omega_rad_s: float, zeta: float):
         self.omega = omega_rad_s
@@ -84,15 +84,20 @@ class SecondOrderFilter:
         self.x = 0.0
         self.v = 0.0
         self._cache: dict[float, tuple[float, float, float, float]] = {}
+        self._dt_last = -1.0
+        self._phi_last = (1.0, 0.0, 0.0, 1.0)
 
     def reset(self, x: float, v: float = 0.0) -> None:
         self.x, self.v = x, v
 
     def _transition(self, dt: float) -> tuple[float, float, float, float]:
         """e^{A dt} for A = [[0, 1], [−ω², −2ζω]] by Cayley–Hamilton, cached per dt (rounded to 1 ns)."""
+        if abs(dt - self._dt_last) <= 1e-12:
+            return self._phi_last
         key = round(dt, 9)
         phi = self._cache.get(key)
         if phi is not None:
+            self._dt_last, self._phi_last = dt, phi
             return phi
         w, z = self.omega, self.zeta
         disc = z * z - 1.0
@@ -112,6 +117,7 @@ class SecondOrderFilter:
         if len(self._cache) >= 64:
             self._cache.clear()
         self._cache[key] = phi
+        self._dt_last, self._phi_last = dt, phi
         return phi
 
     def predict(self, r: float, dt: float) -> tuple[float, float]:

@@ -148,18 +148,25 @@ class SwitchingGainMpc:
                               adaptive_rho_interval=o.adaptive_rho_interval,
                               warm_starting=o.warm_start, verbose=False)
         self._warm = o.warm_start
-        self._solver = osqp.OSQP()
-        self._solver.setup(p, np.zeros(n), sp.identity(n, format="csc"), lo, hi, **self._settings)
         if p.nnz != _NCH * self._nt:                    # scipy must not have dropped an entry
             raise RuntimeError("P lost entries of its sparsity pattern")
+        self._problem = (p, np.zeros(n), sp.identity(n, format="csc"), lo, hi)
+        self._use_bindings = use_bindings
         self._solved = int(osqp.SolverStatus.OSQP_SOLVED)
-        self._bind(use_bindings)
         self.reset()
+
+    def _setup_solver(self) -> None:
+        """(Re)build the OSQP problem: at construction and on reset, so that a reset controller
+        repeats its first run bit for bit (OSQP keeps adapting ρ across solves otherwise)."""
+        self._solver = self._osqp.OSQP()
+        self._solver.setup(*self._problem, **self._settings)
+        self._bind(self._use_bindings)
 
     # ------------------------------------------------------------------ state
     def reset(self, k0: Sequence[float] | None = None) -> None:
         """Forget the history: gains k0 (default k_min, eq. 35), clipped to the bounds; counters
-        zeroed; the warm start set to the plan 'hold k0' with zero multipliers."""
+        zeroed; the OSQP problem rebuilt (~1 ms) and warm-started from the plan 'hold k0' with zero
+        multipliers."""
         if k0 is None:
             k = self._kmin
         else:
@@ -177,6 +184,7 @@ class SwitchingGainMpc:
         self._status = "reset"
         self._reason = "reset"
         self._iter = 0
+        self._setup_solver()
         self._warm_start_plan()
 
     def _warm_start_plan(self) -> None:

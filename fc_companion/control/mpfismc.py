@@ -27,19 +27,13 @@ from .sliding import integrate, sat
 _isfinite = math.isfinite
 
 
-def _finite(*vecs) -> bool:
-    for v in vecs:
-        for x in v:
-            if not _isfinite(x):
-                return False
-    return True
-
-
 def check_inputs(t: float, state: VehicleState, ref: Reference) -> None:
-    """Raise ValueError if any input is non-finite."""
-    if not (_isfinite(t) and _finite(state.pos_m, state.vel_m_s, state.euler_rad, state.body_rate_rad_s,
-                                     ref.pos_m, ref.vel_m_s, ref.acc_m_s2)
-            and _isfinite(ref.yaw_rad) and _isfinite(ref.yaw_rate_rad_s) and _isfinite(ref.yaw_acc_rad_s2)):
+    """Raise ValueError if any input is non-finite (one sum: a NaN or an infinity anywhere makes it
+    non-finite, and inf − inf is NaN)."""
+    total = (t + sum(state.pos_m) + sum(state.vel_m_s) + sum(state.euler_rad) + sum(state.body_rate_rad_s)
+             + sum(ref.pos_m) + sum(ref.vel_m_s) + sum(ref.acc_m_s2) + ref.yaw_rad + ref.yaw_rate_rad_s
+             + ref.yaw_acc_rad_s2)
+    if not _isfinite(total):
         raise ValueError("non-finite state or reference: command refused, controller unchanged")
 
 
@@ -71,6 +65,7 @@ class MPFISMC:
         self._wr = cfg.rate_loop_bandwidth_rad_s
         cf = cfg.command_filter
         self._ff = cf.feedforward
+        self._slew = cf.slew_rad_s
         self._filt = (SecondOrderFilter(cf.omega_rad_s, cf.zeta), SecondOrderFilter(cf.omega_rad_s, cf.zeta))
         self._mpc = None
         if cfg.mpc.enabled:
@@ -164,6 +159,14 @@ class MPFISMC:
         ta = invert_thrust(ux, uy, uz, psi, self._m, self._g, lim.thrust_min_n, lim.thrust_max_n,
                            lim.tilt_max_rad)
         raw_phi, raw_theta = ta.roll_rad, ta.pitch_rad
+        slew = self._slew * (dt if dt > 0.0 else self.dt_nominal)
+        if slew > 0.0 and not first:
+            # slew-limit the filter input: a step in φ_d of Δ asks the filter for ω²Δ of angular
+            # acceleration, beyond the actuators for Δ ~ 0.5 rad; the limit keeps the filtered
+            # reference feasible (the paper leaves the filter open: PAPER_NOTES, eq. 12–13)
+            rp, rt = self._raw_prev
+            raw_phi = rp + max(-slew, min(slew, raw_phi - rp))
+            raw_theta = rt + max(-slew, min(slew, raw_theta - rt))
         if first:
             fphi.reset(raw_phi)
             fth.reset(raw_theta)

@@ -1,0 +1,120 @@
+"""The composed controller: input checks, resets, fixed-gain baseline, anti-windup, gains bounds."""
+import dataclasses
+import math
+
+import pytest
+
+from fc_companion.config import ControllerConfig
+from fc_companion.control.baselines import CascadedPid, ismc_bl, make_controller
+from fc_companion.control.mpfismc import MPFISMC
+from fc_companion.types import Reference, VehicleState
+
+
+def hover_state(t, z=1.0, roll=0.0):
+    return VehicleState(t, (0.0, 0.0, z), (0.0, 0.0, 0.0), (roll, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+REF = Reference(0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return ControllerConfig()
+
+
+@pytest.fixture(scope="module")
+def fuzzy(cfg):
+    from fc_companion.control.fuzzy_slope import FuzzySlope
+    return FuzzySlope(cfg.fuzzy)
+
+
+def test_hover_at_equilibrium_commands_mg_level(cfg, fuzzy):
+    c = MPFISMC(cfg, 0.01, fuzzy=fuzzy)
+    for i in range(50):
+        cmd = c.update(i * 0.01, hover_state(i * 0.01), REF)
+    assert cmd.thrust_n == pytest.approx(cfg.mass_kg * cfg.gravity_m_s2, rel=1e-9)
+    assert cmd.attitude_rad == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    assert cmd.torque_nm == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+
+
+def test_nonfinite_input_refused_and_changes_nothing(cfg, fuzzy):
+    a, b = MPFISMC(cfg, 0.01, fuzzy=fuzzy), MPFISMC(cfg, 0.01, fuzzy=fuzzy)
+    for i in range(20):
+        ca = a.update(i * 0.01, hover_state(i * 0.01, z=0.8, roll=0.1), REF)
+        if i == 10:
+            bad = VehicleState(i * 0.01, (math.nan, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+            with pytest.raises(ValueError, match="non-finite"):
+                b.update(i * 0.01, bad, REF)
+            with pytest.raises(ValueError):
+                b.update(i * 0.01, hover_state(i * 0.01), dataclasses.replace(REF, yaw_rad=math.inf))
+        cb = b.update(i * 0.01, hover_state(i * 0.01, z=0.8, roll=0.1), REF)
+        assert (ca.thrust_n, ca.torque_nm, ca.attitude_rad) == (cb.thrust_n, cb.torque_nm, cb.attitude_rad)
+
+
+def test_time_backwards_refused_until_reset(cfg, fuzzy):
+    c = MPFISMC(cfg, 0.01, fuzzy=fuzzy)
+    c.update(1.0, hover_state(1.0), REF)
+    with pytest.raises(ValueError, match="backwards"):
+        c.update(0.5, hover_state(0.5), REF)
+    c.reset()
+    c.update(0.5, hover_state(0.5), REF)
+
+
+def test_reset_reproduces_the_first_run(cfg, fuzzy):
+    c = MPFISMC(cfg, 0.01, fuzzy=fuzzy)
+    run1 = [c.update(i * 0.01, hover_state(i * 0.01, z=0.5, roll=0.3), REF).torque_nm for i in range(100)]
+    c.reset()
+    run2 = [c.update(i * 0.01, hover_state(i * 0.01, z=0.5, roll=0.3), REF).torque_nm for i in range(100)]
+    assert run1 == run2
+
+
+def test_fixed_gain_baseline_uses_bounds_and_fixed_slopes(cfg):
+    lo, hi = ismc_bl(cfg, "min"), ismc_bl(cfg, "max")
+    clo = lo.update(0.0, hover_state(0.0, z=0.5, roll=0.3), REF)
+    chi = hi.update(0.0, hover_state(0.0, z=0.5, roll=0.3), REF)
+    assert clo.diag.k == cfg.mpc.k_min() and chi.diag.k == cfg.mpc.k_max.as_tuple()
+    assert clo.diag.lam[3:5] == (cfg.sliding.lam.phi, cfg.sliding.lam.theta)
+    assert clo.diag.mpc_status == "off"
+
+
+def test_mpc_gains_stay_in_bounds_and_fuzzy_slopes_in_range(cfg, fuzzy):
+    c = MPFISMC(cfg, 0.01, fuzzy=fuzzy)
+    kmin, kmax = cfg.mpc.k_min(), cfg.mpc.k_max.as_tuple()
+    statuses = set()
+    for i in range(300):
+        t = i * 0.01
+        st = VehicleState(t, (0.3 * math.sin(t), -0.2, 0.7), (0.1, 0.0, 0.0), (0.2 * math.cos(3 * t), 0.05, 0.1),
+                          (0.0, 0.1, 0.0))
+        cmd = c.update(t, st, REF)
+        statuses.add(cmd.diag.mpc_status)
+        assert all(lo - 1e-9 <= k <= hi + 1e-9 for k, lo, hi in zip(cmd.diag.k, kmin, kmax))
+        assert cfg.fuzzy.lambda_small - 1e-9 <= cmd.diag.lam[3] <= cfg.fuzzy.lambda_large + 1e-9
+    assert {"solved", "held"} <= statuses and c.mpc_failures == 0
+
+
+def test_thrust_saturation_freezes_the_z_integral(cfg, fuzzy):
+    c = MPFISMC(cfg, 0.01, fuzzy=fuzzy)
+    far_below = Reference(0.0, (0.0, 0.0, 50.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    for i in range(200):
+        cmd = c.update(i * 0.01, hover_state(i * 0.01, z=0.0), far_below)
+    assert cmd.diag.thrust_saturated and cmd.thrust_n == pytest.approx(cfg.limits.thrust_max_n)
+    # the integral stopped after the first saturated tick instead of winding up for 2 s
+    assert abs(c._I[2]) < 50.0 * 0.02
+
+
+def test_rate_command_realises_the_sliding_acceleration(cfg, fuzzy):
+    """ω_c = ω + u/ω_r: with ω = 0 the roll-rate command is u_φ/ω_r (README: rates mode)."""
+    c = MPFISMC(cfg, 0.01, fuzzy=fuzzy)
+    cmd = c.update(0.0, hover_state(0.0, roll=0.05), REF)
+    assert cmd.body_rate_rad_s[0] == pytest.approx(cmd.ang_acc_rad_s2[0] / cfg.rate_loop_bandwidth_rad_s)
+
+
+def test_every_controller_has_the_interface(cfg, fuzzy):
+    for name in ("mpfismc_bl", "mpfismc_bl_effort", "ismc_bl_kmin", "ismc_bl_kmax", "pid_cascade", "pid_px4_defaults"):
+        c = make_controller(cfg, name, 0.01, fuzzy=fuzzy)
+        c.reset()
+        cmd = c.update(0.0, hover_state(0.0), REF)
+        assert math.isfinite(cmd.thrust_n) and c.name == name
+    assert isinstance(make_controller(cfg, "pid_cascade"), CascadedPid)
+    with pytest.raises(ValueError):
+        make_controller(cfg, "nope")

@@ -1,0 +1,72 @@
+"""The paper scenario in-process: finite, tracks within stated bounds, bit-identical twice."""
+import json
+
+import numpy as np
+import pytest
+
+from fc_companion import cli
+from fc_companion.repro import load_scenario, run_flight, summarize
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario()
+
+
+@pytest.fixture(scope="module")
+def flight(scenario):
+    return run_flight(scenario, "mpfismc_bl")
+
+
+def test_paper_scenario_is_finite_and_tracks(flight, scenario):
+    assert flight.status == "ok" and flight.t.size == 5000
+    assert np.all(np.isfinite(flight.error))
+    after = flight.t > 5.0                         # after the initial offset (0.5 m, 0.5 rad) is gone
+    max_err = np.abs(flight.error[after]).max(axis=0)
+    # bounds stated from the in-process results (README "Results"): 10 cm, 0.15 rad
+    assert np.all(max_err[:3] < 0.10), max_err
+    assert np.all(max_err[3:] < 0.15), max_err
+    s = summarize(scenario, flight)
+    assert s["mpc_failures"] == 0
+    # the faithful MPC sits at k_max much of the time (PAPER_NOTES predicts it)
+    assert s["gain_bounds"]["y"]["at_max"] > 0.5
+
+
+def test_two_runs_are_bit_identical(flight, scenario):
+    again = run_flight(scenario, "mpfismc_bl")
+    for name in ("pos", "euler", "thrust_n", "torque_nm", "k", "lam", "s"):
+        assert np.array_equal(getattr(flight, name), getattr(again, name)), name
+
+
+def test_fixed_kmin_drifts_under_the_gusts(scenario):
+    """k_min = 1 is below the 1.35 m/s² gust (eq. 35 unmet by the paper's own numbers)."""
+    rec = run_flight(scenario, "ismc_bl_kmin")
+    assert np.abs(rec.error[rec.t > 10.0, 0]).max() > 0.5
+
+
+def test_rigid_body_dryden_scenario_flies():
+    sc = load_scenario("configs/rigid_body_dryden.yaml")
+    rec = run_flight(sc, "mpfismc_bl")
+    assert rec.status == "ok"
+    assert np.abs(rec.error[rec.t > 5.0, :3]).max() < 0.5
+
+
+def test_repro_cli_writes_json_and_table(tmp_path, capsys):
+    out = tmp_path / "r.json"
+    code = cli.main(["repro", "--controllers", "mpfismc_bl,pid_cascade", "--no-variants", "--json", str(out)])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "ISE_paper" in text and "paper:mpc_nl_hinf" in text
+    data = json.loads(out.read_text())
+    assert set(data["controllers"]) == {"mpfismc_bl", "pid_cascade"}
+    assert set(data["controllers"]["mpfismc_bl"]["ise"]) == {"x", "y", "z", "phi", "theta", "psi"}
+    assert set(data["controllers"]["mpfismc_bl"]["iadu"]) == {"U", "tau_phi", "tau_theta", "tau_psi"}
+    assert data["paper"]["ise_paper"]["mpfismc_bl"]["x"] == 14.8820
+
+
+def test_bad_config_exits_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("controller:\n  mpc:\n    k_maxx: 3\n")
+    assert cli.main(["repro", "--config", str(bad)]) == 2
+    bad.write_text("controller: [unclosed\n")
+    assert cli.main(["repro", "--config", str(bad)]) == 2
