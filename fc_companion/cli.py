@@ -16,14 +16,13 @@ os.environ.setdefault("MAVLINK20", "1")          # before anything imports pymav
 
 from fc_common.schema import ConfigError  # noqa: E402
 
+from .paths import bundled_config  # noqa: E402
+
 log = logging.getLogger("fc_companion")
-
-CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
-
 
 def config_path(name: str | None, default: str) -> Path:
     """The config given on the command line, or the bundled ``configs/<default>``."""
-    return Path(name) if name else CONFIG_DIR / default
+    return Path(name) if name else bundled_config(default)
 
 
 def setup_logging(level: str) -> None:

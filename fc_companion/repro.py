@@ -22,12 +22,11 @@ from sim.plant import Plant, PlantConfig
 from . import metrics
 from .config import ControllerConfig
 from .control.baselines import CONTROLLER_NAMES, make_controller
+from .paths import bundled_config
 from .trajectory import TrajectoryConfig, make_trajectory
 from .types import VehicleState
 
 log = logging.getLogger(__name__)
-
-DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper.yaml"
 
 
 @dataclass(frozen=True)
@@ -59,8 +58,9 @@ class ScenarioConfig:
     disturbances: DisturbanceConfig = param(default_factory=DisturbanceConfig)
 
 
-def load_scenario(path: str | Path = DEFAULT_CONFIG) -> ScenarioConfig:
-    return load_file(ScenarioConfig, path)
+def load_scenario(path: str | Path | None = None) -> ScenarioConfig:
+    """A scenario YAML (default: the bundled configs/paper.yaml)."""
+    return load_file(ScenarioConfig, path if path is not None else bundled_config("paper.yaml"))
 
 
 @dataclass
