@@ -190,21 +190,25 @@ def load_file(cls: type, path: str | Path) -> Any:
     return load_mapping(cls, data or {}, str(path))
 
 
-def replace_path(obj: Any, dotted: str, value: Any, source: str) -> Any:
+def replace_path(obj: Any, dotted: str, value: Any, source: str, _prefix: str = "") -> Any:
     """A copy of ``obj`` with the field at ``dotted`` (e.g. ``"loop.rate_hz"``) set to ``value``,
-    validated like a value from a file (``source`` names where it came from, e.g. ``--rate``)."""
+    validated like a value from a file (``source`` names where it came from, e.g. ``--rate``);
+    errors name the full dotted key."""
     head, _, rest = dotted.partition(".")
+    full = f"{_prefix}.{head}" if _prefix else head
     fields = {f.name: f for f in dataclasses.fields(obj)}
     if head not in fields:
-        raise ConfigError(source, dotted, "unknown key")
+        raise ConfigError(source, full, "unknown key (known keys: " + ", ".join(sorted(fields)) + ")")
     if rest:
-        new = replace_path(getattr(obj, head), rest, value, source)
+        new = replace_path(getattr(obj, head), rest, value, source, full)
     else:
-        new = _convert(value, typing.get_type_hints(type(obj))[head], fields[head].metadata, source, dotted)
+        new = _convert(value, typing.get_type_hints(type(obj))[head], fields[head].metadata, source, full)
     try:
         return dataclasses.replace(obj, **{head: new})
+    except ConfigError:
+        raise
     except (TypeError, ValueError) as exc:
-        raise ConfigError(source, dotted, str(exc)) from exc
+        raise ConfigError(source, full, str(exc)) from exc
 
 
 def describe(cls: type, prefix: str = "") -> list[tuple[str, str, str]]:

@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import cmath
 import math
-from dataclasses import dataclass
+
+_tan = math.tan
+from typing import NamedTuple
 
 
-@dataclass(frozen=True, slots=True)
-class ThrustAttitude:
+class ThrustAttitude(NamedTuple):
     thrust_n: float
     roll_rad: float
     pitch_rad: float
@@ -27,7 +28,8 @@ class ThrustAttitude:
 
 def invert_thrust(u_x: float, u_y: float, u_z: float, yaw_rad: float, mass_kg: float, g: float,
                   thrust_min_n: float, thrust_max_n: float, tilt_max_rad: float) -> ThrustAttitude:
-    """(u_x, u_y, u_z, ψ) → (U, φ_d, θ_d) with thrust and tilt limits (see module docstring)."""
+    """(u_x, u_y, u_z, ψ) → (U, φ_d, θ_d) with thrust and tilt limits (see module docstring).
+    A NamedTuple: built every control tick, a tuple costs a fraction of a frozen dataclass."""
     cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
     a = u_x * cy + u_y * sy
     b = u_x * sy - u_y * cy
@@ -40,7 +42,7 @@ def invert_thrust(u_x: float, u_y: float, u_z: float, yaw_rad: float, mass_kg: f
     elif c > c_max:
         c, thrust_sat = c_max, True
     h = math.sqrt(a * a + b * b)
-    h_tilt = c * math.tan(tilt_max_rad)
+    h_tilt = c * _tan(tilt_max_rad)
     if h > h_tilt:
         scale = h_tilt / h
         a, b, h, tilt_sat = a * scale, b * scale, h_tilt, True

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from fc_common.frames import body_rates_from_euler, euler_rates_from_body, wrap_pi
+from fc_common.frames import wrap_pi
 
 from ..config import ControllerConfig
 from ..types import Command, ControlDiagnostics, Reference, VehicleState
@@ -25,6 +25,7 @@ from .allocation import SecondOrderFilter, invert_thrust
 from .sliding import integrate, sat
 
 _isfinite = math.isfinite
+_sin, _cos = math.sin, math.cos
 
 
 def check_inputs(t: float, state: VehicleState, ref: Reference) -> None:
@@ -60,6 +61,7 @@ class MPFISMC:
         self._g = cfg.gravity_m_s2
         self._J = tuple(cfg.inertia_kg_m2)
         lim = cfg.limits
+        self._thrust_min, self._thrust_max, self._tilt_max = lim.thrust_min_n, lim.thrust_max_n, lim.tilt_max_rad
         self._umax = tuple(lim.ang_acc_max_rad_s2)
         self._rmax = tuple(lim.rate_max_rad_s)
         self._wr = cfg.rate_loop_bandwidth_rad_s
@@ -113,11 +115,12 @@ class MPFISMC:
         t_prev = self._t_prev
         if t_prev is not None and t < t_prev:
             raise ValueError(f"time went backwards ({t} < {t_prev}): reset() the controller first")
-        dt = 0.0 if t_prev is None else t - t_prev
+        first = t_prev is None
+        dt = 0.0 if first else t - t_prev
         lam, ki, beta, I, fr, ilim = self._lam, self._ki, self._beta, self._I, self._freeze, self._ilim
         k = self._k
 
-        # 1. translational channels (eq. 17–18, 22)
+        # 1. translational channels (eq. 17–18, 22); integrals frozen while saturated (anti-windup)
         px, py, pz = state.pos_m
         vx, vy, vz = state.vel_m_s
         rx, ry, rz = ref.pos_m
@@ -133,13 +136,19 @@ class MPFISMC:
         sz = dez + lam[2] * ez + ki[2] * I[2]
         sig_t = (sat(sx / beta[0]), sat(sy / beta[1]), sat(sz / beta[2]))
 
-        # rotational errors need the filtered desired attitude: advance the filter over the last
-        # interval with the raw command that was held during it (seeded on the first tick below).
+        # Euler rates from body rates (eq. 6), trigonometry shared with the rate command below
         phi, theta, psi = state.euler_rad
         p, q, r = state.body_rate_rad_s
-        dphi, dtheta, dpsi = euler_rates_from_body(phi, theta, p, q, r)
+        sr, cr = _sin(phi), _cos(phi)
+        sp, cp = _sin(theta), _cos(theta)
+        tp = sp / cp
+        dphi = p + sr * tp * q + cr * tp * r
+        dtheta = cr * q - sr * r
+        dpsi = (sr * q + cr * r) / cp
+
+        # rotational errors need the filtered desired attitude: advance the filter over the last
+        # interval with the raw command that was held during it (seeded on the first tick below).
         fphi, fth = self._filt
-        first = t_prev is None
         if not first:
             if dt > 0.0:
                 fphi.advance(self._raw_prev[0], dt)
@@ -155,18 +164,8 @@ class MPFISMC:
         ux = acc[0] - lam[0] * dex - ki[0] * ex - k[0] * sig_t[0]
         uy = acc[1] - lam[1] * dey - ki[1] * ey - k[1] * sig_t[1]
         uz = acc[2] - lam[2] * dez - ki[2] * ez - k[2] * sig_t[2]
-        lim = self.cfg.limits
-        ta = invert_thrust(ux, uy, uz, psi, self._m, self._g, lim.thrust_min_n, lim.thrust_max_n,
-                           lim.tilt_max_rad)
-        raw_phi, raw_theta = ta.roll_rad, ta.pitch_rad
-        slew = self._slew * (dt if dt > 0.0 else self.dt_nominal)
-        if slew > 0.0 and not first:
-            # slew-limit the filter input: a step in φ_d of Δ asks the filter for ω²Δ of angular
-            # acceleration, beyond the actuators for Δ ~ 0.5 rad; the limit keeps the filtered
-            # reference feasible (the paper leaves the filter open: PAPER_NOTES, eq. 12–13)
-            rp, rt = self._raw_prev
-            raw_phi = rp + max(-slew, min(slew, raw_phi - rp))
-            raw_theta = rt + max(-slew, min(slew, raw_theta - rt))
+        thrust_n, raw_phi, raw_theta, thrust_sat, tilt_sat = invert_thrust(
+            ux, uy, uz, psi, self._m, self._g, self._thrust_min, self._thrust_max, self._tilt_max)
         if first:
             fphi.reset(raw_phi)
             fth.reset(raw_theta)
@@ -174,54 +173,71 @@ class MPFISMC:
             if self._mpc is not None:
                 self._mpc_tick(t, dt, (sx, sy, sz) + rot[0], sig_t + rot[1])
                 k = self._k
+        elif self._slew > 0.0:
+            # slew-limit the filter input: a step in φ_d of Δ asks the filter for ω²Δ of angular
+            # acceleration, beyond the actuators for Δ ~ 0.5 rad; the limit keeps the filtered
+            # reference feasible (the paper leaves the filter open: PAPER_NOTES, eq. 12–13)
+            slew = self._slew * (dt if dt > 0.0 else self.dt_nominal)
+            rp, rt = self._raw_prev
+            d = raw_phi - rp
+            raw_phi = rp + (slew if d > slew else (-slew if d < -slew else d))
+            d = raw_theta - rt
+            raw_theta = rt + (slew if d > slew else (-slew if d < -slew else d))
         (sphi, sth, spsi), (sgphi, sgth, sgpsi), (ephi, eth, epsi), (dephi, deth, depsi), (lphi, lth) = rot
 
         # 3. desired attitude, rate and (mean) acceleration from the command filter
-        dtn = self.dt_nominal
         phid, thd = fphi.x, fth.x
-        if self._ff == "average":
+        ff = self._ff
+        if ff == "average":
+            dtn = self.dt_nominal
             ddphid, ddthd = fphi.mean_accel(raw_phi, dtn), fth.mean_accel(raw_theta, dtn)
-        elif self._ff == "instant":
+        elif ff == "instant":
             ddphid, ddthd = fphi.accel(raw_phi), fth.accel(raw_theta)
         else:
             ddphid = ddthd = 0.0
 
-        # 4. rotational laws (eq. 26–28)
+        # 4. rotational laws (eq. 26–28), τ = J·u (eq. 8, B = I)
         lpsi = lam[5]
         uphi = ddphid - lphi * dephi - ki[3] * ephi - k[3] * sgphi
         uth = ddthd - lth * deth - ki[4] * eth - k[4] * sgth
         upsi = ref.yaw_acc_rad_s2 - lpsi * depsi - ki[5] * epsi - k[5] * sgpsi
-        umax = self._umax
-        tsat = [False, False, False]
-        if abs(uphi) > umax[0]:
-            uphi, tsat[0] = math.copysign(umax[0], uphi), True
-        if abs(uth) > umax[1]:
-            uth, tsat[1] = math.copysign(umax[1], uth), True
-        if abs(upsi) > umax[2]:
-            upsi, tsat[2] = math.copysign(umax[2], upsi), True
-        J = self._J
-        torque = (J[0] * uphi, J[1] * uth, J[2] * upsi)
+        u0, u1, u2 = self._umax
+        sat_phi = uphi > u0 or uphi < -u0
+        if sat_phi:
+            uphi = u0 if uphi > 0.0 else -u0
+        sat_th = uth > u1 or uth < -u1
+        if sat_th:
+            uth = u1 if uth > 0.0 else -u1
+        sat_psi = upsi > u2 or upsi < -u2
+        if sat_psi:
+            upsi = u2 if upsi > 0.0 else -u2
+        J0, J1, J2 = self._J
+        torque = (J0 * uphi, J1 * uth, J2 * upsi)
 
         # rate-level form: an inner rate loop of bandwidth ω_r gives ω̇ ≈ ω_r (ω_c − ω), so the
-        # command ω_c = ω + u/ω_r realises the sliding law's acceleration u (README: "rates mode").
+        # command ω_c = ω + u/ω_r realises the sliding law's acceleration u (README: "rates mode");
+        # Euler-rate command → body rates by the inverse of eq. 6.
         wr = self._wr
-        rates = body_rates_from_euler(phi, theta, dphi + uphi / wr, dtheta + uth / wr, dpsi + upsi / wr)
-        rmax = self._rmax
-        rates = (max(-rmax[0], min(rmax[0], rates[0])), max(-rmax[1], min(rmax[1], rates[1])),
-                 max(-rmax[2], min(rmax[2], rates[2])))
+        c_dphi, c_dth, c_dpsi = dphi + uphi / wr, dtheta + uth / wr, dpsi + upsi / wr
+        r0, r1, r2 = self._rmax
+        bp = c_dphi - sp * c_dpsi
+        bq = cr * c_dth + sr * cp * c_dpsi
+        br = -sr * c_dth + cr * cp * c_dpsi
+        rates = (r0 if bp > r0 else (-r0 if bp < -r0 else bp), r1 if bq > r1 else (-r1 if bq < -r1 else bq),
+                 r2 if br > r2 else (-r2 if br < -r2 else br))
 
         # anti-windup flags for the next tick
-        fr[0] = fr[1] = ta.tilt_saturated or ta.thrust_saturated
-        fr[2] = ta.thrust_saturated
-        fr[3], fr[4], fr[5] = tsat
+        fr[0] = fr[1] = tilt_sat or thrust_sat
+        fr[2] = thrust_sat
+        fr[3], fr[4], fr[5] = sat_phi, sat_th, sat_psi
         self._raw_prev = (raw_phi, raw_theta)
         self._t_prev = t
 
         diag = ControlDiagnostics(
             (ex, ey, ez, ephi, eth, epsi), (sx, sy, sz, sphi, sth, spsi), k, (lam[0], lam[1], lam[2], lphi, lth, lpsi),
             (ux, uy, uz, uphi, uth, upsi), self._mpc_status, self.mpc_failures,
-            ta.thrust_saturated, ta.tilt_saturated, tsat[0] or tsat[1] or tsat[2])
-        return Command(t, ta.thrust_n, (phid, thd, ref.yaw_rad), rates, torque, (uphi, uth, upsi), diag)
+            thrust_sat, tilt_sat, sat_phi or sat_th or sat_psi)
+        return Command(t, thrust_n, (phid, thd, ref.yaw_rad), rates, torque, (uphi, uth, upsi), diag)
 
     def _rotational(self, dt, phi, theta, psi, dphi, dtheta, dpsi, ref):
         """Errors against the filtered φ_d, θ_d and ψ_ref (yaw wrapped to (−π, π]), fuzzy slopes,
@@ -249,8 +265,12 @@ class MPFISMC:
         """Accumulate ∫kσ dt; every T_s estimate d̂ and let the MPC choose new gains."""
         ksig, k = self._ksig, self._k
         if dt > 0.0:
-            for i in range(6):
-                ksig[i] += k[i] * sig[i] * dt
+            ksig[0] += k[0] * sig[0] * dt
+            ksig[1] += k[1] * sig[1] * dt
+            ksig[2] += k[2] * sig[2] * dt
+            ksig[3] += k[3] * sig[3] * dt
+            ksig[4] += k[4] * sig[4] * dt
+            ksig[5] += k[5] * sig[5] * dt
         t_mpc = self._t_mpc
         if t_mpc is None:
             d_hat = (0.0,) * 6               # no history yet: assume no disturbance
