@@ -953,6 +953,7 @@ class Autopilot:
         self._drow = np.zeros(DIST_COLS)
         self._u = np.zeros(4)
         self.k = 0
+        self.state_gen = getattr(self, "state_gen", 0) + 1
         self.scenario_k0: int | None = 0 if self.scenario.time_origin == "boot" else None
         self._block = np.zeros((0, DIST_COLS))
         self._block_k0 = 0
@@ -1089,7 +1090,7 @@ class Autopilot:
     def setpoint_attitude(self, q_paper, thrust_norm: float, type_mask: int) -> None:
         s = self.offboard_sp
         s[SP_KIND] = KIND_ATT
-        s[SP_Q:SP_Q + 4] = q_paper
+        s[1], s[2], s[3], s[4] = q_paper           # SP_Q
         s[SP_THRUST] = thrust_norm * self.max_thrust_n
         self.offboard_type_mask = type_mask
         self._accepted(KIND_ATT)
@@ -1097,7 +1098,7 @@ class Autopilot:
     def setpoint_rates(self, rates_flu, thrust_norm: float, type_mask: int) -> None:
         s = self.offboard_sp
         s[SP_KIND] = KIND_RATE
-        s[SP_RATE:SP_RATE + 3] = rates_flu
+        s[5], s[6], s[7] = rates_flu               # SP_RATE
         s[SP_THRUST] = thrust_norm * self.max_thrust_n
         self.offboard_type_mask = type_mask
         self._accepted(KIND_RATE)
@@ -1196,6 +1197,7 @@ class Autopilot:
             self.cs[CS_AIR_STEPS] = 1e6
             self.cs[CS_CONTACT_STEPS] = 0.0
             _observe(self.x, self.P, self.obs)
+            self.state_gen += 1
             self.commander._say(SEV_INFO, "Scenario initial state applied")
 
     def _select_control(self) -> None:
@@ -1212,10 +1214,7 @@ class Autopilot:
                 s[SP_KIND] = KIND_IDLE
             else:
                 s[SP_KIND] = kind
-                s[SP_Q:SP_Q + 4] = self.offboard_sp[SP_Q:SP_Q + 4]
-                s[SP_RATE:SP_RATE + 3] = self.offboard_sp[SP_RATE:SP_RATE + 3]
-                s[SP_TORQUE:SP_TORQUE + 3] = self.offboard_sp[SP_TORQUE:SP_TORQUE + 3]
-                s[SP_THRUST] = self.offboard_sp[SP_THRUST]
+                s[SP_Q:SP_TORQUE + 3] = self.offboard_sp[SP_Q:SP_TORQUE + 3]   # q, rates, thrust, torque
             return
         p = self.params
         if mode == MODE_HOLD:
