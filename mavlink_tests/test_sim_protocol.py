@@ -1,0 +1,195 @@
+"""fc-sim over real UDP with a plain pymavlink client: identity, modes, version, parameters, commands,
+stream rates, offboard gating and loss failsafe, missions, timesync."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from mavlink_tests.harness import M, px4_mode, start_sim
+from sim.autopilot import PARAM_SPECS
+
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
+AIR = ("start.airborne=true", "start.pos_m=[0,0,2]")
+
+
+def test_heartbeat_identity_and_mode_decoding(procs, tmp_path):
+    sim = start_sim(procs, tmp_path / "log")
+    hb = sim.heartbeat
+    assert (hb.type, hb.autopilot, hb.get_srcSystem(), hb.get_srcComponent()) == (
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 1, 1)
+    assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert px4_mode(hb.custom_mode) == (4, 3)                        # AUTO / LOITER = HOLD
+    assert hb.system_status == M.MAV_STATE_STANDBY
+    beats = sim.gcs.collect(3.3, ("HEARTBEAT",))
+    assert 3 <= len(beats) <= 4                                      # 1 Hz
+    assert sim.api.arm().result == M.MAV_RESULT_ACCEPTED
+    hb = sim.api.recv_match("HEARTBEAT", 3, cond=lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb is not None and hb.system_status == M.MAV_STATE_ACTIVE
+    es = sim.api.recv_match("EXTENDED_SYS_STATE", 3)
+    assert es.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+
+
+def test_autopilot_version_via_512_and_520(procs, tmp_path):
+    sim = start_sim(procs, tmp_path / "log")
+    for cmd, args in ((M.MAV_CMD_REQUEST_MESSAGE, (148,)), (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,))):
+        ack = sim.api.command_long(cmd, *args)
+        assert ack.result == M.MAV_RESULT_ACCEPTED and (ack.target_system, ack.target_component) == (255, 190)
+        av = sim.api.recv_match("AUTOPILOT_VERSION", 3)
+        for bit in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT,
+                    M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET, M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT):
+            assert av.capabilities & bit
+        for bit in (M.MAV_PROTOCOL_CAPABILITY_MISSION_INT, M.MAV_PROTOCOL_CAPABILITY_FTP,
+                    M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED):
+            assert not av.capabilities & bit                          # honest: not implemented
+
+
+def test_parameter_list_set_and_read_back(procs, tmp_path):
+    sim = start_sim(procs, tmp_path / "log")
+    c = sim.api
+    c.send(M.MAVLink_param_request_list_message(1, 1))
+    got = {}
+    deadline = time.monotonic() + 5
+    while len(got) < len(PARAM_SPECS) and time.monotonic() < deadline:
+        m = c.recv_match("PARAM_VALUE", 1)
+        if m is not None:
+            got[m.param_index] = m
+    assert sorted(got) == list(range(len(PARAM_SPECS)))
+    assert {m.param_count for m in got.values()} == {len(PARAM_SPECS)}
+    names = {m.param_id for m in got.values()}
+    for n in ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MPC_THR_HOVER", "MIS_TAKEOFF_ALT", "MC_ROLL_P", "MC_ROLLRATE_P",
+              "MC_PITCHRATE_I", "MC_YAWRATE_D", "SIM_TQ_MAX_R", "SIM_WIND_N"):
+        assert n in names
+    assert all(m.param_type == M.MAV_PARAM_TYPE_REAL32 for m in got.values())
+    hover = next(m for m in got.values() if m.param_id == "MPC_THR_HOVER").param_value
+    assert hover == pytest.approx(0.74 * 9.81 / (4 * 2.9842e-5 * 350 ** 2), rel=1e-6)
+    assert c.param_set("COM_OF_LOSS_T", 0.5).param_value == pytest.approx(0.5)
+    assert c.param_get("COM_OF_LOSS_T").param_value == pytest.approx(0.5)
+    assert c.param_set("MPC_THR_HOVER", 0.9).param_value == pytest.approx(hover)        # read-only
+    assert c.param_set("COM_OBL_RC_ACT", 2.5).param_value == 5.0                        # integer enum
+    c.send(M.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32))
+    st = c.recv_match("STATUSTEXT", 3, cond=lambda m: "NO_SUCH_PARAM" in m.text)
+    assert st is not None
+
+
+def test_every_command_acknowledged(procs, tmp_path):
+    sim = start_sim(procs, tmp_path / "log", sets=AIR)
+    c = sim.api
+    cases = [
+        (M.MAV_CMD_REQUEST_MESSAGE, (245,), M.MAV_RESULT_ACCEPTED),
+        (M.MAV_CMD_REQUEST_MESSAGE, (9999,), M.MAV_RESULT_UNSUPPORTED),
+        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (30, 100000), M.MAV_RESULT_ACCEPTED),
+        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (30, 1000), M.MAV_RESULT_DENIED),            # 1 kHz: above the limit
+        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (147, 100000), M.MAV_RESULT_UNSUPPORTED),     # not streamed
+        (M.MAV_CMD_GET_MESSAGE_INTERVAL, (30,), M.MAV_RESULT_ACCEPTED),
+        (M.MAV_CMD_DO_SET_MODE, (1, 4, 3), M.MAV_RESULT_ACCEPTED),
+        (M.MAV_CMD_DO_SET_MODE, (1, 3, 0), M.MAV_RESULT_DENIED),                       # POSCTL needs RC
+        (M.MAV_CMD_DO_SET_MODE, (1, 99, 0), M.MAV_RESULT_DENIED),
+        (M.MAV_CMD_DO_SET_MODE, (1, float("nan"), 0), M.MAV_RESULT_DENIED),
+        (M.MAV_CMD_DO_SET_MODE, (1, 6, 0), M.MAV_RESULT_TEMPORARILY_REJECTED),         # no setpoints
+        (M.MAV_CMD_COMPONENT_ARM_DISARM, (0,), M.MAV_RESULT_DENIED),                   # in air, no force
+        (M.MAV_CMD_COMPONENT_ARM_DISARM, (7,), M.MAV_RESULT_DENIED),
+        (M.MAV_CMD_NAV_RETURN_TO_LAUNCH, (), M.MAV_RESULT_ACCEPTED),
+        (M.MAV_CMD_NAV_LAND, (), M.MAV_RESULT_ACCEPTED),
+        (M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, float("nan")), M.MAV_RESULT_ACCEPTED),
+        (M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, (1,), M.MAV_RESULT_ACCEPTED),
+        (M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, (1,), M.MAV_RESULT_DENIED),              # armed
+        (M.MAV_CMD_DO_SET_HOME, (1,), M.MAV_RESULT_UNSUPPORTED),
+        (31000, (), M.MAV_RESULT_UNSUPPORTED),
+    ]
+    for cmd, params, want in cases:
+        ack = c.command_long(cmd, *params)
+        assert ack is not None, f"no ACK for {cmd}"
+        assert (ack.result, ack.target_system, ack.target_component) == (want, 255, 190), (cmd, params, ack)
+    ack = c.command_int(M.MAV_CMD_DO_SET_MODE, 1, 4, 3)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    ack = c.command_int(31001)
+    assert ack.result == M.MAV_RESULT_UNSUPPORTED
+    # commands for another system are not ours: no ACK
+    assert c.command_long(M.MAV_CMD_DO_SET_MODE, 1, 4, 3, target=(42, 1), timeout=0.5) is None
+    # SET_MODE (message 11) is answered like DO_SET_MODE
+    c.send(M.MAVLink_set_mode_message(1, 1, (4 << 16) | (3 << 24)))
+    assert c.recv_match("COMMAND_ACK", 3, cond=lambda m: m.command == M.MAV_CMD_DO_SET_MODE).result == 0
+
+
+def test_stream_rates_within_ten_percent(procs, tmp_path):
+    sim = start_sim(procs, tmp_path / "log", sets=("streams_api.ODOMETRY=0",))
+    c = sim.api
+    want = {331: 200.0, 30: 50.0, 105: 100.0, 32: 25.0, 31: 250.0}
+    for msgid, hz in want.items():
+        assert c.set_message_interval(msgid, 1e6 / hz).result == M.MAV_RESULT_ACCEPTED
+    assert c.set_message_interval(331, 1e6 / 500).result == M.MAV_RESULT_DENIED      # > 250 Hz
+    time.sleep(0.5)
+    c.drain()
+    seconds = 3.0
+    msgs = c.collect(seconds)
+    names = {331: "ODOMETRY", 30: "ATTITUDE", 105: "HIGHRES_IMU", 32: "LOCAL_POSITION_NED", 31: "ATTITUDE_QUATERNION"}
+    for msgid, hz in want.items():
+        stamps = [m for m in msgs if m.get_type() == names[msgid]]
+        rate = len(stamps) / seconds
+        assert abs(rate - hz) <= 0.1 * hz, (names[msgid], rate, hz)
+    assert c.set_message_interval(331, -1).result == M.MAV_RESULT_ACCEPTED
+    time.sleep(0.2)
+    c.drain()
+    assert not [m for m in c.collect(0.5) if m.get_type() == "ODOMETRY"]
+
+
+def _stream_setpoints(c, seconds: float, thrust: float, hz: float = 20.0, until=None):
+    """Send setpoints at ``hz`` for ``seconds``; with ``until`` (a predicate on messages) return the
+    first matching message (or None after ``seconds``)."""
+    t_end = time.monotonic() + seconds
+    while time.monotonic() < t_end:
+        c.attitude_target(thrust=thrust)
+        for m in c.collect(1.0 / hz):
+            if until is not None and until(m):
+                return m
+    return None
+
+
+def test_offboard_refused_without_setpoints_then_failsafe_on_loss(procs, tmp_path):
+    sim = start_sim(procs, tmp_path / "log", sets=AIR)
+    c = sim.api
+    ack = c.set_mode(6)
+    assert ack.result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert c.recv_match("STATUSTEXT", 2, cond=lambda m: "Offboard" in m.text) is not None
+    assert px4_mode(c.recv_match("HEARTBEAT", 2).custom_mode) == (4, 3)
+    assert c.param_set("COM_OF_LOSS_T", 0.5).param_value == pytest.approx(0.5)
+    hover = c.param_get("MPC_THR_HOVER").param_value
+    _stream_setpoints(c, 0.5, hover)
+    c.attitude_target(thrust=hover)
+    assert c.set_mode(6).result == M.MAV_RESULT_ACCEPTED
+    hb = _stream_setpoints(c, 2.5, hover, until=lambda m: m.get_type() == "HEARTBEAT")
+    assert px4_mode(hb.custom_mode) == (6, 0) and hb.system_status == M.MAV_STATE_ACTIVE
+    t_stop = time.monotonic()
+    st = c.recv_match("STATUSTEXT", 3, cond=lambda m: "Failsafe" in m.text)
+    assert st is not None
+    assert 0.4 <= time.monotonic() - t_stop <= 1.5
+    hb = c.recv_match("HEARTBEAT", 2.5)
+    assert px4_mode(hb.custom_mode) == (4, 3) and hb.system_status == M.MAV_STATE_CRITICAL
+    # LAND as the loss action (COM_OBL_RC_ACT = 4, PX4 enum)
+    assert c.param_set("COM_OBL_RC_ACT", 4).param_value == 4.0
+    _stream_setpoints(c, 0.3, hover)
+    c.attitude_target(thrust=hover)
+    assert c.set_mode(6).result == M.MAV_RESULT_ACCEPTED
+    _stream_setpoints(c, 0.3, hover)
+    hb = c.recv_match("HEARTBEAT", 4, cond=lambda m: px4_mode(m.custom_mode) == (4, 6))
+    assert hb is not None
+
+
+def test_missions_timesync_system_time(procs, tmp_path):
+    sim = start_sim(procs, tmp_path / "log")
+    c = sim.api
+    for mtype in (0, 1, 2):
+        c.send(M.MAVLink_mission_request_list_message(1, 1, mtype))
+        mc = c.recv_match("MISSION_COUNT", 3)
+        assert (mc.count, mc.mission_type, mc.target_system) == (0, mtype, 255)
+    c.send(M.MAVLink_timesync_message(0, 123456789))
+    ts = c.recv_match("TIMESYNC", 3)
+    assert ts.ts1 == 123456789 and ts.tc1 > 0
+    assert c.command_long(M.MAV_CMD_REQUEST_MESSAGE, 2).result == M.MAV_RESULT_ACCEPTED
+    st = c.recv_match("SYSTEM_TIME", 3)
+    assert abs(st.time_unix_usec / 1e6 - time.time()) < 30
+    assert c.command_long(M.MAV_CMD_REQUEST_MESSAGE, 242).result == M.MAV_RESULT_ACCEPTED
+    hp = c.recv_match("HOME_POSITION", 3)
+    assert hp.latitude == round(47.397742e7) and hp.altitude == 488000
