@@ -994,6 +994,10 @@ class SimServer:
                                                              M.MAV_MISSION_INVALID_SEQUENCE, m.mission_type), addr)
         elif mid == 2:
             pass                                    # peers' SYSTEM_TIME: ignored (sim time is ours)
+        elif mid == 4:                              # PING request (target 0) → reply to the sender
+            if m.target_system == 0 and m.target_component == 0:
+                self._emit(ln, M.MAVLink_ping_message(m.time_usec, m.seq, m.get_srcSystem(), m.get_srcComponent()),
+                           addr)
         else:
             self.counters["unhandled." + m.get_type()] += 1
 
