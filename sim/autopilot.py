@@ -591,7 +591,8 @@ def fw_run(x, P, C, spa, cs, rows, wind, work, drow, u, obs, dt):
             if cs[CS_TILT_T] >= C[C_CRASH_TILT_T]:
                 flags |= FLAG_CRASH_TILT
         else:
-            cs[CS_TILT_T] = 0.0
+            # decays instead of resetting, so a tumbling vehicle (tilted over most of each turn) counts
+            cs[CS_TILT_T] = max(0.0, cs[CS_TILT_T] - dt)
     if n > 0:
         sp.specific_force_body(x, P, cs[CS_ACC], cs[CS_ACC + 1], cs[CS_ACC + 2], cs, CS_SF)
     _observe(x, P, obs)

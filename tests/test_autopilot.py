@@ -1,0 +1,222 @@
+"""sim.autopilot with a fake clock: the Commander's mode machine (time passed in as an argument) and
+the Autopilot's flights (time = plant steps advanced by the test): offboard gating and timeout,
+failsafe actions, arming rules, takeoff, landing, crash, scenario state and time origin, params."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sim import autopilot as A
+from sim.autopilot import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_RTL, MODE_TAKEOFF, Autopilot, Commander,
+                           EngageStateConfig, ScenarioConfig, StartConfig)
+from sim.disturbances import DisturbanceConfig, StepConfig
+from sim.plant import PlantConfig
+
+ACC, TEMP, DENIED = A.MAV_RESULT_ACCEPTED, A.MAV_RESULT_TEMPORARILY_REJECTED, A.MAV_RESULT_DENIED
+S = 1_000_000  # µs
+
+
+def params(**kw):
+    p = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 5.0, "COM_DISARM_LAND": 2.0, "COM_DISARM_PRFLT": 10.0,
+         "_LAND_DETECT_T": 0.3}
+    p.update(kw)
+    return p
+
+
+def airborne_commander(**kw) -> Commander:
+    return Commander(params(**kw), mode=MODE_HOLD, armed=True, airborne=True)
+
+
+# ---------------------------------------------------------------- Commander (pure, fake clock)
+def test_offboard_gating_needs_a_fresh_setpoint():
+    c = airborne_commander()
+    assert c.request_mode(0, 1, 6, 0).result == TEMP
+    c2 = airborne_commander()
+    c2.setpoint_accepted(2 * S, A.KIND_ATT)
+    assert c2.request_mode(3 * S + 1, 1, 6, 0).result == TEMP                # 1 s + 1 µs old: stale
+    assert c2.mode == MODE_HOLD
+    c2.setpoint_accepted(4 * S, A.KIND_RATE)
+    assert c2.request_mode(4 * S + 500_000, 1, 6, 0).result == ACC
+    assert c2.mode == MODE_OFFBOARD and c2.engage_count == 1
+
+
+@pytest.mark.parametrize("action, mode, armed, status", [
+    (A.OBL_HOLD, MODE_HOLD, True, A.MAV_STATE_CRITICAL),
+    (A.OBL_POSITION, MODE_HOLD, True, A.MAV_STATE_CRITICAL),       # no RC: Position falls back to Hold
+    (A.OBL_LAND, MODE_LAND, True, A.MAV_STATE_CRITICAL),
+    (A.OBL_RETURN, MODE_RTL, True, A.MAV_STATE_CRITICAL),
+    (A.OBL_DISARM, MODE_HOLD, False, A.MAV_STATE_CRITICAL),
+    (A.OBL_TERMINATE, MODE_HOLD, False, A.MAV_STATE_EMERGENCY),
+])
+def test_offboard_loss_failsafe_actions(action, mode, armed, status):
+    c = airborne_commander(COM_OBL_RC_ACT=float(action), COM_OF_LOSS_T=0.5)
+    c.setpoint_accepted(10 * S, A.KIND_ATT)
+    assert c.request_mode(10 * S, 1, 6, 0).ok
+    c.update(10 * S + 500_000, 0.0, 5.0)                 # exactly the timeout: still fresh
+    assert c.mode == MODE_OFFBOARD and not c.failsafe
+    c.update(10 * S + 500_001, 0.0, 5.0)
+    assert (c.mode, c.armed, c.system_status) == (mode, armed, status)
+    assert any("Failsafe" in t for _s, t in c.pop_events())
+    if action == A.OBL_TERMINATE:
+        assert c.request_arm(11 * S, True, False).result == DENIED
+
+
+def test_every_accepted_setpoint_keeps_offboard_alive():
+    c = airborne_commander()
+    c.setpoint_accepted(0, A.KIND_ATT)
+    c.request_mode(0, 1, 6, 0)
+    for k in range(1, 50):
+        c.setpoint_accepted(k * 900_000, A.KIND_ATT)
+        c.update(k * 900_000 + 899_999, 0.0, 5.0)
+    assert c.mode == MODE_OFFBOARD and not c.failsafe
+
+
+def test_arming_and_disarming_rules():
+    c = airborne_commander()
+    assert c.request_arm(0, False, False).result == DENIED            # in air without force
+    assert c.request_arm(0, False, True).ok and not c.armed           # 21196
+    assert c.request_arm(0, True, False).result == DENIED             # in air, disarmed: not armable
+    g = Commander(params(), mode=MODE_HOLD, armed=False, airborne=False)
+    assert g.request_mode(0, 1, 4, 6).ok                               # LAND on the ground
+    assert g.request_arm(0, True, False).result == DENIED             # not an armable mode
+    assert g.request_mode(0, 1, 4, 3).ok
+    assert g.request_arm(0, True, False).ok and g.armed
+    assert g.request_arm(0, True, False).ok                            # already armed: accepted
+    assert g.request_arm(0, False, False).ok and not g.armed          # landed: disarm allowed
+    g.setpoint_accepted(0, A.KIND_ATT)
+    assert g.request_mode(0, 1, 6, 0).ok
+    assert g.request_arm(2 * S, True, False).result == DENIED         # offboard with stale setpoints
+
+
+def test_mode_requests_validated():
+    c = airborne_commander()
+    assert c.request_mode(0, 0, 4, 3).result == DENIED                 # no CUSTOM_MODE_ENABLED
+    for main in (1, 2, 3, 5, 7):                                       # need RC
+        assert c.request_mode(0, 1, main, 0).result == DENIED
+    assert c.request_mode(0, 1, 4, 4).result == DENIED                 # mission: none
+    assert c.request_mode(0, 1, 4, 9).result == DENIED
+    assert c.request_mode(0, 1, 42, 0).result == DENIED
+    assert c.mode == MODE_HOLD
+    assert c.request_mode(0, 1, 4, 0).ok and c.mode == MODE_HOLD       # AUTO without sub: hold
+
+
+def test_preflight_auto_disarm_and_landed_disarm():
+    g = Commander(params(COM_DISARM_PRFLT=3.0), mode=MODE_HOLD, armed=False, airborne=False)
+    g.request_arm(1 * S, True, False)
+    g.update(3 * S, 2.0, 0.0)
+    assert g.armed
+    g.update(4 * S, 3.0, 0.0)
+    assert not g.armed
+
+
+# ---------------------------------------------------------------- Autopilot (firmware + plant)
+def run(ap: Autopilot, seconds: float, chunk: int = 10, each=None):
+    for _ in range(int(round(seconds / (chunk * ap.dt_s)))):
+        if each is not None:
+            each(ap)
+        ap.advance(chunk)
+
+
+def rigid(**start) -> Autopilot:
+    return Autopilot(PlantConfig(model="rigid_body"), start=StartConfig(**start))
+
+
+def test_hover_thrust_is_weight_over_max_thrust_and_holds():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 2.0))
+    assert ap.hover_thrust == pytest.approx(0.74 * 9.81 / (4 * 2.9842e-5 * 350.0 ** 2))
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    ap.setpoint_attitude(q, ap.hover_thrust, 7)
+    assert ap.request_mode(1, 6, 0).ok
+    zs = []
+    run(ap, 10.0, each=lambda a: (a.setpoint_attitude(q, a.hover_thrust, 7), zs.append(a.obs[2])))
+    assert max(abs(z - 2.0) for z in zs) < 0.01
+
+
+def test_offboard_timeout_counts_sim_time():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 2.0))
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    ap.setpoint_attitude(q, ap.hover_thrust, 7)
+    assert ap.request_mode(1, 6, 0).ok
+    run(ap, 0.5, each=lambda a: a.setpoint_attitude(q, a.hover_thrust, 7))
+    t_last = ap.t_s - 0.01
+    while ap.commander.mode == MODE_OFFBOARD:
+        ap.advance(1)
+    assert ap.t_s == pytest.approx(t_last + 1.0 + 0.001, abs=1.5e-3)
+    assert ap.commander.mode == MODE_HOLD and ap.commander.failsafe
+
+
+def test_land_touchdown_and_disarm_in_sim_time():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 1.5))
+    assert ap.request_land().ok
+    states = set()
+    run(ap, 6.0, each=lambda a: states.add(a.commander.landed_state))
+    c = ap.commander
+    assert A.LANDED_LANDING in states and c.landed and not c.armed and not c.crashed
+    assert ap.obs[2] == pytest.approx(0.0, abs=1e-6)
+    assert ap.last_impact_m_s < 1.0                                     # MPC_LAND_SPEED 0.7 m/s
+
+
+def test_takeoff_to_mis_takeoff_alt_then_hold():
+    ap = rigid()
+    assert ap.set_param("MIS_TAKEOFF_ALT", 1.5) == (True, "")
+    assert ap.request_takeoff().ok
+    assert ap.request_arm(True).ok
+    states = []
+    run(ap, 5.0, each=lambda a: states.append(a.commander.landed_state))
+    assert ap.commander.mode == MODE_HOLD
+    assert ap.obs[2] == pytest.approx(1.5, abs=0.2)
+    assert states[0] == A.LANDED_ON_GROUND and A.LANDED_TAKEOFF in states and states[-1] == A.LANDED_IN_AIR
+
+
+def test_crash_on_impact_refuses_arming_until_reboot():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 3.0), armed=False)     # falls from 3 m: 7.7 m/s
+    run(ap, 1.5)
+    c = ap.commander
+    assert c.crashed and c.system_status == A.MAV_STATE_EMERGENCY
+    assert ap.request_arm(True).result == DENIED
+    ap.reboot()
+    assert not ap.commander.crashed
+
+
+def test_crash_on_tilt():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 20.0))
+    ap.setpoint_torque((0.5, 0.0, 0.0), ap.hover_thrust)
+    assert ap.request_mode(1, 6, 0).ok
+    run(ap, 2.0, each=lambda a: a.setpoint_torque((0.5, 0.0, 0.0), a.hover_thrust))
+    assert ap.commander.crashed and not ap.commander.armed
+
+
+def test_scenario_state_and_time_origin_at_engage():
+    dist = DisturbanceConfig(steps=(StepConfig(axis="x", value=1.0, start_s=2.0, unit="N"),))
+    ap = Autopilot(PlantConfig(model="paper"), dist=dist,
+                   start=StartConfig(airborne=True, pos_m=(0.0, 0.5, 0.5)),
+                   scenario=ScenarioConfig(time_origin="engage", engage_state=EngageStateConfig(enabled=True)))
+    run(ap, 3.0)                                                        # no scenario time yet: no gust
+    assert ap.scenario_time_s is None and abs(ap.obs[3]) < 1e-9
+    ap.setpoint_torque((0.0, 0.0, 0.0), ap.hover_thrust)
+    assert ap.request_mode(1, 6, 0).ok
+    assert ap.obs[A.OB_EULER] == pytest.approx(0.5)                    # φ(0) = 0.5 at engage
+    # hold level with zero torques is not the point: fly with the HOLD controller's idea of hover
+    ap.x[6:12] = 0.0
+    run(ap, 1.99, chunk=1, each=lambda a: a.setpoint_torque((0.0, 0.0, 0.0), a.hover_thrust))
+    assert abs(ap.obs[3]) < 1e-9                                         # before 2 s: no force
+    run(ap, 1.0, chunk=1, each=lambda a: a.setpoint_torque((0.0, 0.0, 0.0), a.hover_thrust))
+    assert ap.obs[3] == pytest.approx(1.0 / 0.74 * (ap.scenario_time_s - 2.0), rel=0.02)   # a = F/m
+
+
+def test_parameters_have_effect_and_are_validated():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 2.0))
+    assert ap.set_param("NOPE", 1.0)[0] is False
+    assert ap.set_param("MPC_THR_HOVER", 0.3)[0] is False               # read-only
+    assert ap.set_param("COM_OBL_RC_ACT", 9.0)[0] is False              # out of range
+    assert ap.set_param("COM_OBL_RC_ACT", 4.5)[0] is False              # integer
+    assert ap.set_param("COM_OF_LOSS_T", math.nan)[0] is False
+    assert ap.set_param("MC_ROLLRATE_P", 12.0) == (True, "")
+    assert ap.C[A.C_RATE_P] == 12.0
+    assert ap.set_param("SIM_WIND_E", 3.0) == (True, "")
+    assert tuple(ap.wind) == (0.0, -3.0, -0.0)                          # NED east = paper −y
+    assert ap.set_param("SIM_TQ_MAX_R", 0.5) == (True, "")
+    ap.setpoint_torque((1.0, 0.0, 0.0), 0.5)
+    assert ap.offboard_sp[A.SP_TORQUE] == 0.5
