@@ -143,3 +143,26 @@ def test_lockstep_timeout_advances_and_failsafe_fires(procs, tmp_path):
     assert px4_mode(hb.custom_mode) == (4, 3)
     sim.stop()
     assert sim.summary()["lockstep_stats"]["missed_steps"] >= 90
+
+
+def test_paper_scenario_over_mavlink_engage_state_and_gust_times(procs, tmp_path):
+    """configs/sim_paper.yaml in torque mode: the §4 state appears at OFFBOARD engage (φ = 0.5 rad at
+    (0, 0.5, 0.5) m z-up = (0, −0.5, −0.5) NED) and A_x = 1 N starts 5 s of scenario time later."""
+    from mavlink_tests.harness import REPO
+    sim = start_sim(procs, tmp_path / "log", lockstep=True, config=REPO / "configs" / "sim_paper.yaml")
+    c = sim.api
+    hover = _hover(c)
+    seen = fly_lockstep(c, 6.2, lambda t, m: ("torque", (0.0, 0.0, 0.0), hover), engage_at_s=0.2)
+    engage = next(m for m in seen if abs(_roll_from_q(m.q) - 0.5) < 1e-6)
+    # first state published after the engage: one 10 ms period of flight from the §4 state
+    assert (engage.x, engage.y, engage.z) == pytest.approx((0.0, -0.5, -0.5), abs=1e-3)
+    t_e = engage.time_usec * 1e-6 - 0.01           # scenario time 0 = the engage
+    by_t = {m.time_usec: m for m in seen}
+
+    def vx(t):   # body-frame velocity → north component is enough here: roll only, no pitch or yaw
+        return by_t[int(round(t * 1000)) * 1000].vx
+
+    a_before = (vx(t_e + 4.99) - vx(t_e + 4.0)) / 0.99
+    a_after = (vx(t_e + 6.0) - vx(t_e + 5.1)) / 0.9
+    assert abs(a_before) < 1e-6
+    assert a_after == pytest.approx(1.0 / 0.74, rel=0.01)            # A_x = 1 N on m = 0.74 kg

@@ -193,3 +193,24 @@ def test_missions_timesync_system_time(procs, tmp_path):
     assert c.command_long(M.MAV_CMD_REQUEST_MESSAGE, 242).result == M.MAV_RESULT_ACCEPTED
     hp = c.recv_match("HOME_POSITION", 3)
     assert hp.latitude == round(47.397742e7) and hp.altitude == 488000
+
+
+def test_request_data_stream_and_several_ground_stations(procs, tmp_path):
+    from mavlink_tests.harness import MavClient
+    sim = start_sim(procs, tmp_path / "log")
+    g1 = sim.gcs
+    g1.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 20, 1))   # MAVProxy style
+    time.sleep(0.3)
+    g1.drain()
+    imu = [m for m in g1.collect(1.0) if m.get_type() == "HIGHRES_IMU"]
+    assert 16 <= len(imu) <= 24
+    g2 = MavClient()                                    # a second ground station writes to the GCS link
+    g2.peer = g1.peer
+    g2.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+    assert g2.wait_heartbeat(3.0) is not None          # telemetry now goes to both peers
+    assert g1.wait_heartbeat(3.0) is not None
+    g2.close()
+    g1.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 0, 0))
+    time.sleep(0.3)
+    g1.drain()
+    assert not [m for m in g1.collect(0.5) if m.get_type() == "HIGHRES_IMU"]

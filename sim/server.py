@@ -1455,6 +1455,14 @@ class SimServer:
         return s
 
 
+def warmup() -> None:
+    """Compile (or load) this module's numba kernels (the truth-row formatter)."""
+    buf = np.zeros(4096, dtype=np.uint8)
+    z = np.zeros(64)
+    _truth_row(buf, 0, 0, 0.001, z, z, z, np.ones(10), 1, 0, np.zeros(1, dtype=np.uint8), 0, 0, 0,
+               np.zeros(1, dtype=np.uint8), 1.0, math.nan)
+
+
 def _cm(v_m_s: float) -> int:
     return max(-32768, min(32767, int(round(v_m_s * 100.0))))
 
