@@ -178,9 +178,10 @@ class ControllerConfig:
     gravity_m_s2: float = param(9.81, lo=1.0, hi=30.0, unit="m/s²")
     inertia_kg_m2: tuple[float, ...] = param((0.004, 0.004, 0.0084), lo=1e-6, hi=100.0, length=3,
                                              unit="kg·m²", doc="Jx, Jy, Jz")
-    rate_loop_bandwidth_rad_s: float = param(
-        20.0, lo=1.0, hi=500.0, unit="rad/s",
-        doc="assumed bandwidth ω_r of the autopilot's rate loop, for the rate-level command ω + u/ω_r")
+    rate_loop_bandwidth_rad_s: tuple[float, ...] = param(
+        (25.0, 25.0, 10.0), lo=1.0, hi=1000.0, length=3, unit="rad/s",
+        doc="bandwidth ω_r of the autopilot's roll, pitch, yaw rate loops, for the rate-level command "
+            "ω + u/ω_r (the daemon reads it from the bundled sim's MC_*RATE_P)")
     sliding: SlidingConfig = param(default_factory=SlidingConfig)
     limits: LimitsConfig = param(default_factory=LimitsConfig)
     command_filter: CommandFilterConfig = param(default_factory=CommandFilterConfig)
@@ -255,6 +256,10 @@ class OutputConfig:
                                              doc="torque at ±1 of the actuator-control group (torque mode)")
     torque_max_params: tuple[str, ...] = param(("SIM_TQ_MAX_R", "SIM_TQ_MAX_P", "SIM_TQ_MAX_Y"), length=3,
                                                doc="parameters holding torque_max_nm on the bundled sim")
+    rate_bandwidth_params: tuple[str, ...] = param(
+        ("MC_ROLLRATE_P", "MC_PITCHRATE_P", "MC_YAWRATE_P"), length=(0, 3),
+        doc="rates mode: parameters giving the rate-loop bandwidth in rad/s (the bundled sim's SI gains; "
+            "empty for PX4, whose rate gains are normalised)")
 
 
 @dataclass(frozen=True)

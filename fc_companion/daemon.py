@@ -159,6 +159,8 @@ class Daemon:
         self._streams_requested = False
         self._odometry_fallback_t: float | None = None
         self._streams_t = -math.inf
+        self._engage_ack_hb: int | None = None     # heartbeat count when our mode switch was ACKed
+        self._engage_cmd_stamp_ms: int | None = None
         self._guid_set = False
         self._land_reason = "landed"
         self._land_exit = EXIT_OK
@@ -232,7 +234,11 @@ class Daemon:
             self._expect_mode_change = True
 
     def _in_control_mode(self) -> bool:
+        """In OFFBOARD / GUIDED_NOGPS per the newest heartbeat; after an accepted mode switch, also
+        until the first heartbeat that follows the ACK (lockstep sims beat at 1 Hz of sim time)."""
         pr = self.cfg.profile
+        if self._engage_ack_hb is not None and self.view.hb_count == self._engage_ack_hb:
+            return True
         return self.view.in_mode(pr.offboard_main_mode, pr.guided_mode)
 
     def _ack(self, cmd: int):
@@ -265,6 +271,8 @@ class Daemon:
         return events
 
     def tick(self, now: float, lateness_s: float = 0.0) -> None:
+        """One iteration. In lockstep the controller runs and a setpoint goes out only on a state
+        (new, or the sim re-announcing its frozen time); otherwise only housekeeping happens."""
         t_tick = now
         events = self.drain(now)
         if "reboot" in events:
@@ -272,7 +280,10 @@ class Daemon:
         self._heartbeat(now)
         self._mission(now, events)
         self._send_due_commands(now)
-        self._setpoint(now, "state" in events)
+        new_state = "state" in events
+        if self.cfg.loop.lockstep and not (new_state or "state_repeat" in events):
+            return
+        self._setpoint(now, new_state)
         t_end = self.clock()
         self.stats.ticks += 1
         if self.phase in (Phase.FLY, Phase.STALE):
@@ -350,10 +361,10 @@ class Daemon:
         fresh = v.state_age(now) < cfg.failsafe.stale_state_s
         healthy = v.sensors_ok is not False
         if fresh and healthy and not missing:
-            if not self._apply_params(now):
-                return
             if self.controller is None:
                 self.build_controller()
+            if not self._apply_params(now):
+                return
             self._decide_start(now)
             return
         if missing and now - self.phase_t > 3.0:
@@ -370,6 +381,8 @@ class Daemon:
             out.append(o.hover_thrust_param)
         if o.mode == "torque":
             out += [p for p in o.torque_max_params if p]
+        if o.mode == "rates":
+            out += [p for p in o.rate_bandwidth_params if p]
         if self.cfg.profile.autopilot == "ardupilot":
             out.append("GUID_OPTIONS")
         return out
@@ -399,6 +412,12 @@ class Daemon:
             got = [v.params.get(p) for p in o.torque_max_params]
             if all(g is not None and g > 0 for g in got):
                 self.torque_max = tuple(got)
+        if o.mode == "rates" and len(o.rate_bandwidth_params) == 3:
+            got = [v.params.get(p) for p in o.rate_bandwidth_params]
+            setter = getattr(self.controller, "set_rate_loop_bandwidth", None)
+            if all(g is not None and g > 0 for g in got) and setter is not None:
+                log.info("rate-loop bandwidth %s rad/s from %s", got, ", ".join(o.rate_bandwidth_params))
+                setter(tuple(got))
         if self.cfg.profile.autopilot == "ardupilot":
             opts = int(v.params.get("GUID_OPTIONS", 0))
             if not opts & 8:
@@ -468,6 +487,8 @@ class Daemon:
         # level-hover setpoints flow from _setpoint(); after pre_stream_s ask for the mode
         if self.mission_time(now) - self.phase_mt >= self.cfg.mission.pre_stream_s:
             self._mode_cmd("offboard", now)
+            self._engage_ack_hb = None
+            self._engage_cmd_stamp_ms = self.view.sample.stamp_ms if self.view.sample else None
             self._set_phase(Phase.ENGAGE, now)
 
     def _ph_engage(self, now, events):
@@ -476,6 +497,8 @@ class Daemon:
         if res is not None and res != MAV_RESULT_ACCEPTED:
             self._exit(EXIT_ABORTED, f"mode switch refused: {RESULT_NAMES.get(res, res)}{self._reason_text(self.phase_t)}", now)
             return
+        if res == MAV_RESULT_ACCEPTED and self._engage_ack_hb is None:
+            self._engage_ack_hb = self.view.hb_count
         if res == MAV_RESULT_ACCEPTED and self._in_control_mode():
             if self.cfg.profile.autopilot == "ardupilot" and not self.view.armed:
                 self._cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), now)
@@ -491,7 +514,12 @@ class Daemon:
         from .trajectory import make_trajectory
         s = self.view.sample
         self.controller.reset()
-        self._engage_stamp_ms = s.stamp_ms if s else 0
+        # trajectory time 0 = the autopilot time at which it engaged: in lockstep the sim switches
+        # mode while it holds the state our command was sent with
+        if self.cfg.loop.lockstep and self._engage_cmd_stamp_ms is not None:
+            self._engage_stamp_ms = self._engage_cmd_stamp_ms
+        else:
+            self._engage_stamp_ms = s.stamp_ms if s else 0
         self._engage_t = now
         if self.traj is None:
             self.traj = make_trajectory(self.cfg.trajectory, s.state.pos_m if s else None,

@@ -159,16 +159,34 @@ class VehicleView:
         return ["statustext"]
 
     def _stamp(self, tp: str, stamp_ms: int) -> str:
-        """'new'; 'old' (not newer than the sample held: refused, counted); or 'reboot' (time went
-        back by more than reboot_backstep_s)."""
+        """'new'; 'same' (the held sample again: a lockstep sim re-announcing a frozen time, or a
+        duplicated datagram); 'old' (older than the sample held: refused, counted); or 'reboot'
+        (time went back by more than reboot_backstep_s)."""
         last = self._last_ms.get(tp)
         if last is None or stamp_ms > last:
             self._last_ms[tp] = stamp_ms
             return "new"
+        if stamp_ms == last:
+            return "same"
         if last - stamp_ms > self.reboot_backstep_ms:
             return "reboot"
         self.counters["stale_sample"] += 1
         return "old"
+
+    def _repeat(self, rx: float) -> list[str]:
+        """The held sample arrived again: it is still the autopilot's current state (fresh)."""
+        self.counters["repeated_sample"] += 1
+        if self.sample is not None:
+            self.sample = StateSample(self.sample.state, self.sample.stamp_ms, rx)
+            return ["state_repeat"]
+        return []
+
+    def _verdict(self, verdict: str, rx: float) -> list[str]:
+        if verdict == "reboot":
+            return self._reboot()
+        if verdict == "same":
+            return self._repeat(rx)
+        return []
 
     def _reboot(self) -> list[str]:
         self.counters["reboots"] += 1
@@ -185,7 +203,7 @@ class VehicleView:
         stamp_ms = m.time_usec // 1000
         verdict = self._stamp("ODOMETRY", stamp_ms)
         if verdict != "new":
-            return self._reboot() if verdict == "reboot" else []
+            return self._verdict(verdict, rx)
         self.saw_odometry = True
         values = (m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed) + tuple(m.q)
         if not all(math.isfinite(v) for v in values):
@@ -217,7 +235,7 @@ class VehicleView:
             return []
         verdict = self._stamp("ATTITUDE_QUATERNION", m.time_boot_ms)
         if verdict != "new":
-            return self._reboot() if verdict == "reboot" else []
+            return self._verdict(verdict, rx) if verdict != "same" or self._pos is None else []
         self._att = (m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed), rx)
         return self._combine()
 
@@ -230,7 +248,7 @@ class VehicleView:
             return []
         verdict = self._stamp("LOCAL_POSITION_NED", m.time_boot_ms)
         if verdict != "new":
-            return self._reboot() if verdict == "reboot" else []
+            return self._verdict(verdict, rx)
         self._pos = (m.time_boot_ms, (m.x, m.y, m.z), (m.vx, m.vy, m.vz), rx)
         return self._combine()
 

@@ -123,7 +123,9 @@ def test_thrust_normalisation(hover, thrust_n, expected):
 
 
 def test_rates_and_torque_modes_encode_frd():
-    d, ap, clock = make({"output": {"mode": "rates"}})
+    ap = FakeAutopilot()
+    ap.params.update({"MC_ROLLRATE_P": 100.0, "MC_PITCHRATE_P": 100.0, "MC_YAWRATE_P": 40.0})
+    d, ap, clock = make({"output": {"mode": "rates"}}, autopilot=ap)
     ap.heartbeat()
     fly(d, ap, clock, 1.5)
     sp = ap.of_type("SET_ATTITUDE_TARGET")[-1]
@@ -137,6 +139,13 @@ def test_rates_and_torque_modes_encode_frd():
     act = ap2.of_type("SET_ACTUATOR_CONTROL_TARGET")[-1]
     assert list(act.controls[:3]) == pytest.approx([0.01 / 0.2, 0.02 / 0.2, -0.003 / 0.03], abs=1e-6)
     assert act.controls[3] == pytest.approx(0.5, abs=1e-6)
+
+
+def test_missing_parameters_fall_back_to_config():
+    d, ap, clock = make({"output": {"mode": "rates"}})        # the fake has no MC_*RATE_P
+    ap.heartbeat()
+    fly(d, ap, clock, 5.0)
+    assert d.phase == Phase.FLY
 
 
 def test_offboard_refused_exits_1_with_reason():

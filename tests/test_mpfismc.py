@@ -106,7 +106,12 @@ def test_rate_command_realises_the_sliding_acceleration(cfg, fuzzy):
     """ω_c = ω + u/ω_r: with ω = 0 the roll-rate command is u_φ/ω_r (README: rates mode)."""
     c = MPFISMC(cfg, 0.01, fuzzy=fuzzy)
     cmd = c.update(0.0, hover_state(0.0, roll=0.05), REF)
-    assert cmd.body_rate_rad_s[0] == pytest.approx(cmd.ang_acc_rad_s2[0] / cfg.rate_loop_bandwidth_rad_s)
+    assert cmd.body_rate_rad_s[0] == pytest.approx(cmd.ang_acc_rad_s2[0] / cfg.rate_loop_bandwidth_rad_s[0])
+    c.set_rate_loop_bandwidth((100.0, 100.0, 40.0))
+    cmd2 = c.update(0.01, hover_state(0.01, roll=0.05), REF)
+    assert cmd2.body_rate_rad_s[0] == pytest.approx(cmd2.ang_acc_rad_s2[0] / 100.0)
+    with pytest.raises(ValueError):
+        c.set_rate_loop_bandwidth((0.0, 1.0, 1.0))
 
 
 def test_every_controller_has_the_interface(cfg, fuzzy):

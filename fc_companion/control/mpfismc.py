@@ -64,7 +64,7 @@ class MPFISMC:
         self._thrust_min, self._thrust_max, self._tilt_max = lim.thrust_min_n, lim.thrust_max_n, lim.tilt_max_rad
         self._umax = tuple(lim.ang_acc_max_rad_s2)
         self._rmax = tuple(lim.rate_max_rad_s)
-        self._wr = cfg.rate_loop_bandwidth_rad_s
+        self._wr = tuple(cfg.rate_loop_bandwidth_rad_s)
         cf = cfg.command_filter
         self._ff = cf.feedforward
         self._slew = cf.slew_rad_s
@@ -100,6 +100,12 @@ class MPFISMC:
         self._t_mpc: float | None = None
         self._s_mpc = (0.0,) * 6
         self._ksig = [0.0] * 6
+
+    def set_rate_loop_bandwidth(self, omega_rad_s: tuple[float, float, float]) -> None:
+        """The autopilot's rate-loop bandwidth per axis, for the rate-level command (rates mode)."""
+        if len(omega_rad_s) != 3 or not all(math.isfinite(w) and w > 0.0 for w in omega_rad_s):
+            raise ValueError(f"rate-loop bandwidth must be three positive values, got {omega_rad_s!r}")
+        self._wr = tuple(float(w) for w in omega_rad_s)
 
     @property
     def gains(self) -> tuple[float, ...]:
@@ -217,8 +223,8 @@ class MPFISMC:
         # rate-level form: an inner rate loop of bandwidth ω_r gives ω̇ ≈ ω_r (ω_c − ω), so the
         # command ω_c = ω + u/ω_r realises the sliding law's acceleration u (README: "rates mode");
         # Euler-rate command → body rates by the inverse of eq. 6.
-        wr = self._wr
-        c_dphi, c_dth, c_dpsi = dphi + uphi / wr, dtheta + uth / wr, dpsi + upsi / wr
+        w0, w1, w2 = self._wr
+        c_dphi, c_dth, c_dpsi = dphi + uphi / w0, dtheta + uth / w1, dpsi + upsi / w2
         r0, r1, r2 = self._rmax
         bp = c_dphi - sp * c_dpsi
         bq = cr * c_dth + sr * cp * c_dpsi
