@@ -524,7 +524,7 @@ class Daemon:
         if self.traj is None:
             self.traj = make_trajectory(self.cfg.trajectory, s.state.pos_m if s else None,
                                         s.state.euler_rad[2] if s else None)
-        self._set_phase(Phase.FLY, now, f"{self.view.mode} engaged")
+        self._set_phase(Phase.FLY, now, "mode switch accepted")
 
     def flight_time(self, now: float) -> float:
         """Trajectory time: since engagement (sim time in lockstep), plus time flown before a resume."""

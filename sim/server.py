@@ -555,6 +555,7 @@ class SimServer:
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
+        self._select_list = [ln.sock for ln in self.links] + [self._wake_r]
         for ln in self.links:
             _log.info("link %s: local %s:%d -> %s:%d", ln.role, *ln.local, ln.cfg.remote_host, ln.cfg.remote_port)
 
@@ -869,12 +870,23 @@ class SimServer:
         return 331
 
     # ------------------------------------------------------------ receiving
+    def _wait_readable(self, timeout_s: float) -> list:
+        """Links with datagrams waiting (after at most ``timeout_s``); nothing is read."""
+        try:
+            r, _, _ = select.select(self._select_list, [], [], max(0.0, timeout_s))
+        except InterruptedError:
+            return []
+        if self._wake_r in r:
+            try:
+                self._wake_r.recv(64)
+            except OSError:
+                pass
+        return [ln for ln in self.links if ln.sock in r]
+
     def poll(self, timeout_s: float) -> bool:
         """Wait up to ``timeout_s`` for datagrams and handle them all. Returns True if any came."""
-        socks = [ln.sock for ln in self.links]
-        socks.append(self._wake_r)
         try:
-            r, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
+            r, _, _ = select.select(self._select_list, [], [], max(0.0, timeout_s))
         except InterruptedError:
             return False
         if not r:
@@ -1313,12 +1325,16 @@ class SimServer:
                 k_event = min(k_event, int(math.ceil(self.duration_s / dt - 1e-9)))
             wall_event = t0 + (k_event - k_wall0) / scale
             wait = wall_event - time.monotonic()
-            if wait > 0 and self.poll(wait):
-                k_now = k_wall0 + int((time.monotonic() - t0) * scale)
-                if k_now > ap.k:
-                    self.advance(min(k_now, k_event) - ap.k)
-                self._process_pending()
-                continue
+            if wait > 0:
+                ready = self._wait_readable(wait)
+                if ready:
+                    # bring the plant to "now" first: a datagram takes effect at the sim time it arrived
+                    k_now = k_wall0 + int((time.monotonic() - t0) * scale)
+                    if k_now > ap.k:
+                        self.advance(min(k_now, k_event) - ap.k)
+                    for ln in ready:
+                        self._drain(ln)
+                    continue
             if k_event > ap.k:
                 self.advance(k_event - ap.k)
             self._process_pending()
