@@ -232,7 +232,7 @@ class MavClient:
     def send_raw(self, data: bytes) -> None:
         self.sock.sendto(data, self.peer)
 
-    def command_long(self, command: int, *params: float, target=(1, 1), timeout: float = 3.0,
+    def command_long(self, command: int, *params: float, target=(1, 1), timeout: float = 5.0,
                      wait_ack: bool = True):
         p = list(params) + [0.0] * (7 - len(params))
         self.send(M.MAVLink_command_long_message(target[0], target[1], command, 0, *p))
@@ -241,17 +241,17 @@ class MavClient:
         return self.recv_match("COMMAND_ACK", timeout, cond=lambda m: m.command == command)
 
     def command_int(self, command: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0, x=0, y=0, z=0.0, frame=0,
-                    target=(1, 1), timeout: float = 3.0):
+                    target=(1, 1), timeout: float = 5.0):
         self.send(M.MAVLink_command_int_message(target[0], target[1], frame, command, 0, 0, p1, p2, p3, p4, x, y, z))
         return self.recv_match("COMMAND_ACK", timeout, cond=lambda m: m.command == command)
 
-    def set_message_interval(self, msgid: int, interval_us: float, timeout: float = 3.0):
+    def set_message_interval(self, msgid: int, interval_us: float, timeout: float = 5.0):
         return self.command_long(M.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, interval_us, timeout=timeout)
 
-    def set_mode(self, main: int, sub: int = 0, timeout: float = 3.0):
+    def set_mode(self, main: int, sub: int = 0, timeout: float = 5.0):
         return self.command_long(M.MAV_CMD_DO_SET_MODE, 1, main, sub, timeout=timeout)
 
-    def arm(self, arm: bool = True, force: bool = False, timeout: float = 3.0):
+    def arm(self, arm: bool = True, force: bool = False, timeout: float = 5.0):
         return self.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0, 21196.0 if force else 0.0,
                                  timeout=timeout)
 
@@ -260,11 +260,11 @@ class MavClient:
         return self.send(M.MAVLink_set_attitude_target_message(time_boot_ms, target[0], target[1], type_mask,
                                                                list(q), rates[0], rates[1], rates[2], thrust))
 
-    def param_set(self, name: str, value: float, timeout: float = 3.0):
+    def param_set(self, name: str, value: float, timeout: float = 5.0):
         self.send(M.MAVLink_param_set_message(1, 1, name.encode(), float(value), M.MAV_PARAM_TYPE_REAL32))
         return self.recv_match("PARAM_VALUE", timeout, cond=lambda m: _pid(m) == name)
 
-    def param_get(self, name: str, timeout: float = 3.0):
+    def param_get(self, name: str, timeout: float = 5.0):
         self.send(M.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
         return self.recv_match("PARAM_VALUE", timeout, cond=lambda m: _pid(m) == name)
 

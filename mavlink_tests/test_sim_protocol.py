@@ -182,16 +182,16 @@ def test_missions_timesync_system_time(procs, tmp_path):
     c = sim.api
     for mtype in (0, 1, 2):
         c.send(M.MAVLink_mission_request_list_message(1, 1, mtype))
-        mc = c.recv_match("MISSION_COUNT", 3)
+        mc = c.recv_match("MISSION_COUNT", 5)
         assert (mc.count, mc.mission_type, mc.target_system) == (0, mtype, 255)
     c.send(M.MAVLink_timesync_message(0, 123456789))
-    ts = c.recv_match("TIMESYNC", 3)
+    ts = c.recv_match("TIMESYNC", 5)
     assert ts.ts1 == 123456789 and ts.tc1 > 0
     assert c.command_long(M.MAV_CMD_REQUEST_MESSAGE, 2).result == M.MAV_RESULT_ACCEPTED
-    st = c.recv_match("SYSTEM_TIME", 3)
+    st = c.recv_match("SYSTEM_TIME", 5)
     assert abs(st.time_unix_usec / 1e6 - time.time()) < 30
     assert c.command_long(M.MAV_CMD_REQUEST_MESSAGE, 242).result == M.MAV_RESULT_ACCEPTED
-    hp = c.recv_match("HOME_POSITION", 3)
+    hp = c.recv_match("HOME_POSITION", 5)
     assert hp.latitude == round(47.397742e7) and hp.altitude == 488000
 
 

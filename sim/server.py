@@ -986,7 +986,7 @@ class SimServer:
             self._request_data_stream(ln, m)
         elif mid == 111:
             if m.tc1 == 0:
-                self._emit(ln, M.MAVLink_timesync_message(self.ap.now_us * 1000, m.ts1), addr)
+                self._emit(ln, M.MAVLink_timesync_message(max(1, self.ap.now_us * 1000), m.ts1), addr)
         elif mid == 43:
             if self._for_us(m.target_system, m.target_component):
                 self._emit(ln, M.MAVLink_mission_count_message(m.get_srcSystem(), m.get_srcComponent(), 0,
