@@ -111,6 +111,9 @@ def test_every_command_acknowledged(procs, tmp_path):
     # SET_MODE (message 11) is answered like DO_SET_MODE
     c.send(M.MAVLink_set_mode_message(1, 1, (4 << 16) | (3 << 24)))
     assert c.recv_match("COMMAND_ACK", 3, cond=lambda m: m.command == M.MAV_CMD_DO_SET_MODE).result == 0
+    # flight termination (last: motors stop, the vehicle falls, arming is refused until a reboot)
+    assert c.command_long(M.MAV_CMD_DO_FLIGHTTERMINATION, 1).result == M.MAV_RESULT_ACCEPTED
+    assert c.arm().result == M.MAV_RESULT_DENIED
 
 
 def test_stream_rates_within_ten_percent(procs, tmp_path):

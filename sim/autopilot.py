@@ -826,6 +826,13 @@ class Commander:
         if self.on_arm_change is not None:
             self.on_arm_change(False, now_us)
 
+    def request_termination(self, now_us: int) -> Result:
+        """MAV_CMD_DO_FLIGHTTERMINATION: motors off now, in the air too; arming refused until reboot."""
+        self.terminated = True
+        if self.armed:
+            self._disarm(now_us, "Flight termination: motors stopped", SEV_CRITICAL)
+        return Result(MAV_RESULT_ACCEPTED, "Flight termination active", SEV_CRITICAL)
+
     def request_takeoff(self, now_us: int) -> Result:
         if self.crashed or self.terminated:
             return Result(MAV_RESULT_DENIED, "Takeoff denied: crashed, reboot", SEV_ERROR)
@@ -1139,6 +1146,9 @@ class Autopilot:
 
     def request_land(self) -> Result:
         return self.commander.request_land(self.now_us)
+
+    def request_termination(self) -> Result:
+        return self.commander.request_termination(self.now_us)
 
     def request_rtl(self) -> Result:
         return self.commander.request_rtl(self.now_us)

@@ -1111,6 +1111,10 @@ class SimServer:
             return self._result(ln, m, cmd, ap.request_takeoff(rel), addr, "takeoff")
         if cmd == M.MAV_CMD_NAV_LAND:
             return self._result(ln, m, cmd, ap.request_land(), addr, "land")
+        if cmd == M.MAV_CMD_DO_FLIGHTTERMINATION:
+            if not (math.isfinite(p[0]) and p[0] > 0.5):
+                return self._ack(ln, m, cmd, M.MAV_RESULT_ACCEPTED, addr)       # "no termination": nothing to do
+            return self._result(ln, m, cmd, ap.request_termination(), addr, "terminate")
         if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return self._result(ln, m, cmd, ap.request_rtl(), addr, "rtl")
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:

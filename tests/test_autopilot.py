@@ -220,3 +220,14 @@ def test_parameters_have_effect_and_are_validated():
     assert ap.set_param("SIM_TQ_MAX_R", 0.5) == (True, "")
     ap.setpoint_torque((1.0, 0.0, 0.0), 0.5)
     assert ap.offboard_sp[A.SP_TORQUE] == 0.5
+
+
+def test_flight_termination_stops_motors_in_the_air():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 5.0))
+    assert ap.request_termination().ok
+    c = ap.commander
+    assert not c.armed and c.terminated and c.system_status == A.MAV_STATE_EMERGENCY
+    assert ap.control_kind == A.KIND_OFF
+    run(ap, 0.5)
+    assert ap.obs[5] < -4.0                                              # falling
+    assert ap.request_arm(True).result == DENIED
