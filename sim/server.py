@@ -1046,7 +1046,8 @@ class SimServer:
             self.ap.setpoint_rates(rates, thrust, mask)
             return None
         q = m.q
-        if not all(math.isfinite(v) for v in q) or not math.isfinite(thrust):
+        isf = math.isfinite
+        if not (isf(q[0]) and isf(q[1]) and isf(q[2]) and isf(q[3]) and isf(thrust)):
             return self._refuse_sp(K, "non_finite", "Setpoint refused: non-finite field")
         n = frames.quat_norm(q)
         if abs(n - 1.0) > 1e-3:
@@ -1360,6 +1361,7 @@ class SimServer:
         degraded = False
         spin_s = cfg.spin_us * 1e-6
         api_sock = self.api.sock if self.api is not None else None
+        others = [ln for ln in self.links if ln is not self.api]
         if api_sock is None:
             spin_s = 0.0
         lockstep_wall0 = None
@@ -1402,7 +1404,8 @@ class SimServer:
                         continue
                     self.handle_datagram(self.api, data, addr)
                     if self._released:
-                        self.poll(0.0)              # whatever else arrived meanwhile, before advancing
+                        for ln in others:           # whatever else arrived meanwhile, before advancing
+                            self._drain(ln)
                     continue
                 self.poll(remaining)
             if not self._running:
