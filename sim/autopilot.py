@@ -59,6 +59,30 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
+
+def _guard_numba_cache() -> None:
+    """numba's on-disk cache of this module's kernels does not notice changes in ``sim/plant.py``,
+    whose kernels are compiled into them (sim.plant docstring): drop this module's cache entries
+    whenever plant.py's content changed since they were written, so a stale plant is never flown."""
+    import hashlib
+    from pathlib import Path
+    here = Path(__file__).resolve()
+    cache = here.parent / "__pycache__"
+    try:
+        digest = hashlib.sha256((here.parent / "plant.py").read_bytes()).hexdigest()
+        stamp = cache / "autopilot.plant-sha256"
+        if stamp.exists() and stamp.read_text().strip() == digest:
+            return
+        cache.mkdir(exist_ok=True)
+        for f in cache.glob("autopilot.*.nb[ic]"):
+            f.unlink(missing_ok=True)
+        stamp.write_text(digest + "\n")
+    except OSError as exc:                      # read-only tree: numba then caches elsewhere or not at all
+        _log.debug("numba cache guard: %s", exc)
+
+
+_guard_numba_cache()
+
 # ---------------------------------------------------------------- PX4 mode encoding
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
 SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 2, 3, 4, 5, 6
