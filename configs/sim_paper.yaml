@@ -15,6 +15,13 @@ firmware:
   max_thrust_n: 14.62           # thrust 1.0 (the rigid body's maximum, so both plants share MPC_THR_HOVER)
   torque_max_nm: [1.0, 1.0, 0.1]  # SIM_TQ_MAX_R/P/Y; also the paper plant's torque saturation
   offboard: {loss_timeout_s: 1.0, loss_action: 5}
+  # Inner loops for the daemon's attitude and rates modes. Eq. 8 is an ideal double integrator (no
+  # motor lag), and the paper's translational laws close their position loop at ~15 rad/s (k = 15,
+  # beta = 1): PX4's default attitude P of 6.5 1/s is far too slow under it and the cascade limit-
+  # cycles. Attitude 25 1/s and rate 100 1/s (SI) keep the inner loops ~2x and ~7x faster.
+  attitude: {p_1_s: [25.0, 25.0, 10.0], rate_max_rad_s: [10.0, 10.0, 5.0]}
+  rate: {p_1_s: [100.0, 100.0, 40.0], i_1_s2: [200.0, 200.0, 80.0], d: [0.0, 0.0, 0.0],
+         integrator_limit_rad_s2: [100.0, 100.0, 50.0]}
 
 disturbances:                   # §4: persistent steps, switched on and left on (scenario time)
   steps:

@@ -65,6 +65,11 @@ class Phase(enum.Enum):
     DONE = "done"
 
 
+# lockstep: phases in which the daemon echoes the sim's stamp without commanding (the vehicle is in
+# an autopilot mode: preparing, arming, taking off, landing, in its failsafe)
+ECHO_ONLY_PHASES = (Phase.PREPARE, Phase.ARM, Phase.TAKEOFF, Phase.LAND, Phase.FAILSAFE)
+
+
 class CommandQueue:
     """COMMAND_LONG with acknowledgement: re-sent every ``timeout_s`` up to ``retries`` times, like
     MAVSDK. ``result(cmd)``: None while waiting, an MAV_RESULT, or 'timeout'."""
@@ -118,6 +123,7 @@ class FlightStats:
     thrust_clipped: int = 0
     setpoints_sent: int = 0
     level_hover_ticks: int = 0
+    lockstep_echoes: int = 0         # stamp echoes outside OFFBOARD (the autopilot ignores them)
 
 
 class Daemon:
@@ -658,6 +664,12 @@ class Daemon:
             ph == Phase.ARM and self.cfg.profile.autopilot == "ardupilot" and self._in_control_mode())
         if not streaming or v.sample is None:
             self._last_cmd = None
+            if self.cfg.loop.lockstep and v.sample is not None and ph in ECHO_ONLY_PHASES \
+                    and not self._in_control_mode():
+                # lockstep: the sim advances only on an echo of its stamp. A level-hover setpoint
+                # echoes it; outside OFFBOARD the autopilot does not fly it (it is not a command).
+                self.link.send(self._encode(None, v.sample.state, v.sample.stamp_ms))
+                self.stats.lockstep_echoes += 1
             return
         sample = v.sample
         state = sample.state
