@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import enum
+import gc
 import json
 import logging
 import math
@@ -46,6 +47,7 @@ RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUP
                 5: "IN_PROGRESS", 6: "CANCELLED"}
 LANDED_ON_GROUND, LANDED_IN_AIR = 1, 2
 
+GC_EVERY_TICKS = 20                     # manual gen-0 collection, after a tick's setpoint
 TYPE_MASK_ATTITUDE = 0b0000_0111        # body rates ignored: attitude + thrust
 TYPE_MASK_RATES = 0b1000_0000           # ATTITUDE_IGNORE: body rates + thrust
 
@@ -482,9 +484,13 @@ class Daemon:
         if res is not None and res != MAV_RESULT_ACCEPTED:
             self._exit(EXIT_ABORTED, f"takeoff refused: {RESULT_NAMES.get(res, res)}{self._reason_text(self.phase_t)}", now)
             return
-        s = self.view.sample
-        if s is not None and s.state.pos_m[2] >= 0.9 * self.cfg.mission.takeoff_alt_m \
-                and abs(s.state.vel_m_s[2]) < 0.2 and self.view.landed_state != LANDED_ON_GROUND:
+        v, s = self.view, self.view.sample
+        alt = self.cfg.mission.takeoff_alt_m
+        # done when the autopilot says so (in air, out of its takeoff mode: PX4 goes to HOLD) and the
+        # climb has stopped, or at 90 % of the height; PX4's HOLD keeps where the climb ended
+        in_takeoff_mode = v.autopilot == "px4" and v.in_mode(4, -1) and (v.custom_mode >> 24) & 0xFF == 2
+        if s is not None and v.landed_state == LANDED_IN_AIR and abs(s.state.vel_m_s[2]) < 0.3 and (
+                s.state.pos_m[2] >= 0.9 * alt or (not in_takeoff_mode and s.state.pos_m[2] >= 0.5 * alt)):
             self._set_phase(Phase.STREAM, now, f"took off to {s.state.pos_m[2]:.2f} m")
         elif now - self.phase_t > self.cfg.mission.takeoff_timeout_s:
             self._exit(EXIT_ABORTED, "takeoff did not reach its altitude in time", now)
@@ -668,7 +674,7 @@ class Daemon:
                     and not self._in_control_mode():
                 # lockstep: the sim advances only on an echo of its stamp. A level-hover setpoint
                 # echoes it; outside OFFBOARD the autopilot does not fly it (it is not a command).
-                self.link.send(self._encode(None, v.sample.state, v.sample.stamp_ms))
+                self._send_setpoint(None, v.sample.state, v.sample.stamp_ms)
                 self.stats.lockstep_echoes += 1
             return
         sample = v.sample
@@ -700,9 +706,9 @@ class Daemon:
                 self._mode_cmd(self.cfg.failsafe.action, now)
                 self._set_phase(Phase.FAILSAFE, now, f"{self._consecutive_errors} controller errors in a row")
         self._last_cmd = cmd
-        msg = self._encode(cmd, state, sample.stamp_ms)
+        sent = self._send_setpoint(cmd, state, sample.stamp_ms)
         t_send = self.clock()
-        if self.link.send(msg):
+        if sent:
             self.stats.setpoints_sent += 1
         if cmd is None:
             self.stats.level_hover_ticks += 1 if ph in (Phase.FLY, Phase.STALE) else 0
@@ -718,34 +724,31 @@ class Daemon:
             return 1.0 if x > 1.0 else 0.0
         return x
 
-    def _encode(self, cmd: Command | None, state: VehicleState, stamp_ms: int):
-        """MAVLink setpoint for the output mode; ``cmd`` None → level hover at the current yaw."""
-        v, mav, mode = self.view, self.link.mav, self.cfg.output.mode
+    def _send_setpoint(self, cmd: Command | None, state: VehicleState, stamp_ms: int) -> bool:
+        """The MAVLink setpoint of the output mode, stamped with the state's time (the lockstep echo);
+        ``cmd`` None → level hover at the current yaw with the hover thrust."""
+        v, link, mode = self.view, self.link, self.cfg.output.mode
+        ts, tc = v.target_system, v.target_component
         if cmd is None:
             thrust = self.hover_thrust
             if mode == "torque":
-                return mav.set_actuator_control_target_encode(stamp_ms * 1000, 0, v.target_system, v.target_component,
-                                                              [0.0, 0.0, 0.0, thrust, 0.0, 0.0, 0.0, 0.0])
+                return link.send_actuator_controls(stamp_ms * 1000, ts, tc, (0.0, 0.0, 0.0, thrust, 0.0, 0.0, 0.0, 0.0))
             if mode == "rates":
-                return mav.set_attitude_target_encode(stamp_ms, v.target_system, v.target_component, TYPE_MASK_RATES,
-                                                      [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, thrust)
+                return link.send_attitude_target(stamp_ms, ts, tc, TYPE_MASK_RATES, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0,
+                                                 thrust)
             q = quat_paper_to_ned(euler_to_quat(0.0, 0.0, state.euler_rad[2]))
-            return mav.set_attitude_target_encode(stamp_ms, v.target_system, v.target_component, TYPE_MASK_ATTITUDE,
-                                                  list(q), 0.0, 0.0, 0.0, thrust)
+            return link.send_attitude_target(stamp_ms, ts, tc, TYPE_MASK_ATTITUDE, q, 0.0, 0.0, 0.0, thrust)
         thrust = self.thrust_norm(cmd.thrust_n)
         if mode == "attitude":
             q = quat_paper_to_ned(euler_to_quat(*cmd.attitude_rad))
-            return mav.set_attitude_target_encode(stamp_ms, v.target_system, v.target_component, TYPE_MASK_ATTITUDE,
-                                                  list(q), 0.0, 0.0, 0.0, thrust)
+            return link.send_attitude_target(stamp_ms, ts, tc, TYPE_MASK_ATTITUDE, q, 0.0, 0.0, 0.0, thrust)
         if mode == "rates":
             p, q_, r = cmd.body_rate_rad_s          # FLU → FRD
-            return mav.set_attitude_target_encode(stamp_ms, v.target_system, v.target_component, TYPE_MASK_RATES,
-                                                  [1.0, 0.0, 0.0, 0.0], p, -q_, -r, thrust)
+            return link.send_attitude_target(stamp_ms, ts, tc, TYPE_MASK_RATES, (1.0, 0.0, 0.0, 0.0), p, -q_, -r, thrust)
         tx, ty, tz = cmd.torque_nm                   # FLU → FRD, normalised by the torque at ±1
         tm = self.torque_max
-        controls = [_clip1(tx / tm[0]), _clip1(-ty / tm[1]), _clip1(-tz / tm[2]), thrust, 0.0, 0.0, 0.0, 0.0]
-        return mav.set_actuator_control_target_encode(stamp_ms * 1000, 0, v.target_system, v.target_component,
-                                                      controls)
+        return link.send_actuator_controls(stamp_ms * 1000, ts, tc, (_clip1(tx / tm[0]), _clip1(-ty / tm[1]),
+                                                                    _clip1(-tz / tm[2]), thrust, 0.0, 0.0, 0.0, 0.0))
 
     # ------------------------------------------------------------------ records
     def _record(self, now: float, lateness_s: float, compute_s: float) -> None:
@@ -800,9 +803,22 @@ class Daemon:
             nxt += period
 
     def run(self) -> int:
-        """Real-time or lockstep loop until the mission ends; returns the exit status."""
-        if self.cfg.loop.lockstep:
-            return self._run_lockstep()
+        """Real-time or lockstep loop until the mission ends; returns the exit status.
+
+        Python's cyclic garbage collector is switched off for the loop and run by hand after a
+        tick's setpoint is out (the tick allocates no cycles; an automatic gen-0 pass in the middle
+        of a tick would land between reading the state and sending the setpoint)."""
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            if self.cfg.loop.lockstep:
+                return self._run_lockstep()
+            return self._run_real_time()
+        finally:
+            gc.enable()
+
+    def _run_real_time(self) -> int:
         period = 1.0 / self.cfg.loop.rate_hz
         clock = self.clock
         nxt = clock()
@@ -821,6 +837,8 @@ class Daemon:
                 nxt += missed * period
             if self.stats.ticks % 100 == 0:
                 self.flush()
+            if self.stats.ticks % GC_EVERY_TICKS == 0:
+                gc.collect(0)
         self._linger()
         return self.exit_code
 
@@ -832,6 +850,8 @@ class Daemon:
             self.tick(clock())
             if self.stats.ticks % 200 == 0:
                 self.flush()
+            if self.stats.ticks % GC_EVERY_TICKS == 0:
+                gc.collect(0)
         self._linger()
         return self.exit_code
 

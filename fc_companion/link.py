@@ -21,6 +21,7 @@ import time
 from collections import Counter
 from typing import Callable
 
+from fc_common import fastmav
 from fc_common.mav import DatagramParser, load_signing_key, mavlink2, new_mav, setup_signing
 
 log = logging.getLogger(__name__)
@@ -157,6 +158,14 @@ class MavLink:
         self.received = Counter()
         self.send_failures = 0
         self.tlog = None
+        # hot path (unsigned datagram links): the state messages in, the setpoints out, without
+        # pymavlink's message objects and Python CRC (fc_common.fastmav; byte-identical)
+        self.fast = fastmav.available and not self.signed and self.transport.is_datagram
+        self._fast_rx = {c.id: fastmav.FastDecoder(c) for c in (
+            mavlink2.MAVLink_odometry_message, mavlink2.MAVLink_attitude_quaternion_message,
+            mavlink2.MAVLink_local_position_ned_message)} if self.fast else {}
+        self._fp_att = fastmav.FastPacker(mavlink2.MAVLink_set_attitude_target_message)
+        self._fp_act = fastmav.FastPacker(mavlink2.MAVLink_set_actuator_control_target_message)
 
     # ------------------------------------------------------------------ records
     def open_tlog(self, path) -> None:
@@ -192,8 +201,20 @@ class MavLink:
         """Every good message waiting, as (message, arrival time, source address)."""
         out = []
         clock = self.clock
+        fast_rx = self._fast_rx
         for data, addr in self.transport.recv_all():
             t = clock()
+            if fast_rx:
+                dec = fast_rx.get(fastmav.single_frame_msgid(data))
+                m = dec.decode(data) if dec is not None else None
+                if m is not None:          # anything the fast path declines goes to the parser
+                    self.parser.datagrams += 1
+                    self.parser.frames += 1
+                    self.received[m.get_type()] += 1
+                    if self.tlog is not None:
+                        self._tlog(data)
+                    out.append((m, t, addr))
+                    continue
             if self.transport.is_datagram:
                 msgs = self.parser.parse(data)
             else:
@@ -223,15 +244,36 @@ class MavLink:
         return out
 
     def send(self, msg) -> bool:
-        frame = msg.pack(self.mav)
+        return self._send_frame(msg.pack(self.mav), msg.get_type())
+
+    def _send_frame(self, frame: bytes, type_name: str) -> bool:
         ok = self.transport.send(frame)
         if ok:
-            self.sent[msg.get_type()] += 1
+            self.sent[type_name] += 1
             if self.tlog is not None:
                 self._tlog(frame)
         else:
             self.send_failures += 1
         return ok
+
+    def send_attitude_target(self, time_boot_ms: int, target_system: int, target_component: int, type_mask: int,
+                             q, roll_rate: float, pitch_rate: float, yaw_rate: float, thrust: float) -> bool:
+        """SET_ATTITUDE_TARGET (q NED→FRD, body rates FRD, thrust 0..1)."""
+        if self.fast:
+            frame = self._fp_att.pack(self.mav, time_boot_ms & 0xFFFFFFFF, q[0], q[1], q[2], q[3], roll_rate,
+                                      pitch_rate, yaw_rate, thrust, target_system, target_component, type_mask)
+            return self._send_frame(frame, "SET_ATTITUDE_TARGET")
+        return self.send(self.mav.set_attitude_target_encode(time_boot_ms & 0xFFFFFFFF, target_system, target_component,
+                                                             type_mask, list(q), roll_rate, pitch_rate, yaw_rate,
+                                                             thrust))
+
+    def send_actuator_controls(self, time_usec: int, target_system: int, target_component: int, controls) -> bool:
+        """SET_ACTUATOR_CONTROL_TARGET group 0 (roll, pitch, yaw torque −1..1, thrust 0..1, 4 unused)."""
+        if self.fast:
+            frame = self._fp_act.pack(self.mav, time_usec, *controls, 0, target_system, target_component)
+            return self._send_frame(frame, "SET_ACTUATOR_CONTROL_TARGET")
+        return self.send(self.mav.set_actuator_control_target_encode(time_usec, 0, target_system, target_component,
+                                                                     list(controls)))
 
     @property
     def refused(self) -> Counter:

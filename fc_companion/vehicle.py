@@ -205,22 +205,22 @@ class VehicleView:
         if verdict != "new":
             return self._verdict(verdict, rx)
         self.saw_odometry = True
-        values = (m.x, m.y, m.z, m.vx, m.vy, m.vz, m.rollspeed, m.pitchspeed, m.yawspeed) + tuple(m.q)
-        if not all(math.isfinite(v) for v in values):
+        q0, q1, q2, q3 = m.q
+        # one sum catches any NaN/inf (inf − inf is NaN)
+        if not math.isfinite(m.x + m.y + m.z + m.vx + m.vy + m.vz + m.rollspeed + m.pitchspeed + m.yawspeed
+                             + q0 + q1 + q2 + q3):
             self.counters["nonfinite_state"] += 1
             return []
-        q = quat_ned_to_paper(tuple(m.q))
-        n = math.sqrt(sum(c * c for c in q))
+        q = quat_ned_to_paper((q0, q1, q2, q3))
+        n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
         if abs(n - 1.0) > 1e-2:
             self.counters["bad_quaternion"] += 1
             return []
-        q = tuple(c / n for c in q)
+        if n != 1.0:
+            q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
         # velocity is in the child frame (body FRD) as PX4 sends it: rotate into the world (paper)
         vb = ned_to_paper((m.vx, m.vy, m.vz))
-        if m.child_frame_id in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_FRD):
-            vel = vb
-        else:
-            vel = _rotate(q, vb)
+        vel = vb if m.child_frame_id in _WORLD_FRAMES else _rotate(q, vb)
         st = VehicleState(stamp_ms / 1000.0, ned_to_paper((m.x, m.y, m.z)), vel, quat_to_euler(q),
                           ned_to_paper((m.rollspeed, m.pitchspeed, m.yawspeed)))
         self.sample = StateSample(st, stamp_ms, rx)
@@ -271,6 +271,9 @@ class VehicleView:
                           ned_to_paper(a[2]))
         self.sample = StateSample(st, stamp, max(a[3], p[3]))
         return ["state"]
+
+
+_WORLD_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_FRD)
 
 
 def _rotate(q, v):

@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fc_common import frames
+from fc_common.fastmav import FastDecoder, FastPacker, single_frame_msgid
+from fc_common.fastmav import available as _fast_available
 from fc_common.mav import DatagramParser, mavlink2, new_mav, setup_signing
 
 from sim import autopilot as ap_mod
@@ -77,155 +79,9 @@ DATA_STREAMS = {
 DATA_STREAMS[0] = tuple(n for v in DATA_STREAMS.values() for n in v)   # ALL
 
 
-# ---------------------------------------------------------------- fast encoder
-try:
-    import fastcrc
-    _crc = fastcrc.crc16.mcrf4xx
-except Exception:  # noqa: BLE001 - pymavlink falls back to its pure-Python CRC
-    _crc = None
-
-
-class FastPacker:
-    """Encode one message type without building a pymavlink message object: the payload by the
-    message class's own pre-compiled ``struct`` (wire order), MAVLink 2 trailing-zero truncation,
-    header, CRC-16/MCRF4XX with CRC_EXTRA (fastcrc, as pymavlink). Unsigned links only; the caller
-    falls back to pymavlink for signed links. Byte-identical to ``msg.pack(mav)`` (tested)."""
-
-    def __init__(self, msgcls):
-        self.cls = msgcls
-        self.msgid = msgcls.id
-        self.st = msgcls.unpacker
-        self.extra = bytes([msgcls.crc_extra])
-        self.hdr = struct.Struct("<BBBBBBBHB")
-        self.available = _crc is not None
-
-    def pack(self, mav, *values) -> bytes:
-        """``values`` in wire order (``ordered_fieldnames``, arrays flattened); bumps ``mav.seq``."""
-        payload = self.st.pack(*values)
-        plen = len(payload)
-        while plen > 1 and payload[plen - 1] == 0:
-            plen -= 1
-        if plen != len(payload):
-            payload = payload[:plen]
-        seq = mav.seq
-        mav.seq = (seq + 1) & 0xFF
-        msgid = self.msgid
-        hdr = self.hdr.pack(253, plen, 0, 0, seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
-        crc = _crc(self.extra, _crc(payload, _crc(hdr[1:], 0xFFFF)))
-        return hdr + payload + struct.pack("<H", crc)
-
-    def prefix(self, n_values: int, tail_values: tuple) -> "FastPrefixPacker":
-        return FastPrefixPacker(self, n_values, tail_values)
-
-
-class FastPrefixPacker:
-    """A :class:`FastPacker` for messages whose trailing fields are constant (ODOMETRY's covariances
-    and frame ids): the tail is packed once; only the leading ``n_values`` are packed per message."""
-
-    def __init__(self, fp: FastPacker, n_values: int, tail_values: tuple):
-        fmt = fp.st.format
-        fmt = fmt if isinstance(fmt, str) else fmt.decode()
-        full = fp.st.pack(*([0] * n_values), *tail_values)
-        head = struct.Struct(fmt[:_format_prefix_len(fmt, n_values)])
-        self.fp = fp
-        self.head = head
-        self.tail = full[head.size:]
-        if self.tail.rstrip(b"\0") != self.tail:
-            raise ValueError("the constant tail ends with zero bytes: use FastPacker.pack")
-        self.plen = len(full)
-        self.hdr = struct.Struct("<BBBBBBBHB")
-
-    def pack(self, mav, *head_values) -> bytes:
-        fp = self.fp
-        seq = mav.seq
-        mav.seq = (seq + 1) & 0xFF
-        msgid = fp.msgid
-        hdr = self.hdr.pack(253, self.plen, 0, 0, seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
-        h = self.head.pack(*head_values)
-        crc = _crc(fp.extra, _crc(self.tail, _crc(h, _crc(hdr[1:], 0xFFFF))))
-        return b"".join((hdr, h, self.tail, struct.pack("<H", crc)))
-
-
-def _format_prefix_len(fmt: str, n_values: int) -> int:
-    """Length of the struct format prefix that covers the first ``n_values`` values."""
-    import re
-    i = 1 if fmt[0] in "<>=!@" else 0
-    count = 0
-    for mobj in re.finditer(r"(\d*)([a-zA-Z?])", fmt[i:]):
-        rep = int(mobj.group(1) or 1)
-        if mobj.group(2) == "s":
-            rep = 1
-        if count + rep > n_values:
-            raise ValueError("n_values splits a repeated field")
-        count += rep
-        if count == n_values:
-            return i + mobj.end()
-    raise ValueError("format has fewer values")
-
-
-class _FastMsg:
-    """The few attributes the handlers read, for a frame decoded by :class:`FastDecoder`."""
-
-    __slots__ = ("_id", "_type", "_src", "_comp", "_buf", "__dict__")
-
-    def get_msgId(self) -> int:  # noqa: N802 - pymavlink's spelling
-        return self._id
-
-    def get_type(self) -> str:
-        return self._type
-
-    def get_srcSystem(self) -> int:  # noqa: N802
-        return self._src
-
-    def get_srcComponent(self) -> int:  # noqa: N802
-        return self._comp
-
-    def get_msgbuf(self) -> bytes:
-        return self._buf
-
-
-class FastDecoder:
-    """Decode one hot setpoint type from a datagram that is exactly one unsigned MAVLink 2 frame with
-    a valid CRC; anything else returns None and goes through ``DatagramParser`` (so the refusal
-    behaviour is the parser's by construction). Still one datagram at a time, nothing carried over.
-    Field values equal pymavlink's decode (tested)."""
-
-    def __init__(self, msgcls):
-        self.cls = msgcls
-        self.msgid = msgcls.id
-        self.type = msgcls.msgname
-        self.st = msgcls.unpacker
-        self.size = msgcls.unpacker.size
-        self.extra = bytes([msgcls.crc_extra])
-        names, lens = msgcls.ordered_fieldnames, msgcls.array_lengths
-        self.layout = []                       # (name, start index in the unpacked tuple, length or 0)
-        i = 0
-        for name, ln in zip(names, lens):
-            self.layout.append((name, i, ln))
-            i += ln if ln else 1
-
-    def decode(self, data: bytes):
-        plen = data[1]
-        if plen > self.size:
-            return None
-        end = 10 + plen
-        crc = _crc(self.extra, _crc(memoryview(data)[1:end], 0xFFFF))
-        if crc != data[end] | (data[end + 1] << 8):
-            return None
-        payload = data[10:end]
-        if plen < self.size:
-            payload = payload + bytes(self.size - plen)
-        t = self.st.unpack(payload)
-        m = _FastMsg()
-        m._id, m._type, m._src, m._comp, m._buf = self.msgid, self.type, data[5], data[6], data
-        d = m.__dict__
-        for name, i, n in self.layout:
-            d[name] = list(t[i:i + n]) if n else t[i]
-        return m
-
-
+# ---------------------------------------------------------------- fast encoder (fc_common.fastmav)
 _FAST_RX = {82: FastDecoder(M.MAVLink_set_attitude_target_message),
-            139: FastDecoder(M.MAVLink_set_actuator_control_target_message)} if _crc is not None else {}
+            139: FastDecoder(M.MAVLink_set_actuator_control_target_message)} if _fast_available else {}
 
 
 _FP = {name: FastPacker(getattr(M, f"MAVLink_{name.lower()}_message"))
@@ -233,7 +89,7 @@ _FP = {name: FastPacker(getattr(M, f"MAVLink_{name.lower()}_message"))
 _COV_NAN = (FLOAT_NAN,) + (0.0,) * 20      # "unknown": NaN in the first element (MAVLink ODOMETRY spec)
 # ODOMETRY: time_usec, x, y, z, q[4], vx, vy, vz, rates[3] vary; covariances, frames, estimator constant
 _ODOM_TAIL = (*_COV_NAN, *_COV_NAN, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, 0, M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
-_FP_ODOM = _FP["ODOMETRY"].prefix(14, _ODOM_TAIL) if _crc is not None else None
+_FP_ODOM = _FP["ODOMETRY"].prefix(14, _ODOM_TAIL) if _fast_available else None
 
 
 # ---------------------------------------------------------------- records
@@ -686,7 +542,7 @@ class SimServer:
         ap = self.ap
         now_us = ap.now_us
         ms = (now_us // 1000) & 0xFFFFFFFF
-        fast = not ln.signed and _crc is not None
+        fast = not ln.signed and _fast_available
         if msgid in (331, 31, 32, 30, 33, 105):
             if st is None:
                 st = self._state()
@@ -918,8 +774,9 @@ class SimServer:
 
     def handle_datagram(self, ln: Link, data: bytes, addr) -> None:
         p = ln.parser
-        if not ln.signed and len(data) >= 12 and data[0] == 0xFD and data[2] == 0 and len(data) == data[1] + 12:
-            dec = _FAST_RX.get(data[7] | (data[8] << 8) | (data[9] << 16))
+        msgid = None if ln.signed else single_frame_msgid(data)
+        if msgid is not None:
+            dec = _FAST_RX.get(msgid)
             if dec is not None:
                 m = dec.decode(data)
                 if m is not None:

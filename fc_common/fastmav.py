@@ -1,0 +1,174 @@
+"""Fast MAVLink 2 codecs for the hot messages of a control loop (shared by the sim and the daemon).
+
+pymavlink builds a message object and computes the X.25 CRC in a Python loop: ~7 µs to pack and
+~10 µs to parse a message hot, four to six times that on a VM whose caches went cold during the
+control period's sleep. These codecs use the message class's own pre-compiled ``struct`` and
+``fastcrc`` (a pymavlink dependency) for CRC-16/MCRF4XX with CRC_EXTRA. Unsigned frames only: on a
+signed link the callers use pymavlink. Byte-identical to pymavlink on encode, field-identical on
+decode, and the decoder accepts nothing that ``fc_common.mav.DatagramParser`` refuses (tests in
+tests/test_autopilot_wire.py and tests/test_fastmav.py).
+"""
+from __future__ import annotations
+
+import struct
+
+from fc_common.mav import mavlink2 as M  # noqa: F401  (sets MAVLINK20 before pymavlink)
+
+__all__ = ["FastPacker", "FastPrefixPacker", "FastDecoder", "single_frame_msgid", "available"]
+
+try:
+    import fastcrc
+    _crc = fastcrc.crc16.mcrf4xx
+except Exception:  # noqa: BLE001 - pymavlink falls back to its pure-Python CRC
+    _crc = None
+
+available = _crc is not None
+
+
+def single_frame_msgid(data: bytes) -> int | None:
+    """The message id if ``data`` is exactly one unsigned MAVLink 2 frame (header checked, CRC not
+    yet), else None."""
+    if len(data) >= 12 and data[0] == 0xFD and data[2] == 0 and len(data) == data[1] + 12:
+        return data[7] | (data[8] << 8) | (data[9] << 16)
+    return None
+
+
+class FastPacker:
+    """Encode one message type without building a pymavlink message object: the payload by the
+    message class's own pre-compiled ``struct`` (wire order), MAVLink 2 trailing-zero truncation,
+    header, CRC-16/MCRF4XX with CRC_EXTRA (fastcrc, as pymavlink). Unsigned links only; the caller
+    falls back to pymavlink for signed links. Byte-identical to ``msg.pack(mav)`` (tested)."""
+
+    def __init__(self, msgcls):
+        self.cls = msgcls
+        self.msgid = msgcls.id
+        self.st = msgcls.unpacker
+        self.extra = bytes([msgcls.crc_extra])
+        self.hdr = struct.Struct("<BBBBBBBHB")
+        self.available = _crc is not None
+
+    def pack(self, mav, *values) -> bytes:
+        """``values`` in wire order (``ordered_fieldnames``, arrays flattened); bumps ``mav.seq``."""
+        payload = self.st.pack(*values)
+        plen = len(payload)
+        while plen > 1 and payload[plen - 1] == 0:
+            plen -= 1
+        if plen != len(payload):
+            payload = payload[:plen]
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        msgid = self.msgid
+        hdr = self.hdr.pack(253, plen, 0, 0, seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
+        crc = _crc(self.extra, _crc(payload, _crc(hdr[1:], 0xFFFF)))
+        return hdr + payload + struct.pack("<H", crc)
+
+    def prefix(self, n_values: int, tail_values: tuple) -> "FastPrefixPacker":
+        return FastPrefixPacker(self, n_values, tail_values)
+
+
+class FastPrefixPacker:
+    """A :class:`FastPacker` for messages whose trailing fields are constant (ODOMETRY's covariances
+    and frame ids): the tail is packed once; only the leading ``n_values`` are packed per message."""
+
+    def __init__(self, fp: FastPacker, n_values: int, tail_values: tuple):
+        fmt = fp.st.format
+        fmt = fmt if isinstance(fmt, str) else fmt.decode()
+        full = fp.st.pack(*([0] * n_values), *tail_values)
+        head = struct.Struct(fmt[:_format_prefix_len(fmt, n_values)])
+        self.fp = fp
+        self.head = head
+        self.tail = full[head.size:]
+        if self.tail.rstrip(b"\0") != self.tail:
+            raise ValueError("the constant tail ends with zero bytes: use FastPacker.pack")
+        self.plen = len(full)
+        self.hdr = struct.Struct("<BBBBBBBHB")
+
+    def pack(self, mav, *head_values) -> bytes:
+        fp = self.fp
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        msgid = fp.msgid
+        hdr = self.hdr.pack(253, self.plen, 0, 0, seq, mav.srcSystem, mav.srcComponent, msgid & 0xFFFF, msgid >> 16)
+        h = self.head.pack(*head_values)
+        crc = _crc(fp.extra, _crc(self.tail, _crc(h, _crc(hdr[1:], 0xFFFF))))
+        return b"".join((hdr, h, self.tail, struct.pack("<H", crc)))
+
+
+def _format_prefix_len(fmt: str, n_values: int) -> int:
+    """Length of the struct format prefix that covers the first ``n_values`` values."""
+    import re
+    i = 1 if fmt[0] in "<>=!@" else 0
+    count = 0
+    for mobj in re.finditer(r"(\d*)([a-zA-Z?])", fmt[i:]):
+        rep = int(mobj.group(1) or 1)
+        if mobj.group(2) == "s":
+            rep = 1
+        if count + rep > n_values:
+            raise ValueError("n_values splits a repeated field")
+        count += rep
+        if count == n_values:
+            return i + mobj.end()
+    raise ValueError("format has fewer values")
+
+
+class _FastMsg:
+    """The few attributes the handlers read, for a frame decoded by :class:`FastDecoder`."""
+
+    __slots__ = ("_id", "_type", "_src", "_comp", "_buf", "__dict__")
+
+    def get_msgId(self) -> int:  # noqa: N802 - pymavlink's spelling
+        return self._id
+
+    def get_type(self) -> str:
+        return self._type
+
+    def get_srcSystem(self) -> int:  # noqa: N802
+        return self._src
+
+    def get_srcComponent(self) -> int:  # noqa: N802
+        return self._comp
+
+    def get_msgbuf(self) -> bytes:
+        return self._buf
+
+
+class FastDecoder:
+    """Decode one hot setpoint type from a datagram that is exactly one unsigned MAVLink 2 frame with
+    a valid CRC; anything else returns None and goes through ``DatagramParser`` (so the refusal
+    behaviour is the parser's by construction). Still one datagram at a time, nothing carried over.
+    Field values equal pymavlink's decode (tested)."""
+
+    def __init__(self, msgcls):
+        self.cls = msgcls
+        self.msgid = msgcls.id
+        self.type = msgcls.msgname
+        self.st = msgcls.unpacker
+        self.size = msgcls.unpacker.size
+        self.extra = bytes([msgcls.crc_extra])
+        names, lens = msgcls.ordered_fieldnames, msgcls.array_lengths
+        self.layout = []                       # (name, start index in the unpacked tuple, length or 0)
+        i = 0
+        for name, ln in zip(names, lens):
+            self.layout.append((name, i, ln))
+            i += ln if ln else 1
+
+    def decode(self, data: bytes):
+        plen = data[1]
+        if plen > self.size:
+            return None
+        end = 10 + plen
+        crc = _crc(self.extra, _crc(memoryview(data)[1:end], 0xFFFF))
+        if crc != data[end] | (data[end + 1] << 8):
+            return None
+        payload = data[10:end]
+        if plen < self.size:
+            payload = payload + bytes(self.size - plen)
+        t = self.st.unpack(payload)
+        m = _FastMsg()
+        m._id, m._type, m._src, m._comp, m._buf = self.msgid, self.type, data[5], data[6], data
+        d = m.__dict__
+        for name, i, n in self.layout:
+            d[name] = list(t[i:i + n]) if n else t[i]
+        return m
+
+

@@ -1,0 +1,98 @@
+"""Flights of the real daemon against the real sim (both real processes over UDP on 127.0.0.1).
+
+    start_daemon(group, api_port, log_dir, mode=..., lockstep=..., extra=[...]) -> ManagedProcess
+    fly(group, tmp_path, mode=..., lockstep=True, sim_sets=(), daemon_extra=(), ...) -> Flight
+    read_summary(path) / tlog_messages(path) / csv_rows(path)
+
+``fly`` starts the sim (``configs/sim_paper.yaml`` by default) and the daemon, waits for the daemon
+to exit (bounded), stops the sim, and returns both summaries and the paths of the records. Every
+process is in the test's ``ProcessGroup`` (the ``procs`` fixture), so it is killed and reaped even
+when the test fails.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from mavlink_tests.harness import REPO, ManagedProcess, ProcessGroup, free_udp_ports, sim_command
+
+SIM_PAPER = REPO / "configs" / "sim_paper.yaml"
+COMPANION = REPO / "configs" / "companion.yaml"
+
+
+def daemon_command(api_port: int, log_dir: Path, *, mode: str = "torque", lockstep: bool = True,
+                   config: Path = COMPANION, extra: list[str] | tuple[str, ...] = (), log_level: str = "info",
+                   connect: str | None = None) -> list[str]:
+    cmd = [sys.executable, "-m", "fc_companion.cli", "--log-level", log_level, "run", "--config", str(config),
+           "--connect", connect or f"udpin:127.0.0.1:{api_port}", "--mode", mode, "--log-dir", str(log_dir),
+           "--json", str(Path(log_dir) / "run.json")]
+    if lockstep:
+        cmd.append("--lockstep")
+    return cmd + list(extra)
+
+
+def start_daemon(group: ProcessGroup, api_port: int, log_dir: Path, **kw) -> ManagedProcess:
+    return group.start(daemon_command(api_port, Path(log_dir), **kw), "fc-companion")
+
+
+@dataclass
+class Flight:
+    daemon_rc: int | None
+    sim_rc: int | None
+    daemon: dict             # the daemon's summary.json ({} if none)
+    sim: dict                # the sim's summary.json ({} if none)
+    daemon_dir: Path
+    sim_dir: Path
+    wall_s: float
+    daemon_proc: ManagedProcess
+    sim_proc: ManagedProcess
+
+
+def read_summary(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def fly(group: ProcessGroup, tmp_path: Path, *, mode: str = "torque", lockstep: bool = True,
+        sim_config: Path = SIM_PAPER, sim_sets: tuple[str, ...] | list[str] = (), sim_extra: dict | None = None,
+        daemon_extra: tuple[str, ...] | list[str] = (), daemon_config: Path = COMPANION,
+        timeout_s: float = 120.0, name: str = "flight") -> Flight:
+    """One mission: sim + daemon until the daemon exits (or ``timeout_s``), then the sim is stopped."""
+    api, gcs = free_udp_ports(2)
+    ddir, sdir = tmp_path / f"{name}-daemon", tmp_path / f"{name}-sim"
+    t0 = time.monotonic()
+    daemon = start_daemon(group, api, ddir, mode=mode, lockstep=lockstep, config=daemon_config,
+                          extra=list(daemon_extra))
+    sim = group.start(sim_command(api, gcs, config=sim_config, lockstep=lockstep, log_dir=sdir,
+                                  sets=tuple(sim_sets), **(sim_extra or {})), "fc-sim")
+    try:
+        daemon.wait(timeout_s)
+    except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired: stop and report
+        daemon.stop()
+    sim_rc = sim.stop(10.0)
+    return Flight(daemon.returncode, sim_rc, read_summary(ddir / "summary.json"), read_summary(sdir / "summary.json"),
+                  ddir, sdir, time.monotonic() - t0, daemon, sim)
+
+
+def csv_rows(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def tlog_messages(path: Path) -> list:
+    """Every message of a tlog, read to the end by pymavlink (raises if it cannot be)."""
+    from pymavlink import mavutil
+    mlog = mavutil.mavlink_connection(str(path), dialect="common")
+    out = []
+    while True:
+        m = mlog.recv_match()
+        if m is None:
+            break
+        out.append(m)
+    return out
