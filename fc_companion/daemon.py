@@ -171,6 +171,7 @@ class Daemon:
         self._engage_cmd_stamp_ms: int | None = None
         self._guid_set = False
         self._land_reason = "landed"
+        self._fly_wall: list | None = None          # wall clock at engage and at trajectory end
         self._land_exit = EXIT_OK
         # records
         self.csv = None
@@ -533,6 +534,7 @@ class Daemon:
         else:
             self._engage_stamp_ms = s.stamp_ms if s else 0
         self._engage_t = now
+        self._fly_wall = [time.monotonic(), None]
         if self.traj is None:
             self.traj = make_trajectory(self.cfg.trajectory, s.state.pos_m if s else None,
                                         s.state.euler_rad[2] if s else None)
@@ -596,6 +598,8 @@ class Daemon:
                                      f"(mode {mode}): yielding{self._reason_text(now - 2.0)}", now)
 
     def _complete(self, now: float) -> None:
+        if self._fly_wall is not None:
+            self._fly_wall[1] = time.monotonic()
         if self.cfg.mission.on_complete == "land":
             self._mode_cmd("land", now)
             self._land_reason = "mission flown; landed"
@@ -880,7 +884,9 @@ class Daemon:
             tq = np.asarray(cols[7])
             errors = {n: err[:, i] for i, n in enumerate(metrics.STATES)}
             signals = {"U": thr, "tau_phi": tq[:, 0], "tau_theta": tq[:, 1], "tau_psi": tq[:, 2]}
+            fw = self._fly_wall
             out["flight"] = {"ticks": int(t.size), "t_end_s": float(t[-1]),
+                             "wall_s": (fw[1] - fw[0]) if fw and fw[1] else None,
                              "whole_run": metrics.tracking_indices(t, errors, signals),
                              "window_0_40": metrics.tracking_indices(t, errors, signals, 0.0, 40.0),
                              "max_abs_error": {n: float(np.max(np.abs(err[:, i]))) for i, n in enumerate(metrics.STATES)}}

@@ -42,9 +42,21 @@ def _stop(proc: subprocess.Popen, name: str, timeout_s: float = 10.0) -> None:
             proc.wait(5)
 
 
-def fly_mode(mode: str, out: Path, lockstep: bool, timeout_s: float) -> dict:
-    """One flight over UDP; returns the daemon's summary (plus wall time and exit codes)."""
-    d = out / mode
+def _rss_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def fly_mode(mode: str, out: Path, lockstep: bool, timeout_s: float, daemon_args: tuple[str, ...] = (),
+             name: str | None = None, plots: bool = True) -> dict:
+    """One flight over UDP; returns the daemon's summary (plus wall time, exit codes and the daemon's
+    peak resident memory sampled every 0.2 s)."""
+    d = out / (name or mode)
     d.mkdir(parents=True, exist_ok=True)
     api, gcs = free_udp_port(), free_udp_port()
     env = dict(os.environ, MAVLINK20="1")
@@ -53,18 +65,22 @@ def fly_mode(mode: str, out: Path, lockstep: bool, timeout_s: float) -> dict:
                "--log-level", "warning"] + (["--lockstep"] if lockstep else [])
     run_cmd = [sys.executable, "-m", "fc_companion.cli", "--log-level", "warning", "run",
                "--config", str(ROOT / "configs" / "companion.yaml"), "--connect", f"udpin:127.0.0.1:{api}",
-               "--mode", mode, "--log-dir", str(d), "--json", str(d / "summary.json")] + (["--lockstep"] if lockstep else [])
+               "--mode", mode, "--log-dir", str(d), "--json", str(d / "summary.json")] + (["--lockstep"] if lockstep else []) \
+        + list(daemon_args)
     log.info("%s: fc-sim on 127.0.0.1:%d (%s), daemon listening there", mode, api, "lockstep" if lockstep else "real time")
     t0 = time.monotonic()
     with open(d / "daemon.log", "w") as dlog, open(d / "sim.log", "w") as slog:
         daemon = subprocess.Popen(run_cmd, stdout=subprocess.PIPE, stderr=dlog, env=env, cwd=ROOT, text=True)
         sim = subprocess.Popen(sim_cmd, stdout=slog, stderr=slog, env=env, cwd=ROOT)
+        rss_peak = 0.0
         try:
-            stdout, _ = daemon.communicate(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            log.error("%s: the daemon did not finish within %.0f s", mode, timeout_s)
-            _stop(daemon, "daemon")
-            stdout = ""
+            deadline = time.monotonic() + timeout_s
+            while daemon.poll() is None and time.monotonic() < deadline:
+                rss_peak = max(rss_peak, _rss_mb(daemon.pid) or 0.0)
+                time.sleep(0.2)
+            if daemon.poll() is None:
+                log.error("%s: the daemon did not finish within %.0f s", mode, timeout_s)
+            stdout = daemon.stdout.read() if daemon.poll() is not None else ""
         finally:
             _stop(sim, "fc-sim")
             _stop(daemon, "daemon")
@@ -74,7 +90,11 @@ def fly_mode(mode: str, out: Path, lockstep: bool, timeout_s: float) -> dict:
     summary["wall_s"] = wall
     summary["daemon_exit"] = daemon.returncode
     summary["sim_exit"] = sim.returncode
-    if summary.get("flight"):
+    summary["daemon_rss_peak_mb"] = rss_peak
+    sim_summary = d / "sim" / "summary.json"
+    if sim_summary.exists():
+        summary["sim_lockstep"] = json.loads(sim_summary.read_text()).get("lockstep_stats")
+    if plots and summary.get("flight"):
         try:
             from .flightlog import read_flight_csv
             from .plots import plot_flights
