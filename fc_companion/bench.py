@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from . import metrics
-from .repro import ScenarioConfig, run_flight
+from .repro import ScenarioConfig, plant_chunk_timing, run_flight
 
 log = logging.getLogger(__name__)
 
@@ -54,26 +54,6 @@ def bench_fuzzy(fuzzy, n_batches: int = 200, batch: int = 1000) -> dict:
     return metrics.timing_stats(per_call)
 
 
-def bench_plant(sc: ScenarioConfig, n_chunks: int = 5000) -> dict:
-    from sim.disturbances import DisturbanceGenerator
-    from sim.plant import Plant
-    plant = Plant(sc.plant)
-    dt = 1.0 / sc.plant.rate_hz
-    sub = int(round(sc.plant.rate_hz / sc.control_rate_hz))
-    rows = DisturbanceGenerator.for_plant(sc.disturbances, sc.plant).rows_at(0, sub * n_chunks)
-    x = plant.initial_state((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-    u = plant.input_from_wrench(sc.plant.vehicle.mass_kg * 9.81, (0.0, 0.0, 0.0))
-    x = plant.step(x, u, rows[:sub], dt)  # compile / load
-    ns = np.empty(n_chunks)
-    for i in range(n_chunks):
-        t0 = time.perf_counter_ns()
-        x = plant.step(x, u, rows[i * sub:(i + 1) * sub], dt)
-        ns[i] = time.perf_counter_ns() - t0
-    st = metrics.timing_stats(ns / 1e3)
-    st["steps_per_chunk"] = sub
-    return st
-
-
 def run_bench(sc: ScenarioConfig, repeats: int = 5) -> dict:
     from .control.fuzzy_slope import FuzzySlope
     from .control.gains_mpc import SwitchingGainMpc
@@ -104,7 +84,7 @@ def run_bench(sc: ScenarioConfig, repeats: int = 5) -> dict:
         "mpc_update_us": metrics.timing_stats(np.asarray(mpc_ns) / 1e3),
         "fuzzy_us": bench_fuzzy(fuzzy),
         "fuzzy_table_build_s": fuzzy_build_s,
-        "plant_chunk_us": bench_plant(sc),
+        "plant_chunk_us": plant_chunk_timing(sc),
         "targets": TARGETS,
         "machine": {"python": platform.python_version(), "cpus": os.cpu_count(), "platform": platform.platform()},
     }

@@ -62,6 +62,10 @@ def cmd_bench(args) -> int:
     sc = load_scenario(config_path(args.config, "paper.yaml"))
     res = run_bench(sc, repeats=args.repeats)
     print(format_bench(res))
+    if args.udp:
+        from .bench_udp import format_udp_bench, run_udp_bench
+        res["udp"] = run_udp_bench(Path(args.json).parent / "bench-udp" if args.json else None)
+        print(format_udp_bench(res["udp"]))
     if args.json:
         _write_json(args.json, res)
     return 0
@@ -149,7 +153,12 @@ def cmd_run(args) -> int:
     install_signal_handlers(daemon)
     if cfg.log_dir:
         daemon.open_records(cfg.log_dir)
-    daemon.tick(time.monotonic())           # first heartbeat out before the heavy imports
+    # first heartbeat out before the heavy imports (numpy, osqp, the fuzzy table): tick for a moment
+    # so that an autopilot already talking to us is answered at once
+    t_end = time.monotonic() + 0.3
+    while time.monotonic() < t_end and daemon.link.sent["HEARTBEAT"] == 0:
+        daemon.tick(time.monotonic())
+        daemon.link.wait(0.01)
     daemon.build_controller()
     if not cfg.loop.lockstep:
         daemon.calibrate_timer(cfg.loop.calibrate_timer_s)
@@ -193,6 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="scenario YAML (default configs/paper.yaml)")
     p.add_argument("--json", help="write the figures as JSON to PATH")
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--udp", action=argparse.BooleanOptionalAction, default=True,
+                   help="also the figures over UDP with real processes (about 2 minutes)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("run", help="fly a vehicle over MAVLink (bundled sim, PX4 OFFBOARD, ArduPilot GUIDED_NOGPS)")

@@ -301,10 +301,11 @@ class Daemon:
         self._record(now, lateness_s, t_end - t_tick)
 
     def _heartbeat(self, now: float) -> None:
+        """1 Hz; until a send succeeds (udpin knows no peer before the autopilot writes) every tick."""
         if now >= self._hb_next:
-            self._hb_next = now + 1.0
-            self.link.send(self.link.mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID,
-                                                          0, 0, M.MAV_STATE_ACTIVE))
+            if self.link.send(self.link.mav.heartbeat_encode(M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID,
+                                                             0, 0, M.MAV_STATE_ACTIVE)):
+                self._hb_next = now + 1.0
 
     # ------------------------------------------------------------------ mission state machine
     def _mission(self, now: float, events: list[str]) -> None:

@@ -151,6 +151,28 @@ def run_flight(sc: ScenarioConfig, controller_name: str, initial: InitialState |
                         ctrl.mpc_failures, wall, upd_ns[:n] / 1e3, solved[:n])
 
 
+def plant_chunk_timing(sc: ScenarioConfig, n_chunks: int = 5000) -> dict:
+    """µs per plant call of one control period (the RK4 sub-steps with the input held), hovering with
+    the scenario's disturbance rows (a measurement for ``fc-companion bench``)."""
+    from . import metrics as _m
+    plant = Plant(sc.plant)
+    dt = 1.0 / sc.plant.rate_hz
+    sub = int(round(sc.plant.rate_hz / sc.control_rate_hz))
+    rows = DisturbanceGenerator.for_plant(sc.disturbances, sc.plant).rows_at(0, sub * n_chunks)
+    x = plant.initial_state((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    u = plant.hover_input()
+    x = plant.step(x, u, rows[:sub], dt)            # compile / load
+    ns = np.empty(n_chunks)
+    perf = time.perf_counter_ns
+    for i in range(n_chunks):
+        t0 = perf()
+        x = plant.step(x, u, rows[i * sub:(i + 1) * sub], dt)
+        ns[i] = perf() - t0
+    out = _m.timing_stats(ns / 1e3)
+    out["steps_per_chunk"] = sub
+    return out
+
+
 def indices(rec: FlightRecord, t0: float, t1: float) -> dict:
     """ISE / ISE (paper sampling) per state and IADU per signal over [t0, t1]."""
     errors = {name: rec.error[:, i] for i, name in enumerate(metrics.STATES)}
