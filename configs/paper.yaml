@@ -64,7 +64,7 @@ controller:
     k_max: {x: 15.0, y: 15.0, z: 15.0, phi: 10.0, theta: 10.0, psi: 15.0}
     mu_s: 1.0                   # not given by the paper (PAPER_NOTES defaults)
     mu_k: 0.1
-    mu_effort: 0.05             # used by the 'effort' variant only
+    mu_effort: 0.002            # used by the "effort" variant only (a milder tracking-for-effort trade)
   pid:                          # pid_cascade: PX4 defaults scaled by tools/tune_pid.py (s_pos 2, s_att 2):
     pos_p: [1.9, 1.9, 2.0]      # equal effort with MPFISMC-BL on configs/tuning.yaml (rigid body, Dryden,
     vel_p: [3.6, 3.6, 8.0]      # another trajectory and gust times); never tuned on this scenario
