@@ -123,3 +123,33 @@ def test_every_controller_has_the_interface(cfg, fuzzy):
     assert isinstance(make_controller(cfg, "pid_cascade"), CascadedPid)
     with pytest.raises(ValueError):
         make_controller(cfg, "nope")
+
+
+def test_reaching_time_of_the_composed_controller(cfg):
+    """The controller itself (fixed gain k, no MPC) on ẍ = u_x + d: s_x enters the boundary layer
+    within |s₀|/(k − |d|), the bound of ṡ = d − k·sat(s/β) outside the layer."""
+    import dataclasses as dc
+    from fc_companion.config import Channels
+    k, d, dt = 4.0, 1.5, 0.001
+    # limits wide enough that u_x never saturates and ∫e is never clamped (both stop the integral:
+    # anti-windup, which changes ṡ by −k_I·e)
+    big = Channels.of(1e3, 1e3, 1e3, 1e3, 1e3, 1e3)
+    fixed = dc.replace(cfg, sliding=dc.replace(cfg.sliding, k_fixed=Channels.of(k, k, k, k, k, k), integral_limit=big),
+                       mpc=dc.replace(cfg.mpc, enabled=False), fuzzy=dc.replace(cfg.fuzzy, enabled=False),
+                       limits=dc.replace(cfg.limits, tilt_max_rad=1.3, thrust_max_n=100.0))
+    c = MPFISMC(fixed, dt)
+    x, v = 5.0, 0.0                                   # s0 = λ e0 = 5 (λ_x = 1), d pushes s up
+    t, s0, t_reach = 0.0, None, None
+    while t < 10.0:
+        cmd = c.update(t, VehicleState(t, (x, 0.0, 1.0), (v, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), REF)
+        s = cmd.diag.s[0]
+        s0 = s if s0 is None else s0
+        if abs(s) <= 1.0:
+            t_reach = t
+            break
+        a = cmd.diag.u[0] + d
+        x, v, t = x + v * dt + 0.5 * a * dt * dt, v + a * dt, t + dt
+    assert s0 == pytest.approx(5.0)
+    bound = (abs(s0) - 1.0) / (k - d)
+    assert t_reach is not None and t_reach <= bound + 2 * dt
+    assert t_reach == pytest.approx(bound, rel=0.05)     # tight: d opposes the motion
