@@ -373,3 +373,25 @@ def test_torque_mode_refused_for_px4_profile():
     with pytest.raises(ConfigError, match="not accepted"):
         load_mapping(CompanionConfig, {"profile": {"allowed_outputs": ["attitude", "rates"]},
                                        "output": {"mode": "torque"}}, "px4.yaml")
+
+
+def test_records_complete_and_plot_command(tmp_path):
+    from fc_companion import cli
+    from fc_companion.flightlog import read_flight_csv
+    d, ap, clock = make({"trajectory": {"duration_s": 2.0}})
+    d.open_records(tmp_path)
+    ap.heartbeat()
+    fly(d, ap, clock, 3.0)
+    ap.armed = False
+    fly(d, ap, clock, 1.0)
+    d.close()
+    rec = read_flight_csv(tmp_path / "flight.csv")
+    assert rec.rows == len(d.lateness_us) and rec.t.size == len(d.history)   # every control tick
+    assert cli.main(["plot", str(tmp_path)]) == 0
+    assert len(list((tmp_path / "plots").glob("fig*.png"))) == 8
+    from pymavlink import mavutil
+    mlog = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"), dialect="common")
+    n = 0
+    while mlog.recv_match() is not None:
+        n += 1
+    assert n >= d.stats.setpoints_sent
