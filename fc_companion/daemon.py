@@ -115,6 +115,11 @@ class CommandQueue:
     def waiting(self, cmd: int) -> bool:
         return cmd in self._pending
 
+    def clear(self) -> None:
+        """Forget every pending command (they were meant for a vehicle we no longer know)."""
+        self._pending.clear()
+        self._results.clear()
+
 
 @dataclass
 class FlightStats:
@@ -173,6 +178,7 @@ class Daemon:
         self._land_reason = "landed"
         self._fly_wall: list | None = None          # wall clock at engage and at trajectory end
         self._land_exit = EXIT_OK
+        self._failsafe_cause = ""                 # "stale" (link trouble) or "errors" (controller)
         # records
         self.csv = None
         self._csv_file = None
@@ -249,6 +255,17 @@ class Daemon:
         if self._engage_ack_hb is not None and self.view.hb_count == self._engage_ack_hb:
             return True
         return self.view.in_mode(pr.offboard_main_mode, pr.guided_mode)
+
+    def _mode_settled(self, now: float) -> bool:
+        """Act on the mode of the newest heartbeat only once a state received with or after it is
+        held (or none came within stale_state_s): an autopilot that restarted shows it by its time
+        going back in that state (a reboot), not in its heartbeat, and must not be taken for a pilot
+        or a failsafe of the vehicle we knew."""
+        v = self.view
+        s = v.sample
+        if s is None or v.hb_rx_s is None:
+            return True
+        return s.rx_s >= v.hb_rx_s or now - v.hb_rx_s > self.cfg.failsafe.stale_state_s
 
     def _ack(self, cmd: int):
         return self.commands.result(cmd)
@@ -550,7 +567,8 @@ class Daemon:
     def _ph_fly(self, now, events):
         v, fs = self.view, self.cfg.failsafe
         if not self._in_control_mode():
-            self._left_control_mode(now)
+            if self._mode_settled(now):
+                self._left_control_mode(now)
             return
         if v.state_age(now) > fs.stale_state_s:
             self._last_link_trouble = now
@@ -564,7 +582,8 @@ class Daemon:
     def _ph_stale(self, now, events):
         v, fs = self.view, self.cfg.failsafe
         if not self._in_control_mode():
-            self._left_control_mode(now)
+            if self._mode_settled(now):
+                self._left_control_mode(now)
             return
         if v.state_age(now) <= fs.stale_state_s:
             log.info("state fresh again after %.0f ms", (now - self._stale_since) * 1e3)
@@ -572,10 +591,18 @@ class Daemon:
             return
         if now - self.phase_t >= fs.stale_grace_s:
             self._mode_cmd(fs.action, now)
+            self._failsafe_cause = "stale"
             self._set_phase(Phase.FAILSAFE, now, f"stale state: {fs.action.upper()} requested")
 
     def _ph_failsafe(self, now, events):
-        if not self._in_control_mode() or now - self.phase_t > 3.0:
+        left = not self._in_control_mode()
+        if left and not self._mode_settled(now):
+            return
+        if left and self._failsafe_cause == "stale" and self.cfg.failsafe.after_link_loss != "hold":
+            # out of OFFBOARD after the state went stale: the autopilot's offboard-loss failsafe or our
+            # own request, either way a link loss: land or resume as configured
+            self._left_control_mode(now)
+        elif left or now - self.phase_t > 3.0:
             self._exit(EXIT_ABORTED, f"aborted by a failsafe; vehicle in {self.view.mode}", now)
 
     def _left_control_mode(self, now: float) -> None:
@@ -621,7 +648,7 @@ class Daemon:
 
     def _ph_link_lost(self, now, events):
         v = self.view
-        if v.heartbeat_age(now) < 1.0:
+        if v.heartbeat_age(now) < 1.0 and self._mode_settled(now):
             log.info("autopilot heartbeat back (mode %s)", v.mode)
             if self._in_control_mode() and self.cfg.failsafe.after_link_loss == "resume":
                 self._set_phase(Phase.FLY, now, "still in control mode")
@@ -632,6 +659,11 @@ class Daemon:
                 # the autopilot kept offboard through the outage: we do not know the vehicle now
                 self._mode_cmd(self.cfg.failsafe.action, now)
                 self._exit(EXIT_ABORTED, f"link lost; {self.cfg.failsafe.action.upper()} requested", now)
+            elif self.cfg.failsafe.after_link_loss == "land":
+                self._mode_cmd("land", now)
+                self._set_phase(Phase.LAND, now, "LAND after the link loss")
+                self._land_reason = f"link lost, autopilot in {v.mode}; LAND requested; landed"
+                self._land_exit = EXIT_ABORTED
             else:
                 self._exit(EXIT_ABORTED, f"link lost; the autopilot is in {v.mode}: yielding", now)
         elif now - self.phase_t > self.cfg.link.connect_timeout_s:
@@ -641,6 +673,7 @@ class Daemon:
         log.error("autopilot reboot detected (its time went backwards): controller reset, not commanding")
         if self.controller is not None:
             self.controller.reset()
+        self.commands.clear()                 # nothing we asked the vehicle we knew goes to this one
         self._last_link_trouble = now
         if self.phase in (Phase.CONNECT, Phase.DONE):
             return
@@ -709,6 +742,7 @@ class Daemon:
                 log.exception("controller exception at t=%.3f: level hover command", t)
             if self._consecutive_errors >= self.cfg.failsafe.max_consecutive_errors:
                 self._mode_cmd(self.cfg.failsafe.action, now)
+                self._failsafe_cause = "errors"
                 self._set_phase(Phase.FAILSAFE, now, f"{self._consecutive_errors} controller errors in a row")
         self._last_cmd = cmd
         sent = self._send_setpoint(cmd, state, sample.stamp_ms)

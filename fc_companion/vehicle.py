@@ -200,22 +200,25 @@ class VehicleView:
     def _on_ODOMETRY(self, m, rx, addr):
         if self.state_source == "attitude_position":
             return []
-        stamp_ms = m.time_usec // 1000
-        verdict = self._stamp("ODOMETRY", stamp_ms)
-        if verdict != "new":
-            return self._verdict(verdict, rx)
-        self.saw_odometry = True
+        # a refused sample is checked before its stamp is looked at: it must not move the time
+        # high-water mark (a NaN sample stamped in the future would make every good one "old", one
+        # stamped far back would be taken for a reboot)
         q0, q1, q2, q3 = m.q
         # one sum catches any NaN/inf (inf − inf is NaN)
         if not math.isfinite(m.x + m.y + m.z + m.vx + m.vy + m.vz + m.rollspeed + m.pitchspeed + m.yawspeed
                              + q0 + q1 + q2 + q3):
             self.counters["nonfinite_state"] += 1
             return []
-        q = quat_ned_to_paper((q0, q1, q2, q3))
         n = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
         if abs(n - 1.0) > 1e-2:
             self.counters["bad_quaternion"] += 1
             return []
+        stamp_ms = m.time_usec // 1000
+        verdict = self._stamp("ODOMETRY", stamp_ms)
+        if verdict != "new":
+            return self._verdict(verdict, rx)
+        self.saw_odometry = True
+        q = quat_ned_to_paper((q0, q1, q2, q3))
         if n != 1.0:
             q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
         # velocity is in the child frame (body FRD) as PX4 sends it: rotate into the world (paper)
@@ -232,6 +235,9 @@ class VehicleView:
         values = (m.q1, m.q2, m.q3, m.q4, m.rollspeed, m.pitchspeed, m.yawspeed)
         if not all(math.isfinite(v) for v in values):
             self.counters["nonfinite_state"] += 1
+            return []
+        if abs(math.sqrt(m.q1 * m.q1 + m.q2 * m.q2 + m.q3 * m.q3 + m.q4 * m.q4) - 1.0) > 1e-2:
+            self.counters["bad_quaternion"] += 1
             return []
         verdict = self._stamp("ATTITUDE_QUATERNION", m.time_boot_ms)
         if verdict != "new":

@@ -260,6 +260,116 @@ def test_autopilot_failsafe_after_outage_resume():
     assert d.flight_time(clock()) > t_before                 # trajectory time continues
 
 
+def _outage_past_grace(after):
+    """A 2 s outage: the state goes stale, the daemon's grace passes (its own HOLD request is lost),
+    the autopilot's offboard-loss failsafe switches to HOLD; then the link comes back."""
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}, "failsafe": {"after_link_loss": after}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY
+    ap.auto_mode_switch = False                              # nothing the daemon asks gets through
+    fly(d, ap, clock, 2.0, odometry=False, heartbeat=False)
+    ap.outbox.clear()
+    ap.received.clear()
+    assert d.phase == Phase.FAILSAFE                         # stale beyond the grace: HOLD asked
+    ap.auto_mode_switch = True
+    ap.custom_mode = HOLD                                    # the autopilot's own failsafe
+    return d, ap, clock
+
+
+def test_failsafe_after_long_outage_then_land():
+    d, ap, clock = _outage_past_grace("land")
+    fly(d, ap, clock, 0.6)
+    assert d.phase == Phase.LAND
+    modes = [(int(m.param2), int(m.param3)) for m in ap.commands(M.MAV_CMD_DO_SET_MODE)]
+    assert (4, 6) in modes and (6, 0) not in modes           # LAND asked, never OFFBOARD
+    ap.armed = False                                         # touched down, disarmed
+    fly(d, ap, clock, 1.0)
+    assert d.exit_code == 1 and "after link loss; landed" in d.exit_reason
+
+
+def test_failsafe_after_long_outage_resume():
+    d, ap, clock = _outage_past_grace("resume")
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY and ap.custom_mode == OFFBOARD
+
+
+def test_failsafe_after_long_outage_hold_exits():
+    d, ap, clock = _outage_past_grace("hold")
+    fly(d, ap, clock, 0.6)
+    assert d.exit_code == 1 and "failsafe" in d.exit_reason
+    assert not ap.commands(M.MAV_CMD_DO_SET_MODE) or all(
+        (int(m.param2), int(m.param3)) == (4, 3) for m in ap.commands(M.MAV_CMD_DO_SET_MODE))
+
+
+def test_link_lost_then_back_in_hold_lands_when_configured():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}, "failsafe": {"after_link_loss": "land"}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    fly(d, ap, clock, 3.5, odometry=False, heartbeat=False)
+    assert d.phase == Phase.LINK_LOST
+    ap.custom_mode = HOLD
+    ap.clear()
+    fly(d, ap, clock, 0.6)
+    assert d.phase == Phase.LAND
+    assert [m for m in ap.commands(M.MAV_CMD_DO_SET_MODE) if (int(m.param2), int(m.param3)) == (4, 6)]
+
+
+def test_restart_heartbeat_before_state_is_a_reboot_not_a_pilot():
+    """The restarted autopilot's first heartbeat (HOLD) arrives in a tick of its own, its first
+    state (time back at 0) in the next: a reboot, not a pilot; the pending HOLD request of the
+    failsafe is not sent to the new vehicle."""
+    ctrl = StubController()
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}}, controller=ctrl)
+    ap.heartbeat()
+    fly(d, ap, clock, 2.0)
+    fly(d, ap, clock, 0.8, odometry=False, heartbeat=False)  # the sim is gone: stale, HOLD asked
+    assert d.phase == Phase.FAILSAFE
+    ap.clear()
+    ap.custom_mode = HOLD
+    ap.t_ms = 0
+    ap.heartbeat()
+    clock.advance(0.01)
+    d.tick(clock())
+    assert d.exit_code is None                               # waits for a state before deciding
+    fly(d, ap, clock, 1.5, stop_on_exit=False)
+    assert d.exit_code == 1 and "reboot" in d.exit_reason, d.exit_reason
+    assert d.view.counters["reboots"] == 1
+    assert not setpoints(ap) and not ap.of_type("COMMAND_LONG")
+
+
+def test_pilot_takeover_decided_on_the_next_state():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    ap.custom_mode = px4_custom_mode(3)
+    ap.heartbeat()
+    clock.advance(0.01)
+    d.tick(clock())                                          # heartbeat alone: not yet
+    assert d.exit_code is None
+    fly(d, ap, clock, 0.02, stop_on_exit=False)
+    assert d.exit_code == 1 and "pilot" in d.exit_reason
+
+
+def test_refused_odometry_does_not_move_the_time_mark():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    nan9 = [math.nan] * 21
+    for t_ms, q, x in ((ap.t_ms + 60_000, [1.0, 0.0, 0.0, 0.0], math.nan),      # NaN, stamped a minute ahead
+                       (max(0, ap.t_ms - 30_000), [1.0, 0.0, 0.0, 0.0], math.inf),  # inf, far back
+                       (ap.t_ms + 60_000, [2.0, 0.0, 0.0, 0.0], 0.0),          # |q| = 2
+                       (max(0, ap.t_ms - 30_000), [0.5, 0.0, 0.0, 0.0], 0.0)):
+        ap.send(ap.mav.odometry_encode(t_ms * 1000, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_NED, x, 0.0, -5.0,
+                                       q, 0, 0, 0, 0, 0, 0, nan9, nan9, 0, M.MAV_ESTIMATOR_TYPE_VIO, 100))
+    fly(d, ap, clock, 0.5)
+    c = d.view.counters
+    assert c["nonfinite_state"] == 2 and c["bad_quaternion"] == 2
+    assert c["reboots"] == 0 and c["stale_sample"] == 0
+    assert d.phase == Phase.FLY and d.view.sample.stamp_ms == ap.t_ms    # the good samples still count
+    assert d.view.sample.state.pos_m[2] == pytest.approx(1.0)
+
+
 def test_reboot_resets_controller_and_stops():
     ctrl = StubController()
     d, ap, clock = make({"trajectory": {"duration_s": 30.0}}, controller=ctrl)
