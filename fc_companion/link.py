@@ -7,7 +7,8 @@ Transports (``LinkConfig.connect``, pymavlink-style URLs):
 * ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``, or a serial device ``/dev/ttyX[,BAUD]`` through pymavlink's
   own connection classes (byte streams: there the parser necessarily keeps state across reads).
 
-UDP datagrams are parsed one by one with a reset parser (``fc_common.mav.DatagramParser``). Every
+UDP datagrams are parsed one by one with a reset parser (``fc_common.mav.DatagramParser``); one
+longer than ``MAX_DATAGRAM_BYTES`` is refused unparsed (counted ``oversized``). Every
 frame sent or received can be written to a tlog (8-byte big-endian µs timestamp + frame, the format
 pymavlink and MAVProxy read).
 """
@@ -27,6 +28,10 @@ from fc_common.mav import DatagramParser, load_signing_key, mavlink2, new_mav, s
 log = logging.getLogger(__name__)
 
 _TLOG_STAMP = struct.Struct(">Q")
+# Longest datagram parsed: a MAVLink 2 frame is at most 280 bytes and autopilots send one frame (or a
+# few) per datagram. Parsing costs ~0.23 ms per KB of junk here (a 64 KB datagram ~15 ms, more than
+# a 10 ms tick), so anything longer is refused unparsed and counted as ``oversized``.
+MAX_DATAGRAM_BYTES = 4096
 
 
 class LinkError(RuntimeError):
@@ -204,6 +209,10 @@ class MavLink:
         fast_rx = self._fast_rx
         for data, addr in self.transport.recv_all():
             t = clock()
+            if len(data) > MAX_DATAGRAM_BYTES and self.transport.is_datagram:
+                self.parser.datagrams += 1
+                self.parser.errors["oversized"] += 1
+                continue
             if fast_rx:
                 dec = fast_rx.get(fastmav.single_frame_msgid(data))
                 m = dec.decode(data) if dec is not None else None

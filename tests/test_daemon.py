@@ -423,6 +423,20 @@ def test_sigterm_requests_hold_and_exits_0():
     assert [m for m in ap.commands(M.MAV_CMD_DO_SET_MODE) if (int(m.param2), int(m.param3)) == (4, 3)]
 
 
+def test_oversized_datagram_refused_unparsed_and_counted():
+    d, ap, clock = make()
+    ap.heartbeat()
+    fly(d, ap, clock, 0.2)
+    ap.odometry(ap.t_ms + 5, (9.0, 9.0, 9.0))
+    frame = ap.outbox.pop()
+    ap.outbox.append(frame + os.urandom(5000))               # a valid frame inside 5 KB: not looked at
+    ap.outbox.append(os.urandom(64000))
+    before = d.link.parser.frames
+    d.tick(clock())
+    assert d.link.refused["oversized"] == 2 and d.link.parser.frames == before
+    assert d.view.sample.state.pos_m[0] != pytest.approx(9.0)
+
+
 def test_signing_refuses_unsigned_frames(tmp_path):
     key = os.urandom(32)
     kf = tmp_path / "key"
