@@ -662,7 +662,7 @@ class Daemon:
             elif self.cfg.failsafe.after_link_loss == "land":
                 self._mode_cmd("land", now)
                 self._set_phase(Phase.LAND, now, "LAND after the link loss")
-                self._land_reason = f"link lost, autopilot in {v.mode}; LAND requested; landed"
+                self._land_reason = f"heartbeat lost, back in {v.mode}: LAND requested after link loss; landed"
                 self._land_exit = EXIT_ABORTED
             else:
                 self._exit(EXIT_ABORTED, f"link lost; the autopilot is in {v.mode}: yielding", now)

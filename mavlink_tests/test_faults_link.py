@@ -135,13 +135,17 @@ def test_outage_autopilot_failsafe_then_land_or_resume(procs, tmp_path, after, r
     t_last = max(t for t in sps if t < t_fs)
     assert 0.95 <= t_fs - t_last <= 1.1, (t_fs, t_last)          # the sim's COM_OF_LOSS_T
     assert any("Failsafe: offboard lost, action Hold" in x for t, x in statustexts(frames) if abs(t - t_fs) < 0.05)
-    assert "autopilot failsafe after link trouble: mode AUTO.LOITER" in log_text   # the daemon saw it
+    # the daemon saw it: the outage (2 s) spans two of the 1 Hz heartbeats, so the heartbeat gap is
+    # ~3.0 s, right at link.heartbeat_timeout_s: either its stale-state failsafe or its heartbeat-
+    # lost path is the one that meets the HOLD when the link is back
+    assert ("autopilot failsafe after link trouble: mode AUTO.LOITER" in log_text
+            or "autopilot heartbeat back (mode AUTO.LOITER)" in log_text), log_text[-3000:]
     reqs = [r for r in mode_requests(frames) if r[0] > t_fs]
     after_fs = [r for r in truth if float(r["t_s"]) > t_fs]
     figures = {"dropped_outage": out, "t_failsafe_s": t_fs, "failsafe_after_last_setpoint_s": round(t_fs - t_last, 3),
                "mode_changes": [(round(t, 2), a, b) for t, a, b in changes], "requests_after": reqs}
     if after == "land":
-        assert rc == 1 and "autopilot failsafe (AUTO.LOITER) after link loss; landed" in s["reason"], s.get("reason")
+        assert rc == 1 and "after link loss; landed" in s["reason"] and "AUTO.LOITER" in s["reason"], s.get("reason")
         # not fought: no OFFBOARD asked, no setpoint reached the sim after the failsafe, never flown again
         assert [(mn, sb) for _, mn, sb in reqs] and all((mn, sb) in ((4, 6), (4, 3)) for _, mn, sb in reqs), reqs
         assert (4, 6) in [(mn, sb) for _, mn, sb in reqs]

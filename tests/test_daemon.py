@@ -313,6 +313,9 @@ def test_link_lost_then_back_in_hold_lands_when_configured():
     fly(d, ap, clock, 0.6)
     assert d.phase == Phase.LAND
     assert [m for m in ap.commands(M.MAV_CMD_DO_SET_MODE) if (int(m.param2), int(m.param3)) == (4, 6)]
+    ap.armed = False
+    fly(d, ap, clock, 1.0)
+    assert d.exit_code == 1 and "after link loss; landed" in d.exit_reason
 
 
 def test_restart_heartbeat_before_state_is_a_reboot_not_a_pilot():
