@@ -10,7 +10,6 @@ import math
 import os
 import random
 import socket
-import subprocess
 import sys
 import time
 
@@ -18,7 +17,7 @@ import pytest
 
 from mavlink_tests.faults import (LINKEM, check_records, daemon_frames, hostile_junk, sim_tlog, start_mission,
                                   walk_tlog)
-from mavlink_tests.harness import REPO, M, MavClient, free_udp_ports, new_mav
+from mavlink_tests.harness import M, MavClient, free_udp_ports, new_mav
 
 pytestmark = pytest.mark.e2e
 JUNK_KINDS = ("random", "truncated", "oversized", "bitflip")
@@ -196,15 +195,15 @@ TOOLS = {   # section, numeric key, an out-of-range value, the command (CONFIG =
 @pytest.mark.timeout(30)
 @pytest.mark.parametrize("kind", list(BAD))
 @pytest.mark.parametrize("tool", list(TOOLS))
-def test_bad_config_exits_2_naming_file_and_key(tmp_path, tool, kind):
+def test_bad_config_exits_2_naming_file_and_key(procs, tmp_path, tool, kind):
     section, key, big, cmd = TOOLS[tool]
     text, needle = BAD[kind]
     cfg = tmp_path / f"bad-{kind}.yaml"
     cfg.write_text(text.format(section=section, key=key, big=big))
-    p = subprocess.run([c if c != "CONFIG" else str(cfg) for c in cmd], cwd=str(REPO), capture_output=True,
-                       text=True, timeout=25, env={**os.environ, "MAVLINK20": "1", "PYTHONPATH": str(REPO)})
-    msg = p.stderr + p.stdout
-    assert p.returncode == 2, (p.returncode, msg[-2000:])
+    p = procs.start([c if c != "CONFIG" else str(cfg) for c in cmd], tool.replace(" ", "-"))
+    rc = p.wait(25)
+    msg = p.stderr_text() + p.stdout_text()
+    assert rc == 2, (rc, msg[-2000:])
     assert cfg.name in msg, msg[-2000:]
     assert needle.format(section=section, key=key) in msg, msg[-2000:]
     assert "Traceback" not in msg
