@@ -25,13 +25,15 @@ TARGETS = {"scenario_realtime_factor": ">= 100", "controller_update_us.median": 
 
 class TimedMpc:
     """Wraps the switching-gain MPC and times each ``update`` (the wrapper owns the clock, the pure
-    MPC does not)."""
+    MPC does not); keeps the inputs for a back-to-back replay."""
 
     def __init__(self, inner):
         self.inner = inner
         self.ns: list[int] = []
+        self.inputs: list[tuple] = []
 
     def update(self, *args):
+        self.inputs.append(tuple(tuple(a) for a in args))
         t0 = time.perf_counter_ns()
         out = self.inner.update(*args)
         self.ns.append(time.perf_counter_ns() - t0)
@@ -39,6 +41,22 @@ class TimedMpc:
 
     def __getattr__(self, name):
         return getattr(self.inner, name)
+
+
+def replay_mpc(cfg, inputs: list[tuple]) -> dict:
+    """The same MPC inputs back to back (caches warm): what the update costs without the 10 ms of
+    other work between two updates of a flight."""
+    from .control.gains_mpc import SwitchingGainMpc
+    mpc = SwitchingGainMpc(cfg)
+    ns, iters = [], []
+    for args in inputs:
+        t0 = time.perf_counter_ns()
+        mpc.update(*args)
+        ns.append(time.perf_counter_ns() - t0)
+        iters.append(mpc.last_iterations)
+    out = metrics.timing_stats(np.asarray(ns) / 1e3)
+    out["osqp_iterations_median"] = float(np.median(iters))
+    return out
 
 
 def bench_fuzzy(fuzzy, n_batches: int = 200, batch: int = 1000) -> dict:
@@ -62,7 +80,7 @@ def run_bench(sc: ScenarioConfig, repeats: int = 5) -> dict:
     fuzzy_build_s = time.perf_counter() - t0
     # warm-up (numba cache load, first allocations) on a short stretch
     run_flight(sc, "mpfismc_bl", fuzzy=fuzzy)
-    walls, upd, mpc_ns = [], [], []
+    walls, upd, mpc_ns, mpc_inputs = [], [], [], []
     for r in range(repeats):
         timed = TimedMpc(SwitchingGainMpc(sc.controller.mpc))
         rec = run_flight(sc, "mpfismc_bl", fuzzy=fuzzy, mpc=timed)
@@ -71,6 +89,7 @@ def run_bench(sc: ScenarioConfig, repeats: int = 5) -> dict:
         walls.append(rec.wall_s)
         upd.append(rec.update_us[~rec.mpc_solved])
         mpc_ns.extend(timed.ns)
+        mpc_inputs = timed.inputs
         log.info("bench run %d/%d: %.3f s wall for %.0f s flown", r + 1, repeats, rec.wall_s, sc.trajectory.duration_s)
     duration = sc.trajectory.duration_s
     best = min(walls)
@@ -82,6 +101,7 @@ def run_bench(sc: ScenarioConfig, repeats: int = 5) -> dict:
         "scenario_realtime_factor_median": duration / float(np.median(walls)),
         "controller_update_us": metrics.timing_stats(np.concatenate(upd)),
         "mpc_update_us": metrics.timing_stats(np.asarray(mpc_ns) / 1e3),
+        "mpc_update_back_to_back_us": replay_mpc(sc.controller.mpc, mpc_inputs),
         "fuzzy_us": bench_fuzzy(fuzzy),
         "fuzzy_table_build_s": fuzzy_build_s,
         "plant_chunk_us": plant_chunk_timing(sc),
@@ -98,7 +118,8 @@ def format_bench(res: dict) -> str:
         f"best {res['scenario_wall_s']['best']:.3f} s wall = {res['scenario_realtime_factor']:.0f}x real time "
         f"(median {res['scenario_realtime_factor_median']:.0f}x)   target >= 100x",
         f"controller update without MPC solve: median {cu['median']:.1f} us, p99 {cu['p99']:.1f} us   target median <= 30 us",
-        f"6-channel MPC update:                median {mu['median']:.1f} us, p99 {mu['p99']:.1f} us   target median <= 60 us",
+        f"6-channel MPC update:                median {mu['median']:.1f} us, p99 {mu['p99']:.1f} us in the flight, "
+        f"{res['mpc_update_back_to_back_us']['median']:.1f} us back to back   target median <= 60 us",
         f"fuzzy slope lookup:                  median {fu['median']:.2f} us, p99 {fu['p99']:.2f} us   target <= 2 us",
         f"plant chunk ({pu['steps_per_chunk']} RK4 steps):        median {pu['median']:.1f} us, p99 {pu['p99']:.1f} us",
         f"fuzzy table build (scikit-fuzzy):    {res['fuzzy_table_build_s']:.2f} s",
