@@ -723,8 +723,7 @@ class Daemon:
             ref = self.traj(t)
             self._last_ref = ref
             try:
-                st = VehicleState(t, state.pos_m, state.vel_m_s, state.euler_rad, state.body_rate_rad_s)
-                cmd = self.controller.update(t, st, ref)
+                cmd = self.controller.update(t, state, ref)     # the controller's time is t, not state.t_s
                 if not _finite_command(cmd):
                     self.stats.nonfinite_outputs += 1
                     log.error("non-finite controller output at t=%.3f: level hover command", t)
@@ -958,9 +957,8 @@ def _clip1(x: float) -> float:
 
 
 def _finite_command(cmd: Command) -> bool:
-    f = math.isfinite
-    return (f(cmd.thrust_n) and all(map(f, cmd.attitude_rad)) and all(map(f, cmd.body_rate_rad_s))
-            and all(map(f, cmd.torque_nm)))
+    """One sum: a NaN or an infinity anywhere makes it non-finite (inf − inf is NaN)."""
+    return math.isfinite(cmd.thrust_n + sum(cmd.attitude_rad) + sum(cmd.body_rate_rad_s) + sum(cmd.torque_nm))
 
 
 CSV_COLUMNS = (["t_s", "stamp_ms", "phase", "mode", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s",
