@@ -63,7 +63,7 @@ def test_sim_with_two_full_rate_ground_stations_daemon_on_time(procs, tmp_path, 
                 counts[msg.get_type()] += 1
         rates[key] = {n: round(v / WINDOW_S, 1) for n, v in counts.items()}
     # the daemon's ODOMETRY (asked at its control rate, 100 Hz), from its tlog's arrival stamps
-    rec = check_records(m.daemon_dir, s)
+    check_records(m.daemon_dir, s)
     stamps = np.array([ts for ts, f in walk_tlog(m.daemon_dir / "flight.tlog")
                        if f[0] == 0xFD and f[5] == 1 and f[6] == 1 and int.from_bytes(f[7:10], "little") == 331]) * 1e-6
     mid = stamps[(stamps > stamps[0] + 1.0) & (stamps < stamps[-1] - 1.0)]

@@ -37,7 +37,6 @@ plant's ground contact (truth) instead of estimating it.
 """
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from dataclasses import dataclass

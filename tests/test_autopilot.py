@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from sim import autopilot as A
-from sim.autopilot import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_RTL, MODE_TAKEOFF, Autopilot, Commander,
+from sim.autopilot import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_RTL, Autopilot, Commander,
                            EngageStateConfig, ScenarioConfig, StartConfig)
 from sim.disturbances import DisturbanceConfig, StepConfig
 from sim.plant import PlantConfig

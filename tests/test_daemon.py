@@ -5,7 +5,7 @@ import signal
 
 import pytest
 
-from fc_common.frames import euler_to_quat, quat_ned_to_paper, quat_to_euler
+from fc_common.frames import quat_ned_to_paper, quat_to_euler
 from fc_common.mav import mavlink2 as M
 from fc_common.schema import load_mapping
 from fc_companion.config import CompanionConfig

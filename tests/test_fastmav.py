@@ -3,7 +3,7 @@ than DatagramParser on corrupted frames."""
 import math
 import random
 
-from fc_common.fastmav import FastDecoder, FastPacker, single_frame_msgid
+from fc_common.fastmav import FastDecoder, single_frame_msgid
 from fc_common.mav import DatagramParser, mavlink2 as M, new_mav
 from fc_companion.link import MavLink
 
