@@ -355,8 +355,7 @@ FLAG_CRASH_IMPACT = 2
 FLAG_CRASH_TILT = 4
 FLAG_CONTACT_END = 8
 
-_JIT = dict(cache=True, error_model="numpy")
-_JIT_INLINE = dict(cache=True, error_model="numpy", inline="always")
+from sim.plant import _JIT, _JIT_INLINE  # noqa: E402  (one place for the kernels' numba options)
 
 
 # ---------------------------------------------------------------- njit kernels

@@ -66,7 +66,7 @@ UNITS = ("si", "N", "Nm", "m/s2", "rad/s2")
 _NEVER = 1e18          # step index "never" (exact in float64)
 _NOISE_BLOCK = 4096    # rows of turbulence noise drawn at a time
 
-_JIT = dict(cache=True, error_model="numpy")
+from sim.plant import _JIT  # noqa: E402  (one place for the kernels' numba options)
 
 # Dryden filter array: on flag, u AR(1) (a, b), v: Φ (2×2 row-major), G (2×2), C (2); w likewise;
 # cos/sin of the u-axis heading. Filter state (5): u, v₁, v₂, w₁, w₂.
