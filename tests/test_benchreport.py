@@ -1,0 +1,43 @@
+"""fc_companion.benchreport: targets evaluated, ✓/✗ printed, JSON shape."""
+import json
+import math
+
+import pytest
+
+from fc_companion.benchreport import Figure, figures_json, format_figures, missed
+
+
+def test_met_per_operator():
+    assert Figure("a", "a", 59.9, "us", "<=", 60).met is True
+    assert Figure("a", "a", 60.1, "us", "<=", 60).met is False
+    assert Figure("b", "b", 100.0, "x", ">=", 100).met is True
+    assert Figure("b", "b", 99.0, "x", ">=", 100).met is False
+    assert Figure("c", "c", 5.0, "us").met is None                    # reported only
+    assert Figure("d", "d", None, "us", "<=", 1).met is None          # not measured is never met
+    assert Figure("d", "d", math.nan, "us", "<=", 1).met is None
+
+
+def test_bad_targets_refused():
+    with pytest.raises(ValueError):
+        Figure("a", "a", 1.0, "us", "<=", None)
+    with pytest.raises(ValueError):
+        Figure("a", "a", 1.0, "us", "=<", 1.0)
+
+
+def test_table_marks_and_json():
+    figs = [Figure("mpc.median", "MPC update", 68.2, "us", "<=", 60, note="p99 90 us"),
+            Figure("rtf", "scenario", 180.0, "x", ">=", 100),
+            Figure("rss", "memory", 67.0, "MB"),
+            Figure("hb", "first heartbeat", None, "s", "<=", 1.5)]
+    text = format_figures(figs, title="T")
+    lines = text.splitlines()
+    assert lines[0] == "T"
+    assert lines[1].startswith("✗ MPC update") and "68.2 us" in lines[1] and "target <= 60 us" in lines[1]
+    assert lines[2].startswith("✓ scenario") and "target >= 100 x" in lines[2]
+    assert lines[3].startswith("  memory") and "(reported)" in lines[3]
+    assert "not measured" in lines[4] and not lines[4].startswith(("✓", "✗"))
+    js = json.loads(json.dumps(figures_json(figs)))
+    assert js["mpc.median"] == {"value": 68.2, "unit": "us", "target": "<= 60 us", "met": False, "note": "p99 90 us"}
+    assert js["rtf"]["met"] is True and js["rss"]["target"] is None and js["rss"]["met"] is None
+    assert js["hb"] == {"value": None, "unit": "s", "target": "<= 1.5 s", "met": None}
+    assert [f.key for f in missed(figs)] == ["mpc.median"]
