@@ -11,6 +11,11 @@ UDP datagrams are parsed one by one with a reset parser (``fc_common.mav.Datagra
 longer than ``MAX_DATAGRAM_BYTES`` is refused unparsed (counted ``oversized``). Every
 frame sent or received can be written to a tlog (8-byte big-endian µs timestamp + frame, the format
 pymavlink and MAVProxy read).
+
+Arrival times: a UDP datagram carries the kernel's receive timestamp (SO_TIMESTAMPNS, taken when
+the datagram reached the socket, not when the loop got round to reading it), converted to the
+monotonic clock; the state's age at send and the stale-state detection use it. Stream transports
+(TCP, serial) are stamped when read.
 """
 from __future__ import annotations
 
@@ -28,6 +33,9 @@ from fc_common.mav import DatagramParser, load_signing_key, mavlink2, new_mav, s
 log = logging.getLogger(__name__)
 
 _TLOG_STAMP = struct.Struct(">Q")
+_TIMESPEC = struct.Struct("@qq")
+# Linux SO_TIMESTAMPNS (== SCM_TIMESTAMPNS); Python's socket module does not export it
+SO_TIMESTAMPNS = 35
 # Longest datagram parsed: a MAVLink 2 frame is at most 280 bytes and autopilots send one frame (or a
 # few) per datagram. Parsing costs ~0.23 ms per KB of junk here (a 64 KB datagram ~15 ms, more than
 # a 10 ms tick), so anything longer is refused unparsed and counted as ``oversized``.
@@ -65,21 +73,47 @@ class UdpTransport:
             self.fixed_peer = True
         self.sock.setblocking(False)
         self.local_address = self.sock.getsockname()
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
+            self.kernel_stamps = True
+        except OSError:                          # not Linux: stamped when read
+            self.kernel_stamps = False
+        self.baud = None
 
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def recv_all(self) -> list[tuple[bytes, object]]:
+    def recv_all(self) -> list[tuple[bytes, object, float | None]]:
+        """Every datagram waiting, as (data, source address, arrival time on the monotonic clock
+        from the kernel's receive stamp, or None where the platform gives none)."""
         out = []
-        recv = self.sock.recvfrom
+        if not self.kernel_stamps:
+            recv = self.sock.recvfrom
+            while True:
+                try:
+                    data, addr = recv(65535)
+                except (BlockingIOError, InterruptedError):
+                    return out
+                except ConnectionRefusedError:      # ICMP port unreachable from an earlier send
+                    continue
+                out.append((data, addr, None))
+        recvmsg = self.sock.recvmsg
+        offset = None
         while True:
             try:
-                data, addr = recv(65535)
+                data, anc, _flags, addr = recvmsg(65535, 64)
             except (BlockingIOError, InterruptedError):
                 return out
-            except ConnectionRefusedError:      # ICMP port unreachable from an earlier send
+            except ConnectionRefusedError:
                 continue
-            out.append((data, addr))
+            t_rx = None
+            for level, kind, payload in anc:
+                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= 16:
+                    if offset is None:           # realtime − monotonic, once per drain
+                        offset = time.time() - time.monotonic()
+                    sec, nsec = _TIMESPEC.unpack_from(payload)
+                    t_rx = sec + nsec * 1e-9 - offset
+            out.append((data, addr, t_rx))
 
     def set_peer(self, addr) -> None:
         if not self.fixed_peer and addr != self.peer:
@@ -111,18 +145,20 @@ class StreamTransport:
         except Exception as exc:  # noqa: BLE001 - pyserial / socket errors of many kinds
             raise LinkError(f"cannot open {url!r}: {exc}") from exc
         self.local_address = url
+        dev, _, baud = url.partition(",")
+        self.baud = int(baud) if baud.isdigit() else (57600 if dev.startswith(("/dev/", "COM")) else None)
 
     def fileno(self) -> int:
         fd = getattr(self.conn, "fd", None)
         return -1 if fd is None else fd
 
-    def recv_all(self) -> list[tuple[bytes, object]]:
+    def recv_all(self) -> list[tuple[bytes, object, float | None]]:
         out = []
         for _ in range(64):
             data = self.conn.recv(4096)
             if not data:
                 break
-            out.append((bytes(data), None))
+            out.append((bytes(data), None, None))
         return out
 
     def set_peer(self, addr) -> None:
@@ -207,8 +243,12 @@ class MavLink:
         out = []
         clock = self.clock
         fast_rx = self._fast_rx
-        for data, addr in self.transport.recv_all():
-            t = clock()
+        kernel_ok = clock is time.monotonic      # kernel stamps are on the real monotonic clock
+        t_read = clock()
+        for data, addr, t_rx in self.transport.recv_all():
+            # a kernel stamp is never later than the read; one absurdly early (the wall clock was
+            # stepped between the stamp and the read) is not trusted
+            t = t_rx if (t_rx is not None and kernel_ok and t_read - 10.0 < t_rx <= t_read + 1e-3) else clock()
             if len(data) > MAX_DATAGRAM_BYTES and self.transport.is_datagram:
                 self.parser.datagrams += 1
                 self.parser.errors["oversized"] += 1

@@ -34,7 +34,7 @@ class FakeTransport:
         return -1
 
     def recv_all(self):
-        out = [(d, ("127.0.0.1", 5760)) for d in self.ap.outbox]
+        out = [(d, ("127.0.0.1", 5760), None) for d in self.ap.outbox]
         self.ap.outbox.clear()
         return out
 
