@@ -5,6 +5,12 @@ configs/sim_paper.yaml in lockstep on free 127.0.0.1 ports and ``fc-companion ru
 waits for the mission to end, stops both processes, and prints the ISE / IADU table beside the
 in-process result and the paper's Tables 3–4; figures go to OUT/<mode>/plots.
 
+Before the first flight the sim's numba kernels are compiled or loaded (``python -m sim.warmup``,
+a separate process: ``fc_companion`` never imports ``sim``), so that nothing compiles inside a
+lockstep flight; on a fresh clone that prints "compiling simulator kernels, once: ~N s". One line
+per flight when it starts and when it ends (wall time; for a failed flight, which process failed
+and why).
+
     python -m fc_companion.demo [--out DIR] [--modes torque,attitude,rates] [--real-time]
 """
 from __future__ import annotations
@@ -17,6 +23,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -52,12 +59,74 @@ def _rss_mb(pid: int) -> float | None:
     return None
 
 
+class WarmupError(RuntimeError):
+    pass
+
+
+def warm_sim(timeout_s: float = 600.0) -> float:
+    """Compile (or load from numba's cache) every kernel fc-sim runs, in a process of its own, before
+    any lockstep timer starts; its "compiling ..." line (only when something compiles) goes to our
+    stderr. Returns the seconds taken; raises WarmupError with the last line of its error."""
+    t0 = time.monotonic()
+    proc = subprocess.Popen([sys.executable, "-m", "sim.warmup"], cwd=ROOT, env=dict(os.environ, MAVLINK20="1"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    watchdog = threading.Timer(timeout_s, proc.kill)
+    watchdog.start()
+    try:
+        for line in proc.stderr:                       # echoed as they come: the "compiling" line at once
+            lines.append(line)
+            if line.startswith(("compiling", "simulator")):
+                sys.stderr.write(line)
+                sys.stderr.flush()
+        proc.wait()
+    finally:
+        watchdog.cancel()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    if time.monotonic() - t0 >= timeout_s:
+        raise WarmupError(f"the sim's kernel warm-up did not finish within {timeout_s:.0f} s")
+    if proc.returncode != 0:
+        raise WarmupError(f"the sim's kernel warm-up (python -m sim.warmup) exited {proc.returncode}: "
+                          f"{last_error_line(''.join(lines))}")
+    return time.monotonic() - t0
+
+
+def last_error_line(text: str) -> str:
+    """The last line that reports an error (a logged ERROR, an exception), else the last line."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.startswith("[cache]")]
+    for ln in reversed(lines):
+        if " ERROR " in ln or " CRITICAL " in ln or ln.split(":")[0].endswith(("Error", "Exception")):
+            return ln
+    return lines[-1] if lines else "(no output)"
+
+
+def failure_line(summary: dict, sim_log: str = "", daemon_log: str = "") -> str | None:
+    """Which process failed and why, in one line; None when the flight succeeded."""
+    code, sim_code = summary.get("daemon_exit"), summary.get("sim_exit")
+    ls = summary.get("sim_lockstep") or {}
+    missed = f"; fc-sim lockstep: {ls.get('missed_steps')} missed steps, {ls.get('echoes')} echoes" \
+        if ls.get("missed_steps") else ""
+    if summary.get("daemon_timeout"):
+        return f"the daemon did not finish within {summary['daemon_timeout']:.0f} s (stopped){missed}"
+    if sim_code not in (0, None, -15) and (code != 0 or summary.get("sim_died")):
+        return f"fc-sim exited {sim_code}: {last_error_line(sim_log)}"
+    if code != 0:
+        why = summary.get("reason") or f"no summary; {last_error_line(daemon_log)}"
+        return f"daemon exited {code}: {why}{missed}"
+    return None
+
+
 def fly_mode(mode: str, out: Path, lockstep: bool, timeout_s: float, daemon_args: tuple[str, ...] = (),
              name: str | None = None, plots: bool = True) -> dict:
     """One flight over UDP; returns the daemon's summary (plus wall time, exit codes and the daemon's
     peak resident memory sampled every 0.2 s)."""
     d = out / (name or mode)
     d.mkdir(parents=True, exist_ok=True)
+    for stale in (d / "summary.json", d / "sim" / "summary.json"):    # never report a previous run's
+        stale.unlink(missing_ok=True)
     api, gcs = free_udp_port(), free_udp_port()
     env = dict(os.environ, MAVLINK20="1")
     sim_cmd = [sys.executable, "-m", "sim.cli", "--config", str(ROOT / "configs" / "sim_paper.yaml"),
@@ -73,27 +142,43 @@ def fly_mode(mode: str, out: Path, lockstep: bool, timeout_s: float, daemon_args
         daemon = subprocess.Popen(run_cmd, stdout=subprocess.PIPE, stderr=dlog, env=env, cwd=ROOT, text=True)
         sim = subprocess.Popen(sim_cmd, stdout=slog, stderr=slog, env=env, cwd=ROOT)
         rss_peak = 0.0
+        timed_out = sim_died = False
         try:
             deadline = time.monotonic() + timeout_s
             while daemon.poll() is None and time.monotonic() < deadline:
                 rss_peak = max(rss_peak, _rss_mb(daemon.pid) or 0.0)
+                if sim.poll() is not None:
+                    sim_died = True
                 time.sleep(0.2)
             if daemon.poll() is None:
-                log.error("%s: the daemon did not finish within %.0f s", mode, timeout_s)
+                timed_out = True
             stdout = daemon.stdout.read() if daemon.poll() is not None else ""
         finally:
             _stop(sim, "fc-sim")
             _stop(daemon, "daemon")
     wall = time.monotonic() - t0
     (d / "daemon.out").write_text(stdout or "")
-    summary = json.loads((d / "summary.json").read_text()) if (d / "summary.json").exists() else {}
+    try:
+        summary = json.loads((d / "summary.json").read_text()) if (d / "summary.json").exists() else {}
+    except ValueError:
+        summary = {}
     summary["wall_s"] = wall
     summary["daemon_exit"] = daemon.returncode
     summary["sim_exit"] = sim.returncode
     summary["daemon_rss_peak_mb"] = rss_peak
+    if timed_out:
+        summary["daemon_timeout"] = timeout_s
+    if sim_died:
+        summary["sim_died"] = True
     sim_summary = d / "sim" / "summary.json"
     if sim_summary.exists():
-        summary["sim_lockstep"] = json.loads(sim_summary.read_text()).get("lockstep_stats")
+        try:
+            summary["sim_lockstep"] = json.loads(sim_summary.read_text()).get("lockstep_stats")
+        except ValueError:
+            pass
+    fail = failure_line(summary, _read(d / "sim.log"), _read(d / "daemon.log"))
+    if fail:
+        summary["failure"] = fail
     if plots and summary.get("flight"):
         try:
             from .flightlog import read_flight_csv
@@ -102,6 +187,13 @@ def fly_mode(mode: str, out: Path, lockstep: bool, timeout_s: float, daemon_args
         except Exception as exc:  # noqa: BLE001 - figures are a by-product; the table still prints
             log.warning("%s: figures not written: %s", mode, exc)
     return summary
+
+
+def _read(p: Path) -> str:
+    try:
+        return p.read_text(errors="replace")
+    except OSError:
+        return ""
 
 
 def format_demo_table(flights: dict[str, dict], inproc: dict | None) -> str:
@@ -130,9 +222,12 @@ def format_demo_table(flights: dict[str, dict], inproc: dict | None) -> str:
     for m, s in flights.items():
         lp = s.get("loop", {})
         lat = lp.get("state_to_setpoint_us", {})
+        if s.get("failure"):
+            lines.append(f"{m:9s}: FAILED: {s['failure']}")
+            continue
         lines.append(f"{m:9s}: daemon exit {s.get('daemon_exit')} ({s.get('reason', 'no summary')}); "
-                     f"{s.get('flight', {}).get('t_end_s', 0):.1f} s flown in {s['wall_s']:.1f} s wall; "
-                     f"state->setpoint p50 {lat.get('median', float('nan')):.0f} us")
+                     f"{(s.get('flight') or {}).get('t_end_s', 0):.1f} s flown in {s['wall_s']:.1f} s wall; "
+                     f"state->setpoint p50 {(lat or {}).get('median', float('nan')):.0f} us")
     return "\n".join(lines)
 
 
@@ -150,7 +245,24 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         log.error("unknown mode(s): %s", ", ".join(bad))
         return 2
-    flights = {m: fly_mode(m, out, not args.real_time, args.timeout) for m in modes}
+    try:
+        warm_sim()
+    except WarmupError as exc:
+        log.error("%s", exc)
+        return 1
+    flights = {}
+    t_all = time.monotonic()
+    for i, m in enumerate(modes, 1):
+        log.info("flight %d/%d (%s): started", i, len(modes), m)
+        s = fly_mode(m, out, not args.real_time, args.timeout)
+        flights[m] = s
+        flown = (s.get("flight") or {}).get("t_end_s", 0.0)
+        if s.get("failure"):
+            log.error("flight %d/%d (%s): FAILED after %.1f s wall: %s", i, len(modes), m, s["wall_s"], s["failure"])
+        else:
+            log.info("flight %d/%d (%s): done, %.1f s flown in %.1f s wall (%s)", i, len(modes), m, flown,
+                     s["wall_s"], s.get("reason", ""))
+    log.info("%d flights in %.1f s wall", len(modes), time.monotonic() - t_all)
     inproc = None
     try:
         from .repro import load_scenario, run_flight, summarize
@@ -161,7 +273,10 @@ def main(argv: list[str] | None = None) -> int:
     print(format_demo_table(flights, inproc))
     (out / "demo.json").write_text(json.dumps({"flights": flights, "in_process": inproc}, indent=2, default=float))
     log.info("records and figures in %s", out)
-    return 0 if all(s.get("daemon_exit") == 0 for s in flights.values()) else 1
+    failed = [m for m, s in flights.items() if s.get("failure")]
+    for m in failed:
+        log.error("%s: %s", m, flights[m]["failure"])
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
