@@ -1,0 +1,1103 @@
+"""Real autopilot SITLs in the test suite: PX4 (SIH) and ArduPilot Copter, each in its own namespace.
+
+The builds are not part of the project; they are found through two environment variables (the
+unpacked archives of ``../shared/sitl/``, or a user's own builds):
+
+    PX4_SITL_DIR        a folder with bin/px4 and etc/ (PX4 ``px4_sitl_default``)
+    ARDUPILOT_SITL_DIR  a folder with bin/arducopter and copter.parm
+
+Pieces (the SITL tests and the daemon's SITL flights build on them):
+
+    find_px4() / find_ardupilot()     the folder, or None and the reason it is missing
+    Namespace                         a private network namespace (loopback up) and a private /tmp,
+                                      held by a small holder process (``unshare -rnm``); further
+                                      processes join it with ``nsenter``; sockets of this process can
+                                      be opened inside it (``Namespace.call``); ``close()`` kills every
+                                      process in it and checks that the namespace is gone
+    Px4Sitl / ArduPilotSitl           start the autopilot in a namespace, in a fresh working folder,
+                                      at a speed-up; its stdout, ulog / logs/ folder stay in the run
+                                      folder, reachable from outside
+    GcsWatcher                        a ground station on the GCS port: records HEARTBEAT mode/armed
+                                      changes and STATUSTEXT with the autopilot's time_boot_ms, can
+                                      switch the mode like a GCS
+    PtyPair / open_pty_pair()         a pseudo-terminal pair for ``--serial0 uart:/dev/pts/N:BAUD``
+    achieved_ratio(...)               autopilot clock over wall clock from time_boot_ms samples
+
+Why a holder process: PX4 keeps fixed files in /tmp (``/tmp/px4-sock-0``, ``/tmp/px4_lock-0``) and
+every instance uses the same UDP ports; ArduPilot also opens TCP ports on all addresses. One network
+namespace and one /tmp per run lets several flights run at once and keeps everything on a loopback
+no other process can reach. Folders under the host's /tmp that a run needs (pytest's tmp_path) are
+bind-mounted back at the same path inside, so paths are the same inside and outside.
+
+Run ``python -m mavlink_tests.sitl --help`` for the probes used to measure the facts in docs/sitl.md.
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import fcntl
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+
+ENV_PX4 = "PX4_SITL_DIR"
+ENV_ARDUPILOT = "ARDUPILOT_SITL_DIR"
+PX4_API_PORT = 14540           # PX4 SITL instance 0: onboard/API link 14580 -> 14540
+PX4_GCS_PORT = 14550           # GCS link 18570 -> 14550
+ARDUPILOT_GCS_PORT = 14550     # --serial0 udpclient:127.0.0.1:14550 (the harness's choice)
+ARDUPILOT_API_PORT = 14551     # --serial1 udpclient:127.0.0.1:14551
+
+__all__ = ["ENV_PX4", "ENV_ARDUPILOT", "find_px4", "find_ardupilot", "Namespace", "NamespaceError", "Px4Sitl",
+           "ArduPilotSitl", "GcsWatcher", "PtyPair", "open_pty_pair", "achieved_ratio", "PX4_API_PORT",
+           "PX4_GCS_PORT", "ARDUPILOT_GCS_PORT", "ARDUPILOT_API_PORT", "px4_custom_mode", "px4_mode_name",
+           "param_value_decoded", "ClockSamples"]
+
+
+# ---------------------------------------------------------------- finding the builds
+def _check_dir(env: str, needs: tuple[str, ...]) -> tuple[Path | None, str]:
+    raw = os.environ.get(env, "").strip()
+    if not raw:
+        return None, (f"{env} is not set (point it at the unpacked SITL build; .ci/run unpacks "
+                      f"../shared/sitl/ and sets it)")
+    d = Path(raw).expanduser()
+    missing = [n for n in needs if not (d / n).exists()]
+    if missing:
+        return None, f"{env}={raw}: missing {', '.join(missing)}"
+    return d.resolve(), ""
+
+
+def find_px4() -> tuple[Path | None, str]:
+    """``PX4_SITL_DIR`` if it holds ``bin/px4`` and ``etc/``; else None and why."""
+    return _check_dir(ENV_PX4, ("bin/px4", "etc/init.d-posix/rcS"))
+
+
+def find_ardupilot() -> tuple[Path | None, str]:
+    """``ARDUPILOT_SITL_DIR`` if it holds ``bin/arducopter`` and ``copter.parm``; else None and why."""
+    return _check_dir(ENV_ARDUPILOT, ("bin/arducopter", "copter.parm"))
+
+
+def namespaces_available() -> tuple[bool, str]:
+    """Can this machine make the namespaces (unshare, nsenter, user namespaces)?"""
+    import shutil
+    for tool in ("unshare", "nsenter"):
+        if shutil.which(tool) is None:
+            return False, f"{tool} (util-linux) not found"
+    r = subprocess.run(["unshare", "-rn", "true"], capture_output=True, text=True, timeout=20)
+    if r.returncode != 0:
+        return False, f"unshare -rn failed: {r.stderr.strip()[:200]}"
+    return True, ""
+
+
+# ---------------------------------------------------------------- the namespace
+CLONE_NEWNET = 0x40000000
+_MS_BIND, _MS_REC, _MS_PRIVATE = 4096, 16384, 1 << 18
+
+
+class NamespaceError(RuntimeError):
+    pass
+
+
+def _libc():
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.mount.argtypes = [ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_ulong, ctypes.c_char_p]
+    libc.setns.argtypes = [ctypes.c_int, ctypes.c_int]
+    return libc
+
+
+def _mount(libc, src: str, tgt: str, fstype: str | None, flags: int, data: str | None = None) -> None:
+    if libc.mount(src.encode(), tgt.encode(), fstype.encode() if fstype else None, flags,
+                  data.encode() if data else None) != 0:
+        err = ctypes.get_errno()
+        raise OSError(err, f"mount {src} on {tgt}: {os.strerror(err)}")
+
+
+def _lo_up() -> None:
+    """``ip link set lo up`` without iproute2 (SIOCGIFFLAGS / SIOCSIFFLAGS)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        ifr = struct.pack("16sH14x", b"lo", 0)
+        flags = struct.unpack("16sH14x", fcntl.ioctl(s, 0x8913, ifr))[1]
+        fcntl.ioctl(s, 0x8914, struct.pack("16sH14x", b"lo", flags | 0x1 | 0x40))   # IFF_UP | IFF_RUNNING
+    finally:
+        s.close()
+
+
+def _holder_main(argv: list[str]) -> int:
+    """Inside ``unshare -rnm``: loopback up, a private /tmp, the kept folders bound back, then wait.
+
+    Exits (killing every process of its network namespace) when its parent dies, so a test run that
+    is killed outright leaves nothing behind; SIGTERM does the same."""
+    import argparse
+    ap = argparse.ArgumentParser(prog="sitl holder")
+    ap.add_argument("--private-tmp", action="store_true")
+    ap.add_argument("--keep", action="append", default=[], help="a folder bound back at the same path")
+    args = ap.parse_args(argv)
+    parent = os.getppid()
+    libc = _libc()
+    _lo_up()
+    if args.private_tmp:
+        keep_fds = []
+        for k in args.keep:
+            os.makedirs(k, exist_ok=True)
+            keep_fds.append((k, os.open(k, os.O_RDONLY | os.O_DIRECTORY)))
+        _mount(libc, "none", "/", None, _MS_REC | _MS_PRIVATE)
+        _mount(libc, "fc-sitl-tmp", "/tmp", "tmpfs", 0, "mode=1777,size=256m")
+        for k, fd in keep_fds:
+            if os.path.realpath(k).startswith("/tmp/") or os.path.realpath(k) == "/tmp":
+                os.makedirs(k, exist_ok=True)
+                # the kernel follows the fd's magic link to the original folder (a path would resolve
+                # into the new tmpfs)
+                _mount(libc, f"/proc/self/fd/{fd}", k, None, _MS_BIND)
+            os.close(fd)
+    my_ns = os.stat("/proc/self/ns/net").st_ino
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    sys.stdout.write(f"ready {os.getpid()} {my_ns}\n")
+    sys.stdout.flush()
+    while not stop.wait(0.5):
+        if os.getppid() != parent:
+            break
+    _kill_netns_members(my_ns, exclude=(os.getpid(),))
+    return 0
+
+
+def _netns_members(ino: int, exclude=()) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        pid = int(d)
+        if pid in exclude:
+            continue
+        try:
+            if os.stat(f"/proc/{d}/ns/net").st_ino == ino:
+                out.append(pid)
+        except OSError:
+            continue
+    return out
+
+
+def _kill_netns_members(ino: int, exclude=(), grace_s: float = 3.0) -> list[int]:
+    """SIGTERM every process of the network namespace, SIGKILL what is left after ``grace_s``."""
+    pids = _netns_members(ino, exclude)
+    for p in pids:
+        with contextlib.suppress(OSError):
+            os.kill(p, signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    while time.monotonic() < deadline and _netns_members(ino, exclude):
+        time.sleep(0.05)
+    left = _netns_members(ino, exclude)
+    for p in left:
+        with contextlib.suppress(OSError):
+            os.kill(p, signal.SIGKILL)
+    return pids
+
+
+class Namespace:
+    """A private network namespace (loopback only, up) and, with ``private_tmp``, a private /tmp.
+
+    ``start()`` runs the holder; ``spawn()`` starts a further process inside (through ``nsenter``)
+    in the given :class:`~mavlink_tests.harness.ProcessGroup`; ``call(fn)`` runs ``fn`` on a thread
+    that joined the network namespace, so the sockets it creates live there (the GCS watcher, API
+    clients); ``close()`` stops every process in the namespace (also those the autopilot started)
+    and waits until none is left."""
+
+    def __init__(self, group, run_dir: Path, *, private_tmp: bool = True, name: str = "ns"):
+        self.group = group
+        self.run_dir = Path(run_dir).resolve()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.private_tmp = private_tmp
+        self.name = name
+        self.holder = None
+        self.pid: int | None = None
+        self.netns_ino: int | None = None
+        self._netns_fd: int | None = None
+
+    # -- lifecycle
+    def start(self, timeout_s: float = 20.0) -> "Namespace":
+        cmd = ["unshare", "-rnm", "--", sys.executable, "-m", "mavlink_tests.sitl", "holder",
+               "--keep", str(self.run_dir)]
+        if self.private_tmp:
+            cmd.append("--private-tmp")
+        self.holder = self.group.start(cmd, f"{self.name}-holder")
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            m = re.search(r"^ready (\d+) (\d+)$", self.holder.stdout_text(), re.M)
+            if m:
+                self.pid, self.netns_ino = int(m.group(1)), int(m.group(2))
+                self._netns_fd = os.open(f"/proc/{self.pid}/ns/net", os.O_RDONLY)
+                return self
+            if not self.holder.alive():
+                break
+            time.sleep(0.02)
+        err = self.holder.stderr_text()[-2000:]
+        self.holder.stop()
+        raise NamespaceError(f"namespace holder not ready within {timeout_s} s (rc {self.holder.returncode}): {err}")
+
+    def __enter__(self) -> "Namespace":
+        return self.start() if self.pid is None else self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def nsenter(self, cmd: list[str], cwd: Path | None = None) -> list[str]:
+        """``cmd`` prefixed to run inside the namespace (network, mount and user namespace)."""
+        if self.pid is None:
+            raise NamespaceError("namespace not started")
+        pre = ["nsenter", "--preserve-credentials", "-U", "-n", "-m", "-t", str(self.pid)]
+        if cwd is not None:
+            pre.append(f"--wd={Path(cwd).resolve()}")
+        return pre + ["--"] + list(cmd)
+
+    def spawn(self, cmd: list[str], name: str, env: dict | None = None, cwd: Path | None = None):
+        """Start ``cmd`` inside the namespace as a ManagedProcess of the group (stdout/stderr in files
+        of the group's log folder)."""
+        return self.group.start(self.nsenter(cmd, cwd), name, env=env, cwd=cwd)
+
+    def call(self, fn, *args, **kw):
+        """Run ``fn`` on a short-lived thread that joined the network namespace; return its result.
+        Sockets created there belong to the namespace (for ever), whatever thread uses them later."""
+        if self._netns_fd is None:
+            raise NamespaceError("namespace not started")
+        box: dict = {}
+
+        def run():
+            try:
+                libc = _libc()
+                if libc.setns(self._netns_fd, CLONE_NEWNET) != 0:
+                    err = ctypes.get_errno()
+                    raise OSError(err, f"setns into the network namespace: {os.strerror(err)}")
+                box["result"] = fn(*args, **kw)
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the caller
+                box["error"] = exc
+
+        t = threading.Thread(target=run, name=f"{self.name}-setns", daemon=True)
+        t.start()
+        t.join()
+        if "error" in box:
+            raise box["error"]
+        return box.get("result")
+
+    def members(self) -> list[int]:
+        """Pids of every process in the network namespace (the holder included)."""
+        return [] if self.netns_ino is None else _netns_members(self.netns_ino)
+
+    def close(self, grace_s: float = 5.0) -> None:
+        """Stop every process in the namespace, then the holder; wait until the namespace is empty."""
+        if self.netns_ino is None:
+            if self.holder is not None:
+                self.holder.stop()
+            return
+        _kill_netns_members(self.netns_ino, exclude=(self.pid,), grace_s=grace_s)
+        if self.holder is not None:
+            self.holder.stop(timeout=5.0)
+        deadline = time.monotonic() + 10.0
+        while self.members() and time.monotonic() < deadline:
+            for p in self.members():
+                with contextlib.suppress(OSError):
+                    os.kill(p, signal.SIGKILL)
+            time.sleep(0.05)
+        if self._netns_fd is not None:
+            os.close(self._netns_fd)
+            self._netns_fd = None
+        left = self.members()
+        if left:
+            raise NamespaceError(f"processes left in namespace {self.name}: {left}")
+
+    def gone(self) -> bool:
+        """No process is left in the namespace (and this object holds no reference to it)."""
+        return self._netns_fd is None and not self.members()
+
+
+# ---------------------------------------------------------------- MAVLink helpers
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+_PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED",
+             8: "RATTITUDE"}
+_PX4_AUTO = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW_TARGET",
+             9: "PRECLAND"}
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    name = _PX4_MAIN.get(main, f"main{main}")
+    if main == 4:
+        name += "." + _PX4_AUTO.get(sub, f"sub{sub}")
+    return name
+
+
+ARDUCOPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
+                    7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD",
+                    17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL",
+                    22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL"}
+
+
+def mode_name(autopilot: int, custom_mode: int) -> str:
+    if autopilot == 12:
+        return px4_mode_name(custom_mode)
+    if autopilot == 3:
+        return ARDUCOPTER_MODES.get(custom_mode, f"mode{custom_mode}")
+    return str(custom_mode)
+
+
+def param_value_decoded(m) -> tuple[str, object, bytes]:
+    """(name, value, raw 4 bytes) of a PARAM_VALUE: integer types decoded bytewise (the MAVLink
+    parameter protocol's "bytewise" encoding: the integer's little-endian bytes in the float's 4
+    bytes), REAL32 as the float."""
+    name = m.param_id
+    if isinstance(name, bytes):
+        name = name.decode("ascii", "replace")
+    name = name.split("\x00", 1)[0]
+    raw = struct.pack("<f", m.param_value)
+    t = m.param_type
+    fmt = {1: "<B3x", 2: "<b3x", 3: "<H2x", 4: "<h2x", 5: "<I", 6: "<i"}.get(t)
+    if fmt is None:
+        return name, float(m.param_value), raw
+    return name, struct.unpack(fmt, raw)[0], raw
+
+
+@dataclass
+class ClockSamples:
+    """(wall monotonic, autopilot time_boot_ms) pairs; ``ratio()`` = Δautopilot / Δwall (least squares)."""
+
+    samples: list = field(default_factory=list)
+
+    def add(self, wall_s: float, boot_ms: int) -> None:
+        self.samples.append((wall_s, boot_ms))
+
+    def ratio(self, skip_s: float = 0.0) -> float | None:
+        return achieved_ratio(self.samples, skip_s)
+
+
+def achieved_ratio(samples, skip_s: float = 0.0) -> float | None:
+    """Least-squares slope of autopilot seconds over wall seconds (``samples``: (wall_s, boot_ms))."""
+    pts = [(w, b / 1000.0) for w, b in samples]
+    if skip_s and pts:
+        pts = [p for p in pts if p[0] >= pts[0][0] + skip_s]
+    if len(pts) < 3:
+        return None
+    n = len(pts)
+    mw = sum(p[0] for p in pts) / n
+    mb = sum(p[1] for p in pts) / n
+    sww = sum((p[0] - mw) ** 2 for p in pts)
+    if sww <= 0:
+        return None
+    return sum((p[0] - mw) * (p[1] - mb) for p in pts) / sww
+
+
+# ---------------------------------------------------------------- the ground station
+@dataclass
+class Event:
+    wall_s: float            # monotonic, this process
+    boot_ms: int | None      # the autopilot's time_boot_ms at that moment (the last one seen)
+    kind: str                # "heartbeat" (first or changed), "statustext", "command_ack"
+    data: dict
+
+
+class GcsWatcher:
+    """A ground station listening on the GCS port of an autopilot (inside its namespace).
+
+    Records, with the autopilot's time_boot_ms (the newest seen in any of its messages) and the wall
+    time: the first HEARTBEAT and every change of mode / armed / system_status, every STATUSTEXT,
+    every COMMAND_ACK. Sends its own HEARTBEAT (a GCS) at ``heartbeat_hz`` of wall time (0: none),
+    asks the autopilot for SYSTEM_TIME at ``clock_hz`` (its own time) so that the clock is known on a
+    quiet link (ArduPilot streams nothing unasked), and switches modes like a GCS (``set_mode``).
+    The receive thread fast-paths: only frames it records are parsed by pymavlink."""
+
+    RECORDED = {0: "HEARTBEAT", 253: "STATUSTEXT", 77: "COMMAND_ACK", 2: "SYSTEM_TIME", 22: "PARAM_VALUE",
+                244: "MESSAGE_INTERVAL"}
+
+    def __init__(self, ns: Namespace | None, port: int = PX4_GCS_PORT, *, sysid: int = 255, compid: int = 190,
+                 heartbeat_hz: float = 1.0, clock_hz: float = 10.0, target=(1, 1)):
+        from fc_common.mav import DatagramParser, new_mav
+        self.port = port
+        self.sysid, self.compid = sysid, compid
+        self.target = target
+        self.heartbeat_hz = heartbeat_hz
+        self.clock_hz = clock_hz
+        make = (lambda: _udp_bound(port)) if ns is None else (lambda: ns.call(_udp_bound, port))
+        self.sock = make()
+        self.mav = new_mav(sysid, compid)
+        self.rx = DatagramParser(new_mav(sysid, compid))
+        self.peer = None
+        self.events: list[Event] = []
+        self.clock = ClockSamples()
+        self.last_boot_ms: int | None = None
+        self.params: dict[str, tuple] = {}
+        self.counts: dict[int, int] = {}
+        self.autopilot_type: int | None = None
+        self._hb_state = None
+        self._chunks: dict[int, dict[int, bytes]] = {}
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._stop = threading.Event()
+        self._clock_asked = False
+        self._thread = threading.Thread(target=self._run, name=f"gcs-watcher-{port}", daemon=True)
+        self._thread.start()
+
+    # -- receive
+    def _run(self) -> None:
+        from fc_common.fastmav import single_frame_msgid
+        from fc_common.mav import mavlink2 as M
+        self.sock.settimeout(0.05)
+        next_hb = time.monotonic()
+        next_ask = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if self.peer is not None and self.heartbeat_hz > 0 and now >= next_hb:
+                next_hb = now + 1.0 / self.heartbeat_hz
+                self._send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                       M.MAV_STATE_ACTIVE, 3))
+            if self.peer is not None and self.clock_hz > 0 and not self._clock_asked and now >= next_ask:
+                next_ask = now + 1.0
+                self._send(M.MAVLink_command_long_message(*self.target, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                          2, 1e6 / self.clock_hz, 0, 0, 0, 0, 0))
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (socket.timeout, BlockingIOError, ConnectionRefusedError):
+                continue
+            except OSError:
+                if self._stop.is_set():
+                    break
+                continue
+            wall = time.monotonic()
+            mid = single_frame_msgid(data)
+            if mid is not None and mid not in self.RECORDED and not _HAS_BOOT_MS.get(mid, False):
+                self.counts[mid] = self.counts.get(mid, 0) + 1
+                if self.peer is None:
+                    self.peer = addr
+                continue
+            for m in self.rx.parse(data):
+                if m.get_srcSystem() != self.target[0]:
+                    continue
+                self._handle(m, addr, wall)
+
+    def _handle(self, m, addr, wall: float) -> None:
+        mid = m.get_msgId()
+        self.counts[mid] = self.counts.get(mid, 0) + 1
+        comp = m.get_srcComponent()
+        tb = getattr(m, "time_boot_ms", None)
+        with self._cond:
+            if tb is not None and comp == self.target[1]:
+                self.last_boot_ms = int(tb)
+                self.clock.add(wall, int(tb))
+            if mid == 0 and comp == self.target[1]:
+                if self.peer is None or self.peer != addr:
+                    self.peer = addr
+                self.autopilot_type = m.autopilot
+                st = (m.base_mode, m.custom_mode, m.system_status)
+                if st != self._hb_state:
+                    self._hb_state = st
+                    armed = bool(m.base_mode & 128)
+                    self.events.append(Event(wall, self.last_boot_ms, "heartbeat", {
+                        "base_mode": m.base_mode, "custom_mode": m.custom_mode, "system_status": m.system_status,
+                        "armed": armed, "mode": mode_name(m.autopilot, m.custom_mode), "autopilot": m.autopilot,
+                        "type": m.type}))
+            elif mid == 253:
+                text = self._statustext(m)
+                if text is not None:
+                    self.events.append(Event(wall, self.last_boot_ms, "statustext",
+                                             {"severity": m.severity, "text": text, "comp": comp}))
+            elif mid == 77:
+                self.events.append(Event(wall, self.last_boot_ms, "command_ack",
+                                         {"command": m.command, "result": m.result}))
+                if m.command == 511 and m.result == 0:
+                    self._clock_asked = True
+            elif mid == 22:
+                name, val, raw = param_value_decoded(m)
+                self.params[name] = (val, m.param_type, raw)
+            self._cond.notify_all()
+
+    def _statustext(self, m) -> str | None:
+        """The whole text once complete: MAVLink 2 chunks (same non-zero ``id``, ``chunk_seq`` 0..,
+        the last one shorter than 50 bytes) are joined; PX4 chunks texts longer than 50 bytes."""
+        raw = m.text if isinstance(m.text, (bytes, bytearray)) else m.text.encode("utf-8", "replace")
+        raw = bytes(raw)
+        short = b"\x00" in raw or len(raw) < 50
+        raw = raw.split(b"\x00", 1)[0]
+        sid = getattr(m, "id", 0) or 0
+        if sid == 0:
+            return raw.decode("utf-8", "replace").rstrip()
+        parts = self._chunks.setdefault(sid, {})
+        parts[getattr(m, "chunk_seq", 0)] = raw
+        if not short:
+            return None
+        del self._chunks[sid]
+        return b"".join(parts[k] for k in sorted(parts)).decode("utf-8", "replace").rstrip()
+
+    # -- send
+    def _send(self, msg) -> None:
+        if self.peer is None:
+            return
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        with contextlib.suppress(OSError):
+            self.sock.sendto(buf, self.peer)
+
+    def send(self, msg) -> None:
+        self._send(msg)
+
+    def command_long(self, command: int, *params: float, timeout_s: float = 5.0, retries: int = 3):
+        """COMMAND_LONG with retries (like MAVSDK); returns the COMMAND_ACK event or None."""
+        from fc_common.mav import mavlink2 as M
+        p = list(params) + [0.0] * (7 - len(params))
+        start = len(self.events)
+        for attempt in range(retries + 1):
+            self._send(M.MAVLink_command_long_message(*self.target, command, attempt, *p))
+            ev = self.wait_event(lambda e: e.kind == "command_ack" and e.data["command"] == command,
+                                 timeout_s / (retries + 1), start=start)
+            if ev is not None:
+                return ev
+        return None
+
+    def set_mode(self, custom_mode: int, base_mode: int = 1, timeout_s: float = 5.0):
+        """MAV_CMD_DO_SET_MODE as a GCS sends it (PX4: custom_mode main/sub; ArduPilot: the number)."""
+        if self.autopilot_type == 12:
+            main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+            return self.command_long(176, base_mode, main, sub, timeout_s=timeout_s)
+        return self.command_long(176, base_mode, custom_mode, timeout_s=timeout_s)
+
+    def param_get(self, name: str, timeout_s: float = 5.0):
+        from fc_common.mav import mavlink2 as M
+        with self._cond:
+            self.params.pop(name, None)
+        for _ in range(3):
+            self._send(M.MAVLink_param_request_read_message(*self.target, name.encode(), -1))
+            with self._cond:
+                if self._cond.wait_for(lambda: name in self.params, timeout_s / 3):
+                    return self.params[name]
+        return None
+
+    def param_set(self, name: str, value, param_type: int, timeout_s: float = 5.0):
+        """PARAM_SET; integer types encoded bytewise (as PX4 and the MAVLink spec expect) for PX4,
+        as the float value for ArduPilot (which casts); returns the PARAM_VALUE echoed."""
+        from fc_common.mav import mavlink2 as M
+        if param_type in (1, 2, 3, 4, 5, 6) and self.autopilot_type == 12:
+            fmt = {1: "<B3x", 2: "<b3x", 3: "<H2x", 4: "<h2x", 5: "<I", 6: "<i"}[param_type]
+            fval = struct.unpack("<f", struct.pack(fmt, int(value)))[0]
+        else:
+            fval = float(value)
+        with self._cond:
+            self.params.pop(name, None)
+        for _ in range(3):
+            self._send(M.MAVLink_param_set_message(*self.target, name.encode(), fval, param_type))
+            with self._cond:
+                if self._cond.wait_for(lambda: name in self.params, timeout_s / 3):
+                    return self.params[name]
+        return None
+
+    # -- queries
+    def wait_event(self, pred, timeout_s: float, start: int = 0) -> Event | None:
+        deadline = time.monotonic() + timeout_s
+        i = start
+        with self._cond:
+            while True:
+                while i < len(self.events):
+                    if pred(self.events[i]):
+                        return self.events[i]
+                    i += 1
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._cond.wait(min(remaining, 0.2))
+
+    def wait_heartbeat(self, timeout_s: float = 30.0) -> Event | None:
+        return self.wait_event(lambda e: e.kind == "heartbeat", timeout_s)
+
+    def heartbeats(self) -> list[Event]:
+        with self._lock:
+            return [e for e in self.events if e.kind == "heartbeat"]
+
+    def texts(self) -> list[Event]:
+        with self._lock:
+            return [e for e in self.events if e.kind == "statustext"]
+
+    def modes(self) -> list[tuple[int | None, str, bool]]:
+        """(time_boot_ms, mode name, armed) of every recorded heartbeat change, in order."""
+        return [(e.boot_ms, e.data["mode"], e.data["armed"]) for e in self.heartbeats()]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+
+
+# message ids carrying time_boot_ms (what the watcher parses for the clock)
+_HAS_BOOT_MS = {2: True, 24: False, 30: True, 31: True, 32: True, 33: True, 62: True, 65: True, 74: False,
+                83: True, 85: True, 36: False}
+
+
+def _udp_bound(port: int, host: str = "127.0.0.1") -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+    s.bind((host, port))
+    return s
+
+
+# ---------------------------------------------------------------- the autopilots
+class _Sitl:
+    """Common part: a namespace of its own, a working folder, the autopilot process, its records."""
+
+    kind = "sitl"
+
+    def __init__(self, group, run_dir: Path, *, speedup: float = 1.0, ns: Namespace | None = None,
+                 private_tmp: bool = True):
+        self.group = group
+        self.run_dir = Path(run_dir).resolve()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.work = self.run_dir / self.kind
+        if self.work.exists():
+            raise FileExistsError(f"{self.work} exists: every run needs a fresh working folder")
+        self.work.mkdir()
+        self.speedup = float(speedup)
+        self.own_ns = ns is None
+        self.ns = ns if ns is not None else Namespace(group, self.run_dir, private_tmp=private_tmp, name=self.kind)
+        self.proc = None
+        self.started_wall: float | None = None
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def command(self) -> tuple[list[str], dict]:
+        raise NotImplementedError
+
+    def start(self):
+        if self.ns.pid is None:
+            self.ns.start()
+        cmd, env = self.command()
+        self.started_wall = time.monotonic()
+        self.proc = self.ns.spawn(cmd, self.kind, env=env, cwd=self.work)
+        return self
+
+    def spawn(self, cmd: list[str], name: str, env: dict | None = None, cwd: Path | None = None):
+        """Another process inside this SITL's namespace (the daemon, a client)."""
+        return self.ns.spawn(cmd, name, env=env, cwd=cwd or self.run_dir)
+
+    def watcher(self, **kw) -> GcsWatcher:
+        w = GcsWatcher(self.ns, self.gcs_port, **kw)
+        self._watchers.append(w)
+        return w
+
+    _watchers: list
+
+    def stdout_text(self) -> str:
+        """The autopilot's stdout so far (also after stop())."""
+        if self.proc is None:
+            return ""
+        return self.proc.stdout_path.read_text(errors="replace")
+
+    def log_tail(self, n: int = 60) -> str:
+        """The last lines of the autopilot's own output, stdout then stderr (assertion messages)."""
+        if self.proc is None:
+            return ""
+        text = self.stdout_text() + self.proc.stderr_path.read_text(errors="replace")
+        return "\n".join(text.splitlines()[-n:])
+
+    def stop(self) -> int | None:
+        """Stop the watchers, the autopilot and (if it is ours) the namespace: nothing survives."""
+        for w in getattr(self, "_watchers", []):
+            with contextlib.suppress(Exception):
+                w.close()
+        rc = None
+        if self.proc is not None:
+            rc = self.proc.stop(timeout=5.0)
+        if self.own_ns:
+            self.ns.close()
+        return rc
+
+
+class Px4Sitl(_Sitl):
+    """PX4 SITL with SIH (its built-in quadrotor), instance 0, in its own namespace.
+
+    ``speed_factor`` → PX4_SIM_SPEED_FACTOR (note: PX4's rcS then sets COM_OF_LOSS_T, COM_RC_LOSS_T,
+    COM_DL_LOSS_T and COM_OBC_LOSS_T to factor × their SITL values; set them over MAVLink after boot
+    if a test needs other values). ``params``: PX4_PARAM_<name> environment overrides applied by rcS
+    at boot (before the speed-factor block). Records: ``px4.stdout`` in the group's log folder, the
+    working folder ``<run>/px4`` (parameters, dataman, ``log/**/*.ulg``)."""
+
+    kind = "px4"
+    api_port = PX4_API_PORT
+    gcs_port = PX4_GCS_PORT
+
+    def __init__(self, group, run_dir: Path, px4_dir: Path, *, speed_factor: float = 1.0,
+                 params: dict | None = None, model: str = "sihsim_quadx", **kw):
+        super().__init__(group, run_dir, speedup=speed_factor, **kw)
+        self.px4_dir = Path(px4_dir)
+        self.params = dict(params or {})
+        self.model = model
+        self._watchers = []
+
+    def command(self):
+        env = {"HEADLESS": "1", "PX4_SIM_MODEL": self.model, "PX4_SIMULATOR": "sihsim"}
+        if self.speedup != 1.0:
+            env["PX4_SIM_SPEED_FACTOR"] = f"{self.speedup:g}"
+        for k, v in self.params.items():
+            env[f"PX4_PARAM_{k}"] = str(v)
+        cmd = [str(self.px4_dir / "bin" / "px4"), "-d", "-w", str(self.work), str(self.px4_dir / "etc")]
+        return cmd, env
+
+    def ulogs(self) -> list[Path]:
+        return sorted(self.work.glob("log/**/*.ulg"))
+
+
+class ArduPilotSitl(_Sitl):
+    """ArduPilot Copter SITL (``--model +``) in its own namespace and working folder.
+
+    ``serial0`` / ``serial1``: the MAVLink ports (default ``udpclient:127.0.0.1:14550`` for the GCS
+    watcher and ``udpclient:127.0.0.1:14551`` for the companion; ``uart:/dev/pts/N:BAUD`` for a pty).
+    ``params``: written to ``<work>/extra.parm`` and loaded after copter.parm (``--defaults a,b``).
+    Records: ``ardupilot.stdout``, ``<run>/ardupilot/logs/`` (dataflash logs), eeprom.bin."""
+
+    kind = "ardupilot"
+    gcs_port = ARDUPILOT_GCS_PORT
+    api_port = ARDUPILOT_API_PORT
+
+    def __init__(self, group, run_dir: Path, ardupilot_dir: Path, *, speedup: float = 1.0,
+                 params: dict | None = None, serial0: str | None = f"udpclient:127.0.0.1:{ARDUPILOT_GCS_PORT}",
+                 serial1: str | None = f"udpclient:127.0.0.1:{ARDUPILOT_API_PORT}", model: str = "+",
+                 extra_args: tuple[str, ...] = (), **kw):
+        kw.setdefault("private_tmp", False)
+        super().__init__(group, run_dir, speedup=speedup, **kw)
+        self.ap_dir = Path(ardupilot_dir)
+        self.params = dict(params or {})
+        self.serial0, self.serial1 = serial0, serial1
+        self.model = model
+        self.extra_args = tuple(extra_args)
+        self._watchers = []
+
+    def command(self):
+        defaults = str(self.ap_dir / "copter.parm")
+        if self.params:
+            extra = self.work / "extra.parm"
+            extra.write_text("".join(f"{k} {v}\n" for k, v in self.params.items()))
+            defaults += "," + str(extra)
+        cmd = [str(self.ap_dir / "bin" / "arducopter"), "--model", self.model, "--speedup", f"{self.speedup:g}",
+               "--defaults", defaults, "-I0", "-w"]
+        if self.serial0:
+            cmd += ["--serial0", self.serial0]
+        if self.serial1:
+            cmd += ["--serial1", self.serial1]
+        return cmd + list(self.extra_args), {}
+
+    def logs(self) -> list[Path]:
+        return sorted((self.work / "logs").glob("*"))
+
+
+# ---------------------------------------------------------------- serial links through a pty pair
+@dataclass
+class PtyPair:
+    """Two ends of a pseudo-terminal: the autopilot opens ``slave_path`` (``--serial0
+    uart:SLAVE:BAUD``); the harness copies bytes between ``master_fd`` and a second pty whose slave
+    (``client_path``) the daemon opens (``/dev/pts/M,BAUD``). One pty alone is not a pair of serial
+    ports (its master is not a tty a pymavlink serial client can open), hence two, bridged."""
+
+    autopilot_path: str
+    client_path: str
+    _fds: tuple = ()
+    _thread: threading.Thread | None = None
+    _stop: threading.Event | None = None
+    bytes_ap_to_client: int = 0
+    bytes_client_to_ap: int = 0
+
+    def close(self) -> None:
+        if self._stop is not None:
+            self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        for fd in self._fds:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._fds = ()
+
+
+def _raw(fd: int) -> None:
+    import termios
+    import tty
+    tty.setraw(fd, termios.TCSANOW)
+
+
+def open_pty_pair() -> PtyPair:
+    """Two ptys bridged master↔master (like ``socat pty,raw pty,raw``): returns their slave paths."""
+    import select
+    m1, s1 = os.openpty()
+    m2, s2 = os.openpty()
+    for fd in (s1, s2, m1, m2):
+        _raw(fd)
+    p = PtyPair(os.ttyname(s1), os.ttyname(s2))
+    stop = threading.Event()
+
+    def pump():
+        while not stop.is_set():
+            try:
+                r, _, _ = select.select([m1, m2], [], [], 0.1)
+            except (OSError, ValueError):
+                return
+            for src, dst, attr in ((m1, m2, "bytes_ap_to_client"), (m2, m1, "bytes_client_to_ap")):
+                if src in r:
+                    try:
+                        data = os.read(src, 65536)
+                    except OSError:         # EIO: nobody has the slave open (yet)
+                        time.sleep(0.01)
+                        continue
+                    setattr(p, attr, getattr(p, attr) + len(data))
+                    with contextlib.suppress(OSError):
+                        os.write(dst, data)
+
+    # keep the slaves open too: a pty whose slave is closed by everyone returns EIO on the master
+    p._fds = (m1, m2, s1, s2)
+    p._stop = stop
+    p._thread = threading.Thread(target=pump, name="pty-bridge", daemon=True)
+    p._thread.start()
+    return p
+
+
+
+
+# ---------------------------------------------------------------- probes: the facts of docs/sitl.md
+# ``python -m mavlink_tests.sitl probe-px4 | probe-px4-offboard | probe-ardupilot | ... --out FILE.json``
+# Each starts the autopilot from cold in a fresh namespace under --run-dir, prints what it measured
+# as JSON (CLI output) and stops everything.
+PREARM_BIT = 0x10000000        # MAV_SYS_STATUS_PREARM_CHECK
+
+
+class _Api:
+    """A UDP MAVLink endpoint inside a namespace with a receive loop that keeps per-type counts,
+    autopilot-clock samples and a log of interesting messages (used by the probes)."""
+
+    def __init__(self, ns: Namespace, port: int, sysid: int = 245, compid: int = 191, interesting=()):
+        from mavlink_tests.harness import MavClient
+        self.c = ns.call(MavClient, port, "127.0.0.1", sysid, compid)
+        self.interesting = set(interesting)
+        self.first_wall: dict[str, float] = {}
+        self.first_boot_ms: dict[str, int] = {}
+        self.counts: dict[str, int] = {}
+        self.boot_span: dict[str, list] = {}
+        self.log: list = []
+        self.clock = ClockSamples()
+        self.last_boot_ms: int | None = None
+        self.t0 = time.monotonic()
+
+    def pump(self, seconds: float, on=None) -> None:
+        deadline = time.monotonic() + seconds
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            for m in self.c._recv_once(min(remaining, 0.05)):
+                self._see(m, on)
+
+    def _see(self, m, on) -> None:
+        if m.get_srcSystem() != 1:
+            return
+        now = time.monotonic()
+        tp = m.get_type()
+        self.counts[tp] = self.counts.get(tp, 0) + 1
+        tb = getattr(m, "time_boot_ms", None)
+        if tb is not None and m.get_srcComponent() == 1:
+            self.last_boot_ms = int(tb)
+            self.clock.add(now, int(tb))
+        self.first_wall.setdefault(tp, now - self.t0)
+        if self.last_boot_ms is not None:
+            self.first_boot_ms.setdefault(tp, self.last_boot_ms)
+            sp = self.boot_span.setdefault(tp, [self.last_boot_ms, self.last_boot_ms, 0])
+            sp[1] = self.last_boot_ms
+            sp[2] += 1
+        if tp in self.interesting:
+            self.log.append((round(now - self.t0, 3), self.last_boot_ms, tp, _msg_dict(m)))
+        if on is not None:
+            on(m)
+
+    def wait(self, tp: str, timeout: float, cond=None):
+        box = []
+
+        def on(m):
+            if not box and m.get_type() == tp and (cond is None or cond(m)):
+                box.append(m)
+        deadline = time.monotonic() + timeout
+        while not box and time.monotonic() < deadline:
+            self.pump(min(0.05, deadline - time.monotonic()), on)
+        return box[0] if box else None
+
+    def send(self, msg) -> None:
+        self.c.send(msg)
+
+    def command(self, command: int, *params: float, timeout: float = 3.0):
+        from fc_common.mav import mavlink2 as M
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send(M.MAVLink_command_long_message(1, 1, command, 0, *p))
+        return self.wait("COMMAND_ACK", timeout, cond=lambda m: m.command == command)
+
+    def rates_per_boot_s(self, min_count: int = 3) -> dict[str, float]:
+        """Messages per second of the autopilot's clock, per type (first to last sighting)."""
+        out = {}
+        for tp, (b0, b1, n) in self.boot_span.items():
+            if n >= min_count and b1 > b0:
+                out[tp] = (n - 1) / ((b1 - b0) / 1000.0)
+        return out
+
+
+def _msg_dict(m) -> dict:
+    d = m.to_dict()
+    d.pop("mavpackettype", None)
+    for k, v in list(d.items()):
+        if isinstance(v, (bytes, bytearray)):
+            d[k] = v.decode("ascii", "replace").rstrip("\x00")
+        elif isinstance(v, float):
+            d[k] = round(v, 5)
+        elif isinstance(v, list):
+            d[k] = [round(x, 5) if isinstance(x, float) else x for x in v][:8]
+    return d
+
+
+def _probe_px4_boot(args) -> dict:
+    """Cold boot of PX4 SIH: heartbeat, pre-arm bit, STATUSTEXT, arming refusals until accepted,
+    parameter encodings, TIMESYNC, ESTIMATOR_STATUS flags, ODOMETRY reset_counter, stream rates."""
+    from fc_common.mav import mavlink2 as M
+    from mavlink_tests.harness import ProcessGroup
+    px4_dir, why = find_px4()
+    if px4_dir is None:
+        raise SystemExit(why)
+    run = Path(args.run_dir)
+    group = ProcessGroup(run / "procs")
+    out: dict = {"speed_factor": args.speed}
+    sitl = Px4Sitl(group, run, px4_dir, speed_factor=args.speed)
+    try:
+        t_start = time.monotonic()
+        sitl.start()
+        gcs = sitl.watcher(heartbeat_hz=1.0)
+        api = _Api(sitl.ns, PX4_API_PORT, interesting={"SYS_STATUS", "COMMAND_ACK", "STATUSTEXT", "ESTIMATOR_STATUS",
+                                                        "TIMESYNC", "EXTENDED_SYS_STATE", "HEARTBEAT", "PING"})
+        api.t0 = t_start
+        hb = api.wait("HEARTBEAT", 30)
+        out["first_heartbeat_wall_s"] = round(time.monotonic() - t_start, 3)
+        out["first_heartbeat"] = _msg_dict(hb)
+        # pre-arm bit and arming attempts
+        attempts = []
+        prearm = []
+        odo_resets = []
+        est_flags = []
+
+        def on(m):
+            tp = m.get_type()
+            if tp == "SYS_STATUS":
+                st = (bool(m.onboard_control_sensors_present & PREARM_BIT),
+                      bool(m.onboard_control_sensors_enabled & PREARM_BIT),
+                      bool(m.onboard_control_sensors_health & PREARM_BIT))
+                if not prearm or prearm[-1][2:] != st:
+                    prearm.append((round(time.monotonic() - t_start, 3), api.last_boot_ms, *st))
+            elif tp == "ODOMETRY":
+                if not odo_resets or odo_resets[-1][2] != m.reset_counter:
+                    odo_resets.append((round(time.monotonic() - t_start, 3), m.time_usec // 1000, m.reset_counter,
+                                       m.estimator_type, m.frame_id, m.child_frame_id))
+            elif tp == "ESTIMATOR_STATUS":
+                if not est_flags or est_flags[-1][2] != m.flags:
+                    est_flags.append((round(time.monotonic() - t_start, 3), m.time_usec // 1000, m.flags))
+        armed_at = None
+        deadline = time.monotonic() + args.timeout
+        while time.monotonic() < deadline and armed_at is None:
+            api.pump(0.5, on)
+            ack = api.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, timeout=1.0)
+            attempts.append((round(time.monotonic() - t_start, 3), api.last_boot_ms,
+                             None if ack is None else ack.result))
+            if ack is not None and ack.result == M.MAV_RESULT_ACCEPTED:
+                armed_at = api.last_boot_ms
+        out["arm_attempts"] = attempts
+        out["armed_at_boot_ms"] = armed_at
+        api.pump(1.0, on)
+        ack = api.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, timeout=2.0)
+        out["disarm_ack"] = None if ack is None else ack.result
+        # parameters: raw bytes and types
+        params = {}
+        for name in ("MAV_SYS_ID", "COM_OBL_RC_ACT", "COM_OF_LOSS_T", "MPC_THR_HOVER", "SYS_AUTOSTART",
+                     "COM_DISARM_PRFLT", "MIS_TAKEOFF_ALT", "NAV_DLL_ACT", "COM_RC_IN_MODE", "MAV_0_MODE"):
+            api.send(M.MAVLink_param_request_read_message(1, 1, name.encode(), -1))
+            m = api.wait("PARAM_VALUE", 3.0, cond=lambda m, n=name: param_value_decoded(m)[0] == n)
+            if m is None:
+                params[name] = None
+                continue
+            n, val, raw = param_value_decoded(m)
+            params[name] = {"param_type": m.param_type, "raw_hex": raw.hex(), "decoded": val,
+                            "as_float": m.param_value, "index": m.param_index, "count": m.param_count}
+        out["params"] = params
+        # TIMESYNC: our request (tc1 = 0) and PX4's own requests
+        our_ns = time.monotonic_ns()
+        api.send(M.MAVLink_timesync_message(0, our_ns))
+        reply = api.wait("TIMESYNC", 3.0, cond=lambda m: m.ts1 == our_ns)
+        out["timesync_reply"] = None if reply is None else _msg_dict(reply)
+        out["timesync_from_px4"] = [e for e in api.log if e[2] == "TIMESYNC"][:3]
+        # stream rates on the API link (autopilot clock)
+        api.boot_span.clear()
+        api.pump(args.rate_window, on)
+        out["api_rates_per_boot_s"] = {k: round(v, 2) for k, v in sorted(api.rates_per_boot_s().items())}
+        out["prearm_bit"] = prearm
+        out["odometry_reset_counter"] = odo_resets
+        out["estimator_status_flags"] = est_flags
+        out["statustext"] = [(round(e.wall_s - t_start, 3), e.boot_ms, e.data["severity"], e.data["text"])
+                             for e in gcs.texts()]
+        out["api_statustext"] = [(e[0], e[1], e[3].get("text")) for e in api.log if e[2] == "STATUSTEXT"]
+        out["acks"] = [(e[0], e[1], e[3]) for e in api.log if e[2] == "COMMAND_ACK"][:12]
+        out["heartbeats"] = [(round(e.wall_s - t_start, 3), e.boot_ms, e.data["mode"], e.data["armed"],
+                              e.data["system_status"]) for e in gcs.heartbeats()]
+        out["clock_ratio"] = api.clock.ratio(skip_s=3.0)
+        out["ulogs"] = [str(p) for p in sitl.ulogs()]
+    finally:
+        sitl.stop()
+        group.stop_all()
+    out["namespace_gone"] = sitl.ns.gone()
+    return out
+
+
+def _probe_main(argv: list[str]) -> int:
+    import argparse
+    import json
+    import logging
+    ap = argparse.ArgumentParser(prog="python -m mavlink_tests.sitl",
+                                 description="Probes of the real SITLs (the measurements in docs/sitl.md).")
+    sub = ap.add_subparsers(dest="probe", required=True)
+    for name, fn in _PROBES.items():
+        p = sub.add_parser(name, help=(fn.__doc__ or "").split("\n")[0])
+        p.add_argument("--run-dir", required=True, help="a fresh folder for this run's records")
+        p.add_argument("--speed", type=float, default=1.0, help="speed factor / --speedup")
+        p.add_argument("--timeout", type=float, default=120.0, help="wall seconds to wait for readiness")
+        p.add_argument("--rate-window", type=float, default=10.0, help="wall seconds of stream counting")
+        p.add_argument("--out", help="also write the JSON here")
+        p.add_argument("--extra", action="append", default=[], help="probe-specific KEY=VALUE")
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    res = _PROBES[args.probe](args)
+    text = json.dumps(res, indent=1, default=str)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+_PROBES = {"probe-px4": _probe_px4_boot}
+
+
+# ---------------------------------------------------------------- entry point
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "holder":
+        return _holder_main(argv[1:])
+    return _probe_main(argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
