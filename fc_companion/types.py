@@ -55,9 +55,19 @@ class ControlDiagnostics:
     torque_saturated: bool = False
 
 
+Quat = tuple[float, float, float, float]
+
+
 @dataclass(frozen=True, slots=True)
 class Command:
-    """One control output. ``attitude_rad`` is (φ_d, θ_d, ψ_d) after the command filter."""
+    """One control output.
+
+    ``attitude_q`` is the attitude setpoint for an autopilot's attitude loop: unit quaternion
+    (w, x, y, z), body FLU → world NWU (the convention of ``fc_common.frames.euler_to_quat``), built
+    from the desired thrust direction and the yaw reference as PX4's ``bodyzToAttitude`` does, so
+    its body z is the commanded thrust direction whatever the current yaw (``None``: a controller
+    that has none; then the Euler angles are the setpoint). ``attitude_rad`` is its ZYX Euler
+    angles (φ_d, θ_d, ψ_d), kept for logs and plots."""
 
     t_s: float
     thrust_n: float
@@ -66,3 +76,4 @@ class Command:
     torque_nm: Vec3             # τ = J·u (eq. 8 with B = I)
     ang_acc_rad_s2: Vec3        # u_φ, u_θ, u_ψ
     diag: ControlDiagnostics | None = field(default=None, compare=False)
+    attitude_q: Quat | None = None

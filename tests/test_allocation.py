@@ -81,3 +81,43 @@ def test_mean_accel_is_velocity_change_over_hold():
     assert a == pytest.approx(v_next / 0.01)
     # the instantaneous value at a step is much larger than the mean over the hold
     assert f.accel(0.1) > 1.4 * a
+
+
+def _rot_from_quat(q):
+    w, x, y, z = q
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+
+
+def test_bodyz_to_attitude_puts_body_z_on_the_thrust_and_x_on_the_heading():
+    """The quaternion's rotation matrix (computed here from the quaternion itself) has its third
+    column on the requested direction and its first column in the vertical plane of the heading."""
+    from fc_companion.control.allocation import bodyz_to_attitude
+    rng = random.Random(3)
+    for _ in range(200):
+        z = (rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(0.3, 1.0))
+        n = math.sqrt(sum(c * c for c in z))
+        zn = tuple(c / n for c in z)
+        yaw = rng.uniform(-math.pi, math.pi)
+        q = bodyz_to_attitude(*z, yaw)
+        assert math.isclose(sum(c * c for c in q), 1.0, abs_tol=1e-12)
+        R = _rot_from_quat(q)
+        assert [R[i][2] for i in range(3)] == pytest.approx(zn, abs=1e-12)
+        xb = [R[i][0] for i in range(3)]
+        # x_b lies in the vertical plane through the heading, pointing forward
+        assert -math.sin(yaw) * xb[0] + math.cos(yaw) * xb[1] == pytest.approx(0.0, abs=1e-12)
+        assert math.cos(yaw) * xb[0] + math.sin(yaw) * xb[1] > 0.0
+
+
+def test_bodyz_to_attitude_euler_angles_are_the_inversion_at_the_yaw_reference():
+    """Its ZYX angles are (φ_d, θ_d, ψ_ref) with φ_d, θ_d from eq. 9 inverted at ψ_ref."""
+    from fc_common.frames import quat_to_euler
+    from fc_companion.control.allocation import bodyz_to_attitude
+    rng = random.Random(5)
+    for _ in range(200):
+        ux, uy, uz = rng.uniform(-3, 3), rng.uniform(-3, 3), rng.uniform(-3, 3)
+        yaw = rng.uniform(-3.0, 3.0)
+        ta = invert_thrust(ux, uy, uz, yaw, 1.0, G, 0.0, 1e3, 1.4)
+        q = bodyz_to_attitude(ux, uy, uz + G, yaw)
+        assert quat_to_euler(q) == pytest.approx((ta.roll_rad, ta.pitch_rad, yaw), abs=1e-9)

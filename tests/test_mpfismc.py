@@ -153,3 +153,102 @@ def test_reaching_time_of_the_composed_controller(cfg):
     bound = (abs(s0) - 1.0) / (k - d)
     assert t_reach is not None and t_reach <= bound + 2 * dt
     assert t_reach == pytest.approx(bound, rel=0.05)     # tight: d opposes the motion
+
+
+# ---------------------------------------------------------------- geometry and timing (issue 10 item 2)
+def _body_z(q):
+    w, x, y, z = q
+    return (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y))
+
+
+def _unit(v):
+    n = math.sqrt(sum(c * c for c in v))
+    return tuple(c / n for c in v)
+
+
+def _yawed_state(t, yaw):
+    return VehicleState(t, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, yaw), (0.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("name", ["mpfismc_bl", "pid_cascade"])
+def test_commanded_thrust_direction_is_the_desired_one_with_yaw_off_by_30_degrees(cfg, fuzzy, name):
+    """ψ − ψ_ref = 30°, position error in x and y: the attitude setpoint's body z is the direction of
+    the translational law's acceleration (u_x, u_y, u_z + g) — the direction the controller asks
+    for — and the old construction (φ_d, θ_d solved at the measured ψ, sent with ψ_ref) is not."""
+    from fc_common.frames import euler_to_quat
+    c = make_controller(cfg, name, 0.01, fuzzy=fuzzy)
+    ref = Reference(0.0, (0.4, -0.3, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), yaw_rad=0.2)
+    cmd = c.update(0.0, _yawed_state(0.0, 0.2 + math.radians(30.0)), ref)
+    u = cmd.diag.u
+    want = _unit((u[0], u[1], u[2] + cfg.gravity_m_s2))
+    assert want[0] > 0.05 and want[1] < -0.05                  # a real horizontal demand
+    assert _unit(_body_z(cmd.attitude_q)) == pytest.approx(want, abs=1e-9)
+    assert cmd.attitude_rad[2] == pytest.approx(ref.yaw_rad, abs=1e-12)
+    # the Euler angles in the command are the same attitude as the quaternion
+    assert _body_z(euler_to_quat(*cmd.attitude_rad)) == pytest.approx(want, abs=1e-9)
+    # the pre-fix setpoint: angles solved at the measured yaw, sent with the yaw reference
+    from fc_companion.control.allocation import invert_thrust
+    ta = invert_thrust(u[0], u[1], u[2], 0.2 + math.radians(30.0), cfg.mass_kg, cfg.gravity_m_s2,
+                       cfg.limits.thrust_min_n, cfg.limits.thrust_max_n, cfg.limits.tilt_max_rad)
+    old = _body_z(euler_to_quat(ta.roll_rad, ta.pitch_rad, ref.yaw_rad))
+    assert max(abs(a - b) for a, b in zip(old, want)) > 0.02
+
+
+def test_torque_law_tracks_the_thrust_direction_at_the_current_yaw(cfg, fuzzy):
+    """Torque mode tracks the same setpoint with tilt first (as PX4's reduced attitude): its roll and
+    pitch targets at the measured yaw put body z on the desired direction now; yaw is tracked apart."""
+    from fc_companion.control.allocation import thrust_direction
+    c = MPFISMC(cfg, 0.01, fuzzy=fuzzy)
+    psi = 0.2 + math.radians(30.0)
+    ref = Reference(0.0, (0.4, -0.3, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), yaw_rad=0.2)
+    cmd = c.update(0.0, _yawed_state(0.0, psi), ref)
+    e = cmd.diag.error                                          # φ − φ_d, θ − θ_d (φ = θ = 0)
+    u = cmd.diag.u
+    want = _unit((u[0], u[1], u[2] + cfg.gravity_m_s2))
+    assert thrust_direction(-e[3], -e[4], psi) == pytest.approx(want, abs=1e-9)
+    assert e[5] == pytest.approx(math.radians(30.0), abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["mpfismc_bl", "pid_cascade"])
+def test_repeated_sample_is_not_new_information(cfg, fuzzy, name):
+    """The same sample twice (same t_s), the second at a later tick: the command is held and the
+    controller's memory (integrals, filter, MPC) does not move — the next fresh sample gives what
+    a controller that never saw the repeat gives."""
+    a, b = make_controller(cfg, name, 0.01, fuzzy=fuzzy), make_controller(cfg, name, 0.01, fuzzy=fuzzy)
+    ref = Reference(0.0, (0.3, 0.2, 1.2), (0.1, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+    def st(ts):
+        return VehicleState(ts, (0.1 * ts, 0.0, 1.0), (0.1, 0.0, 0.0), (0.05, -0.02, 0.1), (0.1, 0.0, 0.0))
+    for i in range(30):
+        ca = a.update(i * 0.01, st(i * 0.01), ref)
+        cb = b.update(i * 0.01, st(i * 0.01), ref)
+        if i in (10, 20):
+            held = b.update(i * 0.01 + 0.004, st(i * 0.01), ref)     # the same sample again
+            assert (held.thrust_n, held.torque_nm, held.attitude_q) == (cb.thrust_n, cb.torque_nm, cb.attitude_q)
+        assert (ca.thrust_n, ca.torque_nm, ca.attitude_q, ca.diag.k) == (cb.thrust_n, cb.torque_nm, cb.attitude_q,
+                                                                          cb.diag.k)
+
+
+@pytest.mark.parametrize("name", ["mpfismc_bl", "pid_cascade"])
+def test_integrals_run_on_sample_time_not_tick_time(cfg, fuzzy, name):
+    """Ticks with jitter (the loop's lateness) over evenly spaced samples: the same commands as ticks
+    on the sample grid; and evenly spaced ticks over samples 20 ms apart integrate twice as much as
+    over samples 10 ms apart (the integral sees the samples' spacing)."""
+    a, b = make_controller(cfg, name, 0.01, fuzzy=fuzzy), make_controller(cfg, name, 0.01, fuzzy=fuzzy)
+    ref = Reference(0.0, (0.3, 0.2, 1.2), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    jitter = [0.0, 0.004, 0.001, 0.007, 0.0, 0.003, 0.006, 0.002] * 10
+    for i, j in enumerate(jitter):
+        ts = i * 0.01
+        s = VehicleState(ts, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        ca = a.update(ts, s, ref)
+        cb = b.update(ts + j, s, ref)
+        assert (ca.thrust_n, ca.torque_nm, ca.attitude_q) == (cb.thrust_n, cb.torque_nm, cb.attitude_q)
+    if name == "mpfismc_bl":
+        c10, c20 = MPFISMC(cfg, 0.01, fuzzy=fuzzy), MPFISMC(cfg, 0.01, fuzzy=fuzzy)
+        for i in range(5):
+            s10 = VehicleState(i * 0.01, (0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+            s20 = VehicleState(i * 0.02, (0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3)
+            c10.update(i * 0.01, s10, ref)
+            c20.update(i * 0.01, s20, ref)
+        # ∫e_x dt with e_x = −0.3 held: 4 intervals of 10 ms vs 20 ms (frozen flags aside)
+        assert c10._I[0] == pytest.approx(-0.3 * 0.04) and c20._I[0] == pytest.approx(-0.3 * 0.08)

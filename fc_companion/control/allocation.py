@@ -70,6 +70,55 @@ def forward_thrust(thrust_n: float, roll_rad: float, pitch_rad: float, yaw_rad: 
     return ((cy * sp * cr + sy * sr) * k, (sy * sp * cr - cy * sr) * k, cp * cr * k - g)
 
 
+def thrust_direction(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float]:
+    """Body z axis in the world, R(φ, θ, ψ)·e_z (eq. 9's direction of U)."""
+    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
+    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
+    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
+    return (cy * sp * cr + sy * sr, sy * sp * cr - cy * sr, cp * cr)
+
+
+def bodyz_to_attitude(zx: float, zy: float, zz: float, yaw_rad: float) -> tuple[float, float, float, float]:
+    """The attitude whose body z axis is the thrust direction (zx, zy, zz) and whose heading is
+    ``yaw_rad``, as a unit quaternion (w, x, y, z), body FLU → world NWU (PX4
+    ``ControlMath::bodyzToAttitude``): y_c = (−sin ψ, cos ψ, 0), x_b = y_c × z_b, y_b = z_b × x_b.
+
+    This is the setpoint an autopilot flies in attitude mode: its body z (the thrust) is the
+    desired one whatever the vehicle's yaw is now. Its ZYX Euler angles are (φ_d, θ_d, ψ_ref) with
+    φ_d, θ_d the inversion of eq. 9 at ψ_ref (not at the measured ψ: solving at the measured ψ and
+    sending ψ_ref rotates the horizontal thrust by ψ_ref − ψ, issue 10 item 2)."""
+    n = math.sqrt(zx * zx + zy * zy + zz * zz)
+    if not n > 0.0:
+        raise ValueError("thrust direction must be non-zero")
+    zx, zy, zz = zx / n, zy / n, zz / n
+    ycx, ycy = -math.sin(yaw_rad), math.cos(yaw_rad)
+    xbx, xby, xbz = ycy * zz, -ycx * zz, ycx * zy - ycy * zx
+    n = math.sqrt(xbx * xbx + xby * xby + xbz * xbz)
+    if n < 1e-9:                               # body z horizontal along the heading: degenerate
+        xbx, xby, xbz, n = 0.0, 0.0, 1.0, 1.0
+    xbx, xby, xbz = xbx / n, xby / n, xbz / n
+    ybx, yby, ybz = zy * xbz - zz * xby, zz * xbx - zx * xbz, zx * xby - zy * xbx
+    r00, r01, r02 = xbx, ybx, zx
+    r10, r11, r12 = xby, yby, zy
+    r20, r21, r22 = xbz, ybz, zz
+    tr = r00 + r11 + r22
+    if tr > 0.0:                               # Shepperd's method
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w, qx, qy, qz = 0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        w, qx, qy, qz = (r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        w, qx, qy, qz = (r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        w, qx, qy, qz = (r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s
+    if w < 0.0:
+        w, qx, qy, qz = -w, -qx, -qy, -qz
+    return (w, qx, qy, qz)
+
+
 class SecondOrderFilter:
     """ẍ = ω²(r − x) − 2ζω ẋ, propagated exactly for a piecewise-constant input r.
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import dataclasses
 
-from fc_common.frames import body_rates_from_euler, wrap_pi
+from fc_common.frames import body_rates_from_euler, quat_to_euler, wrap_pi
 
 from ..config import Channels, ControllerConfig, PidConfig
 from ..types import Command, ControlDiagnostics, Reference, VehicleState
-from .allocation import invert_thrust
+from .allocation import bodyz_to_attitude, invert_thrust, thrust_direction
 from .mpfismc import MPFISMC, check_inputs
 
 
@@ -50,6 +50,8 @@ class CascadedPid:
         self._vel_i = [0.0, 0.0, 0.0]
         self._rate_i = [0.0, 0.0, 0.0]
         self._t_prev: float | None = None
+        self._ts_prev: float | None = None
+        self._last_cmd: Command | None = None
         self._vel_prev: tuple[float, float, float] | None = None
         self._rate_prev: tuple[float, float, float] | None = None
         self._freeze_vel = [False, False, False]
@@ -63,7 +65,16 @@ class CascadedPid:
         check_inputs(t, state, ref)
         if self._t_prev is not None and t < self._t_prev:
             raise ValueError(f"time went backwards ({t} < {self._t_prev}): reset() the controller first")
-        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        # integrals and derivatives on the samples' own timestamps; a repeated sample holds the
+        # last command (issue 10 item 2, as in MPFISMC.update)
+        ts, ts_prev = state.t_s, self._ts_prev
+        if ts_prev is not None:
+            if ts < ts_prev:
+                raise ValueError(f"sample older than the previous one ({ts} < {ts_prev}): refused")
+            if ts == ts_prev and self._last_cmd is not None:
+                self._t_prev = t
+                return dataclasses.replace(self._last_cmd, t_s=t)
+        dt = 0.0 if ts_prev is None else ts - ts_prev
         P, cfg, lim = self.p, self.cfg, self.cfg.limits
         pos, vel = state.pos_m, state.vel_m_s
         err = [pos[i] - ref.pos_m[i] for i in range(3)]
@@ -108,12 +119,17 @@ class CascadedPid:
         J = cfg.inertia_kg_m2
         torque = (J[0] * u_rot[0], J[1] * u_rot[1], J[2] * u_rot[2])
         self._t_prev, self._vel_prev, self._rate_prev = t, tuple(vel), tuple(rates)
+        self._ts_prev = ts
         e_att = (phi - ta.roll_rad, theta - ta.pitch_rad, wrap_pi(psi - ref.yaw_rad))
         zero6 = (0.0,) * 6
         diag = ControlDiagnostics(tuple(err) + e_att, zero6, zero6, zero6, tuple(acc) + tuple(u_rot), "off", 0,
                                   ta.thrust_saturated, ta.tilt_saturated, any(sat_rot))
-        return Command(t, ta.thrust_n, (ta.roll_rad, ta.pitch_rad, ref.yaw_rad), tuple(rsp), torque,
-                       tuple(u_rot), diag)
+        # attitude-mode setpoint: the thrust direction with the yaw reference (bodyzToAttitude); the
+        # torque law above tracks the reduced attitude (roll/pitch at the measured yaw) and yaw apart
+        att_q = bodyz_to_attitude(*thrust_direction(ta.roll_rad, ta.pitch_rad, psi), ref.yaw_rad)
+        cmd = Command(t, ta.thrust_n, quat_to_euler(att_q), tuple(rsp), torque, tuple(u_rot), diag, att_q)
+        self._last_cmd = cmd
+        return cmd
 
 
 def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 0.01, fuzzy=None, mpc=None):

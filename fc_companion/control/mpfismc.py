@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import math
 
-from fc_common.frames import wrap_pi
+import dataclasses
+
+from fc_common.frames import quat_to_euler, wrap_pi
 
 from ..config import ControllerConfig
 from ..types import Command, ControlDiagnostics, Reference, VehicleState
-from .allocation import SecondOrderFilter, invert_thrust
+from .allocation import SecondOrderFilter, bodyz_to_attitude, invert_thrust, thrust_direction
 from .sliding import integrate, sat
 
 _isfinite = math.isfinite
@@ -31,7 +33,7 @@ _sin, _cos = math.sin, math.cos
 def check_inputs(t: float, state: VehicleState, ref: Reference) -> None:
     """Raise ValueError if any input is non-finite (one sum: a NaN or an infinity anywhere makes it
     non-finite, and inf − inf is NaN)."""
-    total = (t + sum(state.pos_m) + sum(state.vel_m_s) + sum(state.euler_rad) + sum(state.body_rate_rad_s)
+    total = (t + state.t_s + sum(state.pos_m) + sum(state.vel_m_s) + sum(state.euler_rad) + sum(state.body_rate_rad_s)
              + sum(ref.pos_m) + sum(ref.vel_m_s) + sum(ref.acc_m_s2) + ref.yaw_rad + ref.yaw_rate_rad_s
              + ref.yaw_acc_rad_s2)
     if not _isfinite(total):
@@ -89,6 +91,8 @@ class MPFISMC:
         """Forget integrals, filters, gains history and time (e.g. after an autopilot reboot)."""
         self._I = [0.0] * 6
         self._t_prev: float | None = None
+        self._ts_prev: float | None = None       # state.t_s of the last sample used
+        self._last_cmd: Command | None = None
         self._raw_prev = (0.0, 0.0)
         self._freeze = [False] * 6
         if self._mpc is not None:
@@ -117,12 +121,27 @@ class MPFISMC:
 
     # ------------------------------------------------------------------ tick
     def update(self, t: float, state: VehicleState, ref: Reference) -> Command:
+        """``t`` is the trajectory time of the tick (it stamps the command); integrals, derivatives,
+        the command filter and the MPC's intervals run on the samples' own timestamps
+        ``state.t_s`` (issue 10 item 2: the tick time carries the loop's jitter and latency, the
+        sample time is when the state was true). A sample with the same ``t_s`` as the previous one
+        is not new information: the previous command is held (no integration, no filter step, no
+        MPC accumulation)."""
         check_inputs(t, state, ref)
         t_prev = self._t_prev
         if t_prev is not None and t < t_prev:
             raise ValueError(f"time went backwards ({t} < {t_prev}): reset() the controller first")
-        first = t_prev is None
-        dt = 0.0 if first else t - t_prev
+        ts, ts_prev = state.t_s, self._ts_prev
+        if ts_prev is not None:
+            if ts < ts_prev:
+                raise ValueError(f"sample older than the previous one ({ts} < {ts_prev}): refused")
+            if ts == ts_prev and self._last_cmd is not None:
+                self._t_prev = t
+                last = self._last_cmd
+                diag = last.diag if last.diag is None else dataclasses.replace(last.diag, mpc_status="held")
+                return dataclasses.replace(last, t_s=t, diag=diag)
+        first = ts_prev is None
+        dt = 0.0 if first else ts - ts_prev
         lam, ki, beta, I, fr, ilim = self._lam, self._ki, self._beta, self._I, self._freeze, self._ilim
         k = self._k
 
@@ -162,7 +181,7 @@ class MPFISMC:
             rot = self._rotational(dt, phi, theta, psi, dphi, dtheta, dpsi, ref)
             # 5. the MPC chooses the gains from s and σ before any law uses them
             if self._mpc is not None:
-                self._mpc_tick(t, dt, (sx, sy, sz) + rot[0], sig_t + rot[1])
+                self._mpc_tick(ts, dt, (sx, sy, sz) + rot[0], sig_t + rot[1])
                 k = self._k
 
         # 2. laws for x, y, z (eq. 23–25), then thrust / attitude inversion (eq. 9–13, corrected)
@@ -177,7 +196,7 @@ class MPFISMC:
             fth.reset(raw_theta)
             rot = self._rotational(dt, phi, theta, psi, dphi, dtheta, dpsi, ref)
             if self._mpc is not None:
-                self._mpc_tick(t, dt, (sx, sy, sz) + rot[0], sig_t + rot[1])
+                self._mpc_tick(ts, dt, (sx, sy, sz) + rot[0], sig_t + rot[1])
                 k = self._k
         elif self._slew > 0.0:
             # slew-limit the filter input: a step in φ_d of Δ asks the filter for ω²Δ of angular
@@ -238,12 +257,21 @@ class MPFISMC:
         fr[3], fr[4], fr[5] = sat_phi, sat_th, sat_psi
         self._raw_prev = (raw_phi, raw_theta)
         self._t_prev = t
+        self._ts_prev = ts
+
+        # attitude setpoint for an autopilot (attitude mode): the filtered thrust direction (φ_d, θ_d
+        # are solved at the measured ψ, the reduced attitude the torque law tracks) with the yaw
+        # reference, built as PX4's bodyzToAttitude; its Euler angles are (φ_d', θ_d', ψ_ref).
+        # Sending (φ_d, θ_d, ψ_ref) instead would rotate the horizontal thrust by ψ_ref − ψ (issue 10).
+        att_q = bodyz_to_attitude(*thrust_direction(phid, thd, psi), ref.yaw_rad)
 
         diag = ControlDiagnostics(
             (ex, ey, ez, ephi, eth, epsi), (sx, sy, sz, sphi, sth, spsi), k, (lam[0], lam[1], lam[2], lphi, lth, lpsi),
             (ux, uy, uz, uphi, uth, upsi), self._mpc_status, self.mpc_failures,
             thrust_sat, tilt_sat, sat_phi or sat_th or sat_psi)
-        return Command(t, thrust_n, (phid, thd, ref.yaw_rad), rates, torque, (uphi, uth, upsi), diag)
+        cmd = Command(t, thrust_n, quat_to_euler(att_q), rates, torque, (uphi, uth, upsi), diag, att_q)
+        self._last_cmd = cmd
+        return cmd
 
     def _rotational(self, dt, phi, theta, psi, dphi, dtheta, dpsi, ref):
         """Errors against the filtered φ_d, θ_d and ψ_ref (yaw wrapped to (−π, π]), fuzzy slopes,
