@@ -176,13 +176,39 @@ def cmd_run(args) -> int:
 
 
 def cmd_plot(args) -> int:
+    """Exit 2 with one line naming the path when there is nothing to plot or nowhere to write."""
     from .flightlog import read_flight_csv
-    from .plots import plot_flights
     d = Path(args.dir)
-    rec = read_flight_csv(d / "flight.csv")
-    files = plot_flights({"flight": rec}, args.out or d / "plots", title=d.name)
+    csv_path = d / "flight.csv"
+    if not d.is_dir():
+        log.error("%s: %s", d, "not a directory" if d.exists() else "no such directory")
+        return 2
+    if not csv_path.is_file():
+        log.error("%s: no flight.csv in this directory (a run's --log-dir holds one)", d)
+        return 2
+    try:
+        rec = read_flight_csv(csv_path)
+    except (OSError, ValueError, KeyError, csv_error()) as exc:
+        why = f"missing column {exc}" if isinstance(exc, KeyError) else str(exc).replace(f"{csv_path}: ", "")
+        log.error("%s: not a readable flight CSV: %s", csv_path, why)
+        return 2
+    out = Path(args.out) if args.out else d / "plots"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not os.access(out, os.W_OK):
+            raise PermissionError("not writable")
+    except OSError as exc:
+        log.error("%s: cannot write the figures there: %s", out, exc.strerror or exc)
+        return 2
+    from .plots import plot_flights
+    files = plot_flights({"flight": rec}, out, title=d.name)
     print("\n".join(str(f) for f in files))
     return 0
+
+
+def csv_error():
+    import csv
+    return csv.Error
 
 
 def build_parser() -> argparse.ArgumentParser:
