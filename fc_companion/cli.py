@@ -71,6 +71,40 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_campaign(args) -> int:
+    """``campaign SPEC.yaml [...]`` flies a campaign; ``campaign report DIR`` redraws its report."""
+    if args.target[0] == "report":
+        if len(args.target) != 2:
+            log.error("usage: fc-companion campaign report DIR")
+            return 2
+        from .campaign.report import make_report
+        try:
+            text, _ = make_report(args.target[1], plots=not args.no_plots)
+        except FileNotFoundError as exc:
+            log.error("%s", exc)
+            return 2
+        print(text)
+        return 0
+    if len(args.target) != 1:
+        log.error("usage: fc-companion campaign SPEC.yaml [--engine local|ray] [--workers N] [--out DIR] [--resume]")
+        return 2
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError("--workers", "workers", f"{args.workers} is out of range (allowed: >= 1)")
+    from .campaign.driver import run_campaign
+    from .campaign.report import make_report
+    try:
+        stats = run_campaign(args.target[0], engine=args.engine, workers=args.workers, address=args.address,
+                             out=args.out, resume=args.resume)
+    except RuntimeError as exc:             # e.g. engine 'ray' without the extra installed
+        log.error("%s", exc)
+        return 2
+    log.info("campaign: %d runs flown in %.1f s (engine start-up %.2f s), %d stored in %s", stats["flown"],
+             stats["wall_s"], stats["startup_s"], stats["stored"], stats["out"])
+    text, _ = make_report(stats["out"], plots=not args.no_plots)
+    print(text)
+    return 0
+
+
 PROFILE_CONFIGS = {"sim": "companion.yaml", "px4": "px4.yaml", "ardupilot": "ardupilot.yaml"}
 
 
@@ -231,6 +265,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--udp", action=argparse.BooleanOptionalAction, default=True,
                    help="also the figures over UDP with real processes (about 2 minutes)")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("campaign", help="Monte Carlo campaign from a spec (or: campaign report DIR)")
+    p.add_argument("target", nargs="+", metavar="SPEC.yaml | report DIR",
+                   help="the campaign spec (configs/campaigns/*.yaml), or 'report DIR' to redraw a report")
+    p.add_argument("--engine", choices=("local", "ray"), default="local",
+                   help="local: a process pool (default); ray: Ray (the [ray] extra)")
+    p.add_argument("--workers", type=int, help="worker processes (default: the core count; ray: its CPUs)")
+    p.add_argument("--address", help="ray: 'auto' or a cluster address (default: a local Ray)")
+    p.add_argument("--out", help="results directory (default out/campaigns/<spec name>)")
+    p.add_argument("--resume", action="store_true", help="continue the campaign in --out (same spec)")
+    p.add_argument("--no-plots", action="store_true", help="tables only, no figures")
+    p.set_defaults(func=cmd_campaign)
 
     p = sub.add_parser("run", help="fly a vehicle over MAVLink (bundled sim, PX4 OFFBOARD, ArduPilot GUIDED_NOGPS)")
     p.add_argument("--config", help="YAML (default: the profile's configs/companion.yaml, px4.yaml, ardupilot.yaml)")
