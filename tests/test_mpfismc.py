@@ -252,3 +252,27 @@ def test_integrals_run_on_sample_time_not_tick_time(cfg, fuzzy, name):
             c20.update(i * 0.01, s20, ref)
         # ∫e_x dt with e_x = −0.3 held: 4 intervals of 10 ms vs 20 ms (frozen flags aside)
         assert c10._I[0] == pytest.approx(-0.3 * 0.04) and c20._I[0] == pytest.approx(-0.3 * 0.08)
+
+
+def test_the_flying_disturbance_estimate_recovers_a_known_disturbance_in_a_transient(cfg, fuzzy):
+    """Closed loop on ẍ = u_x + d (zero-order hold, exact), d = 0.8 m/s², 0.25 m off, k_x ≥ 12 (so that
+    s moves fast inside the boundary layer): the d̂ the controller hands its MPC (``last_d_hat``,
+    from gains_mpc.estimate_disturbance) is d within 0.05 at every update of the first 2 s. With the
+    σ that *ends* each interval instead of the one held over it, the first estimate is off by
+    k·Δσ ≈ 0.29 (measured)."""
+    from fc_companion.config import Channels
+    hi = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, gamma=Channels.of(12.0, 1.0, 1.0, 1.0, 1.0, 1.0)))
+    c = MPFISMC(hi, 0.01, fuzzy=fuzzy)
+    d, dt = 0.8, 0.01
+    x, v = -0.25, 0.0
+    errs = []
+    for i in range(200):
+        t = i * dt
+        cmd = c.update(t, VehicleState(t, (x, 0.0, 1.0), (v, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), REF)
+        assert not cmd.diag.tilt_saturated and not cmd.diag.thrust_saturated
+        if cmd.diag.mpc_status == "solved" and i > 0:
+            errs.append(abs(c.last_d_hat[0] - d))
+        a = cmd.diag.u[0] + d
+        x, v = x + v * dt + 0.5 * a * dt * dt, v + a * dt
+    assert len(errs) == 19
+    assert max(errs) < 0.05

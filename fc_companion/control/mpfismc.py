@@ -9,21 +9,21 @@ One ``update(t, state, ref)`` per control tick:
 4. rotational errors (φ̇, θ̇, ψ̇ from body rates by eq. 6), fuzzy slopes λ_φ, λ_θ, s_φ, s_θ, s_ψ
    (eq. 19–21) and laws u_φ, u_θ, u_ψ (eq. 26–28), τ = J·u (eq. 8 with B = I, eq. 15);
 5. every T_s the MPC chooses the six switching gains from s, σ = sat(s/β) and the disturbance
-   estimate d̂ = Δs/T + mean(k·σ) (from ṡ = d − kσ).
+   estimate d̂ = Δs/T + mean(k·σ) over the interval, σ as held by the zero-order hold (from ṡ = d − kσ).
 The controller is pure: time arrives as ``t``; it raises ``ValueError`` on non-finite input or time
 going backwards and then changes nothing.
 """
 from __future__ import annotations
 
-import math
-
 import dataclasses
+import math
 
 from fc_common.frames import quat_to_euler, wrap_pi
 
 from ..config import ControllerConfig
 from ..types import Command, ControlDiagnostics, Reference, VehicleState
 from .allocation import SecondOrderFilter, bodyz_to_attitude, invert_thrust, thrust_direction
+from .gains_mpc import estimate_disturbance
 from .sliding import integrate, sat
 
 _isfinite = math.isfinite
@@ -104,6 +104,8 @@ class MPFISMC:
         self._t_mpc: float | None = None
         self._s_mpc = (0.0,) * 6
         self._ksig = [0.0] * 6
+        self._sig_held: tuple | None = None     # σ applied since the last sample (zero-order hold)
+        self.last_d_hat: tuple = (0.0,) * 6      # d̂ given to the MPC at its last update
 
     def set_rate_loop_bandwidth(self, omega_rad_s: tuple[float, float, float]) -> None:
         """The autopilot's rate-loop bandwidth per axis, for the rate-level command (rates mode)."""
@@ -296,22 +298,32 @@ class MPFISMC:
         return (sphi, sth, spsi), sig, (ephi, eth, epsi), (dephi, deth, depsi), (lphi, lth)
 
     def _mpc_tick(self, t: float, dt: float, s: tuple, sig: tuple) -> None:
-        """Accumulate ∫kσ dt; every T_s estimate d̂ and let the MPC choose new gains."""
-        ksig, k = self._ksig, self._k
-        if dt > 0.0:
-            ksig[0] += k[0] * sig[0] * dt
-            ksig[1] += k[1] * sig[1] * dt
-            ksig[2] += k[2] * sig[2] * dt
-            ksig[3] += k[3] * sig[3] * dt
-            ksig[4] += k[4] * sig[4] * dt
-            ksig[5] += k[5] * sig[5] * dt
+        """Accumulate ∫kσ dt over the interval that just ended; every T_s estimate d̂ with
+        ``gains_mpc.estimate_disturbance`` (ṡ = d − kσ ⇒ d̂ = Δs/T + mean(kσ)) and let the MPC
+        choose new gains.
+
+        The σ integrated is the one *held* over the interval — the σ of the previous sample, which
+        the zero-order-held law applied until now — not this sample's σ, which ends the interval
+        and acts only from now on (issue 10 item 4). A bug fix of the estimator, not a design
+        choice: estimate_disturbance's mean(kσ) is by definition the switching term actually
+        applied, and using the end-of-interval σ biases d̂ by k·Δσ whenever s moves, i.e. in every
+        transient. It applies to the faithful variant and to every other one."""
+        ksig, k, held = self._ksig, self._k, self._sig_held
+        if dt > 0.0 and held is not None:
+            ksig[0] += k[0] * held[0] * dt
+            ksig[1] += k[1] * held[1] * dt
+            ksig[2] += k[2] * held[2] * dt
+            ksig[3] += k[3] * held[3] * dt
+            ksig[4] += k[4] * held[4] * dt
+            ksig[5] += k[5] * held[5] * dt
+        self._sig_held = sig
         t_mpc = self._t_mpc
         if t_mpc is None:
             d_hat = (0.0,) * 6               # no history yet: assume no disturbance
         elif t - t_mpc >= self._ts - 1e-9:
             span = t - t_mpc
             s0 = self._s_mpc
-            d_hat = tuple((s[i] - s0[i]) / span + ksig[i] / span for i in range(6))
+            d_hat = tuple(estimate_disturbance(s[i], s0[i], ksig[i] / span, span) for i in range(6))
         else:
             self._mpc_status = "held"
             return
@@ -320,6 +332,6 @@ class MPFISMC:
         self._mpc_status = status
         self._t_mpc = t
         self._s_mpc = s
+        self.last_d_hat = d_hat
         for i in range(6):
             ksig[i] = 0.0
-
