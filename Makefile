@@ -4,16 +4,35 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= out
+# Exact pins of every package (dependencies of dependencies included) that `make venv` installs:
+# pyproject.toml keeps the ranges for users; `make lock` refreshes the pins, `make check-lock`
+# (and tests/test_lock.py) checks that the venv is exactly the lock.
+LOCK   := constraints.txt
+EXTRAS := test
 
-.PHONY: venv test test-fast demo bench repro lint clean
+.PHONY: venv test test-fast demo bench repro lint clean lock check-lock
 
 venv: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -c $(LOCK) -e '.[$(EXTRAS)]'
 	touch $(STAMP)
+
+# Resolve pyproject.toml's ranges afresh in a scratch venv and pin what it installed.
+lock:
+	rm -rf .lock-venv && $(PYTHON) -m venv .lock-venv
+	.lock-venv/bin/python -m pip install --quiet --upgrade pip
+	.lock-venv/bin/python -m pip install --quiet -e '.[$(EXTRAS)]'
+	{ echo "# make lock: pip freeze of a fresh venv with .[$(EXTRAS)] ($$(.lock-venv/bin/python -V), $$(uname -m))"; \
+	  .lock-venv/bin/python -m pip freeze --exclude-editable; } > $(LOCK).tmp && mv $(LOCK).tmp $(LOCK)
+	rm -rf .lock-venv
+
+check-lock: $(STAMP)
+	grep -v '^#' $(LOCK) > $(VENV)/.lock-pins
+	$(BIN)/python -m pip freeze --exclude-editable | diff -u --label $(LOCK) --label "pip freeze" $(VENV)/.lock-pins - \
+	  && echo "$(VENV) matches $(LOCK)"
 
 # The whole suite: unit tests, protocol tests and end-to-end flights over UDP.
 # pytest exit code 5 (no tests collected) is a failure, not a pass.
@@ -38,4 +57,4 @@ lint: $(STAMP)
 	$(BIN)/hadolint Dockerfile
 
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache
+	rm -rf $(VENV) $(OUT) .pytest_cache .lock-venv
