@@ -8,7 +8,7 @@ OUT    ?= out
 # pyproject.toml keeps the ranges for users; `make lock` refreshes the pins, `make check-lock`
 # (and tests/test_lock.py) checks that the venv is exactly the lock.
 LOCK   := constraints.txt
-EXTRAS := test
+EXTRAS := test,ray
 
 .PHONY: venv test test-fast demo bench repro lint clean lock check-lock
 
