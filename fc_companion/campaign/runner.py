@@ -25,12 +25,14 @@ _FUZZY: dict = {}
 
 
 def _fuzzy(cfg):
-    """The fuzzy slope table, built once per worker process and shared by its runs (stateless)."""
+    """The fuzzy slope table, once per worker process and shared by its runs (a stateless lookup);
+    from the daemon's file cache (fuzzy_cache: the same table, repr-exact floats), which saves each
+    new worker the ~3 s of scikit-fuzzy."""
     if not cfg.enabled:
         return None
     if cfg not in _FUZZY:
-        from ..control.fuzzy_slope import FuzzySlope
-        _FUZZY[cfg] = FuzzySlope(cfg)
+        from ..fuzzy_cache import cached_fuzzy_slope
+        _FUZZY[cfg] = cached_fuzzy_slope(cfg)
     return _FUZZY[cfg]
 
 
