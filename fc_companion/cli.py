@@ -57,6 +57,13 @@ def cmd_repro(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    if args.campaign:                       # the campaign figures alone (issue 11): fc_companion/bench_campaign.py
+        from .bench_campaign import format_campaign_bench, run_campaign_bench
+        res = run_campaign_bench(args.campaign_flights)
+        print(format_campaign_bench(res))
+        if args.json:
+            _write_json(args.json, {"campaign": res})
+        return 0
     from .bench import format_bench, run_bench
     from .repro import load_scenario
     sc = load_scenario(config_path(args.config, "paper.yaml"))
@@ -264,6 +271,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--udp", action=argparse.BooleanOptionalAction, default=True,
                    help="also the figures over UDP with real processes (about 2 minutes)")
+    p.add_argument("--campaign", action="store_true",
+                   help="only the campaign figures: N paper flights in a plain loop, the local engine and Ray "
+                        "at 1 and 2 workers (about 4 minutes for 200)")
+    p.add_argument("--campaign-flights", type=int, default=200, metavar="N", help="flights of --campaign (200)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("campaign", help="Monte Carlo campaign from a spec (or: campaign report DIR)")
