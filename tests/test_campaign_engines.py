@@ -244,3 +244,33 @@ def test_report_redraws_from_the_store_alone(local_twenty, tmp_path, capsys):
     assert st["ci95"][0] <= st["mean"] <= st["ci95"][1]
     assert (copy / "figures" / "failure_map.png").exists()
     assert cli.main(["campaign", "report", str(tmp_path / "nothing")]) == 2
+
+
+@pytest.mark.e2e
+def test_over_udp_flies_the_same_runs_through_the_sim_and_the_daemon(tmp_path):
+    """The same draws over MAVLink (fc-sim + fc-companion run in lockstep, torque mode) as in-process:
+    the tracking indices agree closely (the README's UDP table: torque mode reproduces in-process)."""
+    text = """
+    name: udp
+    scenarios: [paper]
+    controllers: [mpfismc_bl]
+    seeds: 2
+    duration_s: 8.0
+    comparison_window_s: [0, 8]
+    perturbations:
+      gust_amplitude_scale: {dist: uniform, lo: 0.5, hi: 1.5}
+      mass_error_frac: {dist: uniform, lo: -0.1, hi: 0.1}
+    """
+    inproc = run_campaign(str(write(tmp_path, text, "a.yaml")), "local", workers=2, out=str(tmp_path / "a"),
+                          progress=False)
+    udp = run_campaign(str(write(tmp_path, text + "over: udp\n", "b.yaml")), "local", workers=2,
+                       out=str(tmp_path / "b"), progress=False)
+    assert inproc["flown"] == udp["flown"] == 2
+    a = {r["seed"]: r for r in Store(tmp_path / "a", create=False).rows()}
+    b = {r["seed"]: r for r in Store(tmp_path / "b", create=False).rows()}
+    for s in (0, 1):
+        assert a[s]["draw"] == b[s]["draw"]
+        assert a[s]["status"] == "ok" and b[s]["status"].split(":")[0] == "ok", b[s]["reason"]
+        ia, ib = a[s]["metrics"]["ise_paper_pos"], b[s]["metrics"]["ise_paper_pos"]
+        assert abs(ia - ib) < 0.1 * ia, (ia, ib)
+    assert a[0]["metrics"]["ise_paper_pos"] != a[1]["metrics"]["ise_paper_pos"]
