@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 from fc_common.schema import ConfigError, load_file, load_mapping, param  # noqa: F401  (re-exported)
 
+from .runtime.envelope import EnvelopeConfig
 from .trajectory import TrajectoryConfig
 from .types import CHANNELS
 
@@ -170,6 +171,47 @@ class FuzzyConfig:
 
 
 @dataclass(frozen=True)
+class InnerLoopConfig:
+    """The autopilot's own attitude loop as the outer loop sees it (attitude and rates modes):
+    per axis a first order with time constant τ and a pure delay (control/inner_loop.py), from the
+    autopilot's parameters (tools/inner_loop_figures.py) or from ``fc-companion identify``."""
+
+    enabled: bool = param(False, doc="false: no model; controller.design does nothing")
+    source: str = param("", doc="where the figures come from (free text, logged): e.g. "
+                                "'identified 2025-07-30 fc-sim sim_px4.yaml', 'PX4 parameters MC_ROLL_P ...'")
+    tau_s: tuple[float, ...] = param((0.15, 0.15, 0.3), lo=0.001, hi=5.0, length=3, unit="s",
+                                     doc="attitude-loop time constant, roll, pitch, yaw")
+    delay_s: tuple[float, ...] = param((0.03, 0.03, 0.03), lo=0.0, hi=2.0, length=3, unit="s",
+                                       doc="attitude-loop delay, roll, pitch, yaw, after our command's zero-order "
+                                           "hold (the design adds the hold's T/2)")
+    rate_tau_s: tuple[float, ...] = param((0.0, 0.0, 0.0), lo=0.0, hi=5.0, length=3, unit="s",
+                                          doc="body-rate loop time constant (rates mode; 0 = unknown)")
+    thrust_tau_s: float = param(0.03, lo=0.0, hi=2.0, unit="s", doc="thrust path lag (motor time constant)")
+    thrust_delay_s: float = param(0.0, lo=0.0, hi=2.0, unit="s", doc="thrust path delay")
+    tilt_max_rad: float = param(0.0, lo=0.0, hi=1.5, unit="rad",
+                                doc="the autopilot's own tilt limit (PX4 MPC_TILTMAX_AIR, ArduPilot ANGLE_MAX); 0 = unknown")
+
+
+@dataclass(frozen=True)
+class DesignConfig:
+    """How the outer loop is chosen from ``inner_loop`` (control/inner_loop.py ``design_outer_loop``)."""
+
+    rule: str = param("none", choices=("none", "separation"),
+                      doc="none: the configured gains as they are; separation: bandwidth separation from the "
+                          "inner-loop model (README 'Outer loop on an autopilot')")
+    separation: float = param(2.0, lo=1.0, hi=20.0,
+                              doc="N: outer-loop crossover = 1/(N·T_eff), T_eff the inner loop's lag + delay")
+    slope_separation: float = param(1.5, lo=1.0, hi=50.0,
+                                    doc="N_s: sliding-surface corners (λ, √k_I) never above crossover/N_s")
+    phase_margin_deg: float = param(45.0, lo=10.0, hi=85.0, unit="deg",
+                                    doc="the surface is made as fast as this phase margin on the model allows")
+    tilt_max_rad: float = param(0.5, lo=0.05, hi=1.0, unit="rad",
+                                doc="upper bound of the tilt limit (issue 10: ≤ 0.5 rad and ≤ the autopilot's own)")
+    extra_delay_s: float = param(0.0, lo=0.0, hi=2.0, unit="s",
+                                 doc="delay added to the model's (e.g. a known link delay)")
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """Everything the MPFISMC-BL controller needs; the vehicle model is the controller's own."""
 
@@ -188,6 +230,8 @@ class ControllerConfig:
     mpc: MpcConfig = param(default_factory=MpcConfig)
     fuzzy: FuzzyConfig = param(default_factory=FuzzyConfig)
     pid: "PidConfig" = param(default_factory=lambda: PidConfig())
+    inner_loop: InnerLoopConfig = param(default_factory=InnerLoopConfig)
+    design: DesignConfig = param(default_factory=DesignConfig)
 
 
 @dataclass(frozen=True)
@@ -235,12 +279,24 @@ class LinkConfig:
                               doc="ODOMETRY, or ATTITUDE_QUATERNION + LOCAL_POSITION_NED; auto: ODOMETRY if seen")
     reboot_backstep_s: float = param(1.0, lo=0.01, hi=3600.0, unit="s",
                                      doc="autopilot time going back by more than this is a reboot")
+    timesync_interval_s: float = param(1.0, lo=0.0, hi=60.0, unit="s",
+                                       doc="TIMESYNC requests (link round trip) every this much autopilot time (0: off)")
+    stream_budget_fraction: float = param(0.5, lo=0.05, hi=1.0,
+                                          doc="serial links: fraction of the baud rate the state stream may use "
+                                              "(the control rate is capped to fit)")
 
 
 @dataclass(frozen=True)
 class LoopConfig:
-    rate_hz: float = param(100.0, lo=1.0, hi=1000.0, unit="Hz", doc="control rate")
+    rate_hz: float = param(100.0, lo=1.0, hi=1000.0, unit="Hz", doc="control rate (of the autopilot's clock)")
     lockstep: bool = param(False, doc="tick on each new state and echo its stamp (bundled sim --lockstep)")
+    phase_lock: bool = param(True, doc="real time: tick when a new state arrives (its age at send is then our "
+                                       "processing time), at the fixed rate only when none comes")
+    fallback_periods: float = param(1.5, lo=1.0, hi=10.0,
+                                    doc="phase lock: a tick without a new state after this many periods")
+    clock: str = param("autopilot", choices=("autopilot", "wall"),
+                       doc="real time: periods, timeouts and trajectory time on the autopilot's clock (its "
+                           "time_boot_ms; SITL speed-ups) or on the wall clock")
     overrun_log_every: int = param(100, lo=1, hi=1_000_000, doc="log one overrun line per this many overruns")
     calibrate_timer_s: float = param(1.0, lo=0.0, hi=60.0, unit="s",
                                      doc="bare timer loop run before the flight, for the lateness comparison")
@@ -248,8 +304,10 @@ class LoopConfig:
 
 @dataclass(frozen=True)
 class OutputConfig:
-    mode: str = param("attitude", choices=("attitude", "rates", "torque"),
-                      doc="attitude: quaternion + thrust; rates: body rates + thrust; torque: actuator controls")
+    mode: str = param("attitude", choices=("attitude", "rates", "torque", "position"),
+                      doc="attitude: quaternion + thrust; rates: body rates + thrust; torque: actuator controls; "
+                          "position: the reference as position + velocity targets (the autopilot's own "
+                          "position controller flies it)")
     hover_thrust: float = param(0.5, lo=0.05, hi=0.95, doc="normalised thrust that holds m·g (used unless read)")
     hover_thrust_param: str = param("MPC_THR_HOVER", doc="parameter to read the hover thrust from; empty: config")
     torque_max_nm: tuple[float, ...] = param((0.5, 0.5, 0.08), lo=1e-4, hi=100.0, length=3, unit="N·m",
@@ -267,12 +325,30 @@ class MissionConfig:
     on_ground: str = param("takeoff", choices=("takeoff", "abort"),
                            doc="landed at start: arm and take off, or refuse")
     takeoff_by: str = param("autopilot", choices=("autopilot", "controller"),
-                            doc="autopilot takeoff (PX4 NAV_TAKEOFF), or climb flown by our controller")
+                            doc="autopilot takeoff (PX4/ArduPilot NAV_TAKEOFF), or climb flown by our controller")
     takeoff_alt_m: float = param(1.0, lo=0.2, hi=500.0, unit="m", doc="takeoff height above home")
     takeoff_timeout_s: float = param(30.0, lo=1.0, hi=600.0, unit="s")
+    takeoff_speed_m_s: float = param(1.5, lo=0.1, hi=10.0, unit="m/s",
+                                     doc="peak climb speed of a take-off flown by the controller (PX4 MPC_TKO_SPEED)")
+    takeoff_accel_m_s2: float = param(1.0, lo=0.1, hi=20.0, unit="m/s²", doc="peak climb acceleration")
+    climb_delay_s: float = param(0.0, lo=0.0, hi=30.0, unit="s",
+                                 doc="after arming, idle thrust this long before the climb (ArduPilot spool-up)")
+    idle_thrust: float = param(0.05, lo=0.0, hi=0.5, doc="normalised thrust while waiting on the ground")
+    start_from: str = param("auto", choices=("auto", "engaged", "reference"),
+                            doc="engaged: a smooth transit from where the vehicle engaged to the trajectory's "
+                                "start; reference: the trajectory from t = 0 as it is (the paper's experiment, "
+                                "whose initial offset is the point); auto: reference for 'paper', else engaged")
+    transit_speed_m_s: float = param(1.0, lo=0.1, hi=20.0, unit="m/s", doc="peak speed of the transit")
+    transit_accel_m_s2: float = param(1.0, lo=0.1, hi=20.0, unit="m/s²", doc="peak acceleration of the transit")
     pre_stream_s: float = param(0.5, lo=0.05, hi=10.0, unit="s", doc="setpoints streamed before asking for offboard")
     engage_timeout_s: float = param(3.0, lo=0.5, hi=60.0, unit="s", doc="wait for the mode to show (MAVSDK: 3 s)")
-    health_timeout_s: float = param(20.0, lo=0.5, hi=600.0, unit="s", doc="wait for a healthy, fresh state")
+    startup_timeout_s: float = param(180.0, lo=0.0, hi=86400.0, unit="s",
+                                     doc="give up waiting for a ready autopilot (state, parameters, health, "
+                                         "pre-arm) after this much autopilot time; 0 = wait for ever")
+    param_timeout_s: float = param(3.0, lo=0.1, hi=600.0, unit="s",
+                                   doc="optional parameters not received by then: configured values stand")
+    arm_retry_s: float = param(2.0, lo=0.1, hi=60.0, unit="s", doc="retry an arming refused for a pre-arm reason")
+    report_every_s: float = param(5.0, lo=0.5, hi=600.0, unit="s", doc="say what start-up still waits for")
     on_complete: str = param("land", choices=("land", "hold"), doc="after the trajectory")
     land_timeout_s: float = param(60.0, lo=1.0, hi=3600.0, unit="s", doc="wait for touchdown and disarm")
 
@@ -289,6 +365,19 @@ class FailsafeConfig:
                                       doc="a mode change this soon after link trouble is the autopilot's failsafe")
     on_signal: str = param("hold", choices=("hold", "land"), doc="SIGINT/SIGTERM: ask for HOLD or LAND")
     max_consecutive_errors: int = param(20, lo=1, hi=100000, doc="controller errors in a row before a failsafe")
+    estimator_grace_s: float = param(0.5, lo=0.0, hi=60.0, unit="s",
+                                     doc="in flight, an estimate reported bad this long hands control back")
+    position_jump_m: float = param(1.0, lo=0.05, hi=1e4, unit="m",
+                                   doc="a position step this much beyond what the velocity explains is an "
+                                       "estimator reset: integrators and the reference are re-anchored")
+
+
+@dataclass(frozen=True)
+class VehicleParam:
+    """An autopilot parameter the daemon sets at start and puts back when it ends."""
+
+    name: str = param(doc="parameter name, e.g. FS_GCS_ENABLE")
+    value: float = param(lo=-1e9, hi=1e9, doc="value to set")
 
 
 @dataclass(frozen=True)
@@ -301,8 +390,11 @@ class ProfileConfig:
     hold_mode: int = param(2, lo=0, hi=255, doc="ArduPilot mode asked for HOLD (ALT_HOLD = 2)")
     land_mode: int = param(9, lo=0, hi=255, doc="ArduPilot LAND")
     allow_thrust_option: bool = param(True, doc="ArduPilot: set GUID_OPTIONS bit 3 (thrust as thrust) if unset")
-    allowed_outputs: tuple[str, ...] = param(("attitude", "rates", "torque"), choices=("attitude", "rates", "torque"),
+    allowed_outputs: tuple[str, ...] = param(("attitude", "rates", "torque", "position"),
+                                             choices=("attitude", "rates", "torque", "position"),
                                              doc="output modes this autopilot accepts")
+    position_mode: int = param(4, lo=0, hi=255, doc="ArduPilot mode for position targets (GUIDED = 4)")
+    set_params: tuple[VehicleParam, ...] = param((), doc="parameters set at start (read back, put back at the end)")
 
 
 @dataclass(frozen=True)
@@ -318,6 +410,7 @@ class CompanionConfig:
     failsafe: FailsafeConfig = param(default_factory=FailsafeConfig)
     trajectory: TrajectoryConfig = param(default_factory=TrajectoryConfig)
     controller: ControllerConfig = param(default_factory=ControllerConfig)
+    envelope: EnvelopeConfig = param(default_factory=EnvelopeConfig)
     log_dir: str = param("", doc="flight CSV and tlog go here; empty = no records")
 
     def __post_init__(self) -> None:

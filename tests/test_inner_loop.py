@@ -1,0 +1,237 @@
+"""The inner-loop model (first order + delay) and the outer-loop design rule (control/inner_loop.py)."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fc_companion.config import ControllerConfig, DesignConfig, InnerLoopConfig, load_mapping
+from fc_companion.control import inner_loop as il
+
+DT = 0.01
+
+
+def analytic_response(t, times, levels, tau, delay):
+    """Closed-form response of y' = (u(t − d) − y)/τ, y(0) = 0, to a staircase u that steps to
+    levels[k] at times[k] (superposition of delayed first-order step responses)."""
+    y = np.zeros_like(t)
+    prev = 0.0
+    for tk, lv in zip(times, levels):
+        s = t - tk - delay
+        y += (lv - prev) * np.where(s > 0.0, 1.0 - np.exp(-np.clip(s, 0.0, None) / tau), 0.0)
+        prev = lv
+    return y
+
+
+def staircase(t, times, levels):
+    u = np.zeros_like(t)
+    for tk, lv in zip(times, levels):
+        u[t >= tk - 1e-12] = lv
+    return u
+
+
+# ---------------------------------------------------------------- the fit
+def test_simulation_is_exact_for_a_held_input():
+    t = np.arange(0.0, 3.0, DT)
+    times, levels = (0.2, 1.0, 1.6), (0.07, -0.05, 0.0)          # steps on the sample grid
+    for tau, delay in ((0.15, 0.093), (0.03, 0.0), (0.4, 0.2357)):
+        y = il.simulate_first_order_delay(staircase(t, times, levels), DT, tau, delay, 0.0)
+        assert np.max(np.abs(y - analytic_response(t, times, levels, tau, delay))) < 1e-12
+
+
+@pytest.mark.parametrize("tau,delay", [(0.154, 0.0956), (0.0917, 0.0591), (0.032, 0.008), (0.3, 0.15)])
+def test_fit_recovers_tau_and_delay_from_doublets_with_noise(tau, delay):
+    """Doublets (±0.08 rad, 1 s each) as identify flies them, the response from the closed form with
+    Gaussian noise of 2 mrad and an offset of 0.01 rad: τ and d within 3 % (d within 3 ms)."""
+    rng = np.random.default_rng(4)
+    t = np.arange(0.0, 8.0, DT)
+    times, levels = (0.5, 1.5, 2.5, 4.5, 5.5, 6.5), (0.08, -0.08, 0.0, -0.08, 0.08, 0.0)
+    u = staircase(t, times, levels)
+    y = analytic_response(t, times, levels, tau, delay) + 0.01 + rng.normal(0.0, 0.002, t.size)
+    f = il.fit_first_order_delay(t, u, y)
+    assert f.tau_s == pytest.approx(tau, rel=0.03)
+    assert f.delay_s == pytest.approx(delay, abs=max(0.003, 0.03 * delay))
+    assert f.offset == pytest.approx(0.01, abs=0.002)
+    assert f.r2 > 0.98
+
+
+def test_fit_on_irregular_samples_and_bad_input():
+    t = np.sort(np.concatenate([np.arange(0.0, 4.0, DT), np.arange(0.0, 4.0, DT)[5::7] + 0.003]))
+    u = staircase(t, (0.3, 2.0), (0.05, 0.0))
+    y = analytic_response(t, (0.3, 2.0), (0.05, 0.0), 0.12, 0.06)
+    f = il.fit_first_order_delay(t, u, y, dt=0.005)
+    assert f.tau_s == pytest.approx(0.12, rel=0.03) and f.delay_s == pytest.approx(0.06, abs=0.004)
+    with pytest.raises(ValueError, match="does not move"):
+        il.fit_first_order_delay(t, u, np.zeros_like(t))
+    with pytest.raises(ValueError, match="non-finite"):
+        il.fit_first_order_delay(t, u, np.where(t > 1.0, np.nan, 0.0))
+    with pytest.raises(ValueError, match="increase"):
+        il.fit_first_order_delay(t[::-1], u, y)
+
+
+# ---------------------------------------------------------------- models from parameters
+PX4_SIH = {"MC_ROLL_P": 4.0, "MC_PITCH_P": 4.0, "MC_YAW_P": 2.8, "MC_ROLLRATE_P": 0.15, "MC_ROLLRATE_I": 0.2,
+           "MC_ROLLRATE_D": 0.003, "MC_ROLLRATE_K": 1.0, "MC_PITCHRATE_P": 0.15, "MC_PITCHRATE_I": 0.2,
+           "MC_PITCHRATE_D": 0.003, "MC_PITCHRATE_K": 1.0, "MC_YAWRATE_P": 0.2, "MC_YAWRATE_I": 0.1,
+           "MC_YAWRATE_D": 0.0, "MC_YAWRATE_K": 1.0, "MC_RR_INT_LIM": 0.3, "MC_PR_INT_LIM": 0.3,
+           "MC_YR_INT_LIM": 0.3, "MC_ROLLRATE_MAX": 220.0, "MC_PITCHRATE_MAX": 220.0, "MC_YAWRATE_MAX": 200.0,
+           "IMU_DGYRO_CUTOFF": 20.0, "IMU_GYRO_CUTOFF": 40.0, "SIH_MASS": 1.0, "SIH_IXX": 0.025, "SIH_IYY": 0.025,
+           "SIH_IZZ": 0.03, "SIH_T_MAX": 5.0, "SIH_L_ROLL": 0.2, "SIH_L_PITCH": 0.2, "SIH_Q_MAX": 0.1,
+           "SIH_T_TAU": 0.05, "SIH_KDW": 0.025, "MPC_TILTMAX_AIR": 45.0}
+
+
+def test_px4_torque_authority_is_the_allocators_normalised_pseudo_inverse():
+    """Independently: PX4's effectiveness matrix of the SIH quad-X (CA_ROTOR*_PX/PY ±1, KM ±0.05),
+    its pseudo-inverse normalised as ControlAllocationPseudoInverse does (roll/pitch columns to a
+    squared norm of n/2, yaw to a maximum of 1), then SIH's moment equations on the motor commands."""
+    px = np.array([1.0, -1.0, 1.0, -1.0])
+    py = np.array([1.0, -1.0, -1.0, 1.0])
+    km = np.array([0.05, 0.05, -0.05, -0.05])
+    ct = 6.5
+    B = np.vstack([-py * ct, px * ct, km * ct])                   # roll, pitch, yaw rows (FRD)
+    mix = np.linalg.pinv(B)                                        # 4 × 3
+    scale = math.sqrt(max(np.sum(mix[:, 0] ** 2), np.sum(mix[:, 1] ** 2)) / (4 / 2))
+    mix[:, 0] /= scale
+    mix[:, 1] /= scale
+    mix[:, 2] /= np.max(mix[:, 2])
+    # SIH: Mx = L·T·(−u0 + u1 + u2 − u3), My = L·T·(u0 − u1 + u2 − u3), Mz = Q·(u0 + u1 − u2 − u3)
+    sx, sy, sz = np.array([-1, 1, 1, -1]), np.array([1, -1, 1, -1]), np.array([1, 1, -1, -1])
+    mx = 0.2 * 5.0 * sx @ mix[:, 0]
+    my = 0.2 * 5.0 * sy @ mix[:, 1]
+    mz = 0.1 * sz @ mix[:, 2]
+    auth = il.px4_sih_airframe(PX4_SIH).px4_authority_rad_s2()
+    assert auth == pytest.approx((abs(mx) / 0.025, abs(my) / 0.025, abs(mz) / 0.03), rel=1e-9)
+    roll = il.px4_cascades(PX4_SIH, il.px4_sih_airframe(PX4_SIH))[0]
+    assert roll.rate_p_1_s == pytest.approx(0.15 * abs(mx) / 0.025) and roll.att_p_1_s == 4.0
+
+
+def test_cascade_with_an_ideal_rate_loop_is_a_first_order_of_1_over_p():
+    """Attitude P 5/s on a rate loop far faster than it (P 2000/s, motors 0.1 ms): τ = 1/P and no
+    delay (the fit takes the command as held, so the hold is not in d), the textbook attitude loop."""
+    ax = il.AxisCascade(5.0, 2000.0, 0.0, 0.0, 1e9, 100.0, 0.0, 1e-4, 0.0, 1e9, 20000.0)
+    t, u, y = il.cascade_step_response(ax, 0.05, 3.0, DT)
+    f = il.fit_first_order_delay(t, u, y, fit_offset=False)
+    assert f.tau_s == pytest.approx(0.2, rel=0.01)
+    assert f.delay_s < 0.0015
+
+
+def test_px4_sih_model_is_slower_than_the_bundled_sims_default():
+    """PX4's defaults on the SIH airframe (attitude P 4, rate 17/s in SI, motors 50 ms) against
+    configs/sim.yaml's loops (P 6.5, rate 25/s, motors 30 ms)."""
+    px4 = il.model_from_cascades(*il.px4_cascades(PX4_SIH, il.px4_sih_airframe(PX4_SIH)))
+    sim = il.model_from_cascades(*il.sim_cascades(
+        {"MC_ROLL_P": 6.5, "MC_PITCH_P": 6.5, "MC_YAW_P": 2.8, "MC_ROLLRATE_P": 25.0, "MC_ROLLRATE_I": 40.0,
+         "MC_ROLLRATE_D": 0.3, "MC_PITCHRATE_P": 25.0, "MC_PITCHRATE_I": 40.0, "MC_PITCHRATE_D": 0.3,
+         "MC_YAWRATE_P": 10.0, "MC_YAWRATE_I": 20.0, "MC_YAWRATE_D": 0.0}, motor_tau_s=0.03))
+    assert px4.tau_s[0] + px4.delay_s[0] > 1.4 * (sim.tau_s[0] + sim.delay_s[0])
+    assert 0.1 < px4.tau_s[0] < 0.25 and 0.05 < px4.delay_s[0] < 0.15
+
+
+def test_ardupilot_model_from_its_input_time_constant():
+    m = il.ardupilot_model({"ATC_INPUT_TC": 0.15, "ANGLE_MAX": 3000.0})
+    assert m.tau_s == (0.15, 0.15, 0.15) and m.tilt_max_rad == pytest.approx(math.radians(30.0))
+    m = il.ardupilot_model({"ATC_RATE_FF_ENAB": 0.0, "ATC_ANG_RLL_P": 4.5, "ATC_ANG_PIT_P": 5.0, "ATC_ANG_YAW_P": 4.0})
+    assert m.tau_s == pytest.approx((1 / 4.5, 1 / 5.0, 1 / 4.0))
+
+
+# ---------------------------------------------------------------- margins and the design rule
+def test_margins_match_the_closed_form_of_an_integrator_with_lag_and_delay():
+    """λ = k_I = 0, no command filter: the loop is (k/β)/s · e^{−s·D}/(τs + 1) with D the delay plus
+    the hold; crossover ω solves ω·√(1 + ω²τ²) = K, PM = 90° − atan(ωτ) − ωD."""
+    model = InnerLoopConfig(enabled=True, tau_s=(0.1, 0.1, 0.2), delay_s=(0.05, 0.05, 0.05))
+    base = ControllerConfig()
+    sl = dataclasses.replace(base.sliding, lam=base.sliding.lam.of(0.0, 0.0, 1.6, 1, 1, 1),
+                             k_i=base.sliding.k_i.of(0.0, 0.0, 2.0, 1, 1, 0.14),
+                             beta=base.sliding.beta.of(2.0, 2.0, 1, 1, 1, 1))
+    cfg = dataclasses.replace(base, sliding=sl, command_filter=dataclasses.replace(base.command_filter, omega_rad_s=500.0))
+    m = il.loop_margins(dataclasses.replace(cfg, command_filter=dataclasses.replace(cfg.command_filter)), model, "x")
+    K, tau = 15.0 / 2.0, 0.1
+    w = math.sqrt((-1 + math.sqrt(1 + 4 * K * K * tau * tau)) / (2 * tau * tau))
+    filt = math.degrees(2 * w / 500.0)                              # the ζ = 1 filter's phase, ~2ω/ω_f
+    pm = 90.0 - math.degrees(math.atan(w * tau)) - math.degrees(w * (0.05 + DT / 2)) - filt
+    assert m.crossover_rad_s == pytest.approx(w, rel=2e-3)
+    assert m.phase_margin_deg == pytest.approx(pm, abs=0.3)
+
+
+MODELS = {   # the presets' figures (tools/inner_loop_figures.py; identify recovers them)
+    "sim_paper": InnerLoopConfig(enabled=True, tau_s=(0.0321, 0.0321, 0.0751), delay_s=(0.0079, 0.0079, 0.0242),
+                                 thrust_tau_s=0.0, tilt_max_rad=0.785),
+    "sim": InnerLoopConfig(enabled=True, tau_s=(0.0917, 0.0917, 0.2293), delay_s=(0.0591, 0.0591, 0.1048),
+                           thrust_tau_s=0.03, tilt_max_rad=0.785),
+    "sim_px4": InnerLoopConfig(enabled=True, tau_s=(0.1546, 0.1546, 0.2152), delay_s=(0.0951, 0.0951, 0.3017),
+                               thrust_tau_s=0.05, tilt_max_rad=0.785),
+    "ardupilot": InnerLoopConfig(enabled=True, tau_s=(0.15, 0.15, 0.15), delay_s=(0.04, 0.04, 0.04),
+                                 thrust_tau_s=0.05, tilt_max_rad=math.radians(30.0)),
+}
+DESIGN = dataclasses.replace(ControllerConfig(), design=DesignConfig(rule="separation"))
+
+
+def test_the_papers_gains_have_no_margin_on_slow_inner_loops():
+    """Why the limit cycle (issue 10): the faithful gains (k 15, β 1) cross over near 9–11 rad/s,
+    where the bundled sim's default loop and PX4's leave a negative phase margin."""
+    for name in ("sim", "sim_px4"):
+        assert il.loop_margins(ControllerConfig(), MODELS[name], "x").phase_margin_deg < 0.0
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_one_rule_gives_every_preset_a_margin_and_respects_the_limits(name):
+    model = MODELS[name]
+    base = DESIGN
+    d = il.design_outer_loop(model, base, output_mode="attitude", control_period_s=DT)
+    for ch in ("x", "y", "z"):
+        m = il.loop_margins(d, model, ch, DT)
+        assert m.phase_margin_deg >= 45.0 - 0.5, (name, ch, m)
+        # also at the smallest gain the MPC may choose (k_min): still stable with margin
+        lo = dataclasses.replace(d, mpc=dataclasses.replace(d.mpc, k_max=d.mpc.gamma))
+        assert il.loop_margins(lo, model, ch, DT).phase_margin_deg > 30.0
+    lag = il.effective_lag(model, base, DT)
+    assert d.limits.tilt_max_rad <= min(0.5, model.tilt_max_rad) + 1e-12
+    assert d.mpc.k_max.x <= base.gravity_m_s2 * math.tan(d.limits.tilt_max_rad) + 1e-9
+    assert d.mpc.k_max.x >= d.mpc.k_min()[0]
+    assert all(b >= 1.0 for b in d.sliding.beta.as_tuple())          # the layer only widens
+    assert d.mpc.sample_time_s >= min(lag.tilt_s, 10 * DT) - 1e-9
+    assert d.mpc.horizon * d.mpc.sample_time_s == pytest.approx(1.0, abs=d.mpc.sample_time_s)
+    assert d.command_filter.slew_rad_s <= d.limits.tilt_max_rad / lag.tilt_s + 1e-9
+    # the surface keeps its damping ratio λ/(2√k_I)
+    assert d.sliding.lam.x / (2 * math.sqrt(d.sliding.k_i.x)) == pytest.approx(0.5)
+    # rotational channels are the autopilot's in attitude mode: untouched
+    assert d.sliding.beta.as_tuple()[3:] == base.sliding.beta.as_tuple()[3:]
+
+
+def test_a_slower_inner_loop_gets_a_slower_outer_loop():
+    fast = il.design_outer_loop(MODELS["sim"], DESIGN)
+    slow = il.design_outer_loop(MODELS["sim_px4"], DESIGN)
+    wf = il.loop_margins(fast, MODELS["sim"], "x").crossover_rad_s
+    ws = il.loop_margins(slow, MODELS["sim_px4"], "x").crossover_rad_s
+    assert ws < 0.8 * wf
+    assert slow.sliding.beta.x > fast.sliding.beta.x and slow.sliding.lam.x < fast.sliding.lam.x
+
+
+def test_design_is_off_in_torque_mode_and_without_a_model():
+    base = DESIGN
+    assert il.design_outer_loop(MODELS["sim"], base, output_mode="torque") is base
+    assert il.apply_design(ControllerConfig(), "attitude", DT) == ControllerConfig()        # rule none
+    off = dataclasses.replace(base, inner_loop=InnerLoopConfig(enabled=False))
+    assert il.apply_design(off, "attitude", DT) is off
+    on = dataclasses.replace(base, inner_loop=MODELS["sim"])
+    assert il.apply_design(on, "attitude", DT) == il.design_outer_loop(MODELS["sim"], on, control_period_s=DT)
+    with pytest.raises(ValueError):
+        il.design_outer_loop(MODELS["sim"], base, output_mode="nope")
+
+
+def test_rates_mode_takes_the_rate_loop_bandwidth_from_the_model():
+    m = dataclasses.replace(MODELS["sim"], rate_tau_s=(0.04, 0.04, 0.1))
+    d = il.design_outer_loop(m, DESIGN, output_mode="rates")
+    assert d.rate_loop_bandwidth_rad_s == pytest.approx((25.0, 25.0, 10.0))
+
+
+def test_config_sections_validate():
+    cfg = load_mapping(ControllerConfig, {"inner_loop": {"enabled": True, "tau_s": [0.1, 0.1, 0.2],
+                                                         "delay_s": [0.05, 0.05, 0.1], "source": "test"},
+                                          "design": {"rule": "separation", "separation": 2.5}}, "t.yaml")
+    assert cfg.inner_loop.tau_s == (0.1, 0.1, 0.2) and cfg.design.separation == 2.5
+    from fc_companion.config import ConfigError
+    with pytest.raises(ConfigError, match="inner_loop.tau_s"):
+        load_mapping(ControllerConfig, {"inner_loop": {"tau_s": [0.1, 0.1]}}, "t.yaml")
+    with pytest.raises(ConfigError, match="design.rule"):
+        load_mapping(ControllerConfig, {"design": {"rule": "magic"}}, "t.yaml")
