@@ -97,6 +97,8 @@ def cmd_campaign(args) -> int:
         return 2
     if args.workers is not None and args.workers < 1:
         raise ConfigError("--workers", "workers", f"{args.workers} is out of range (allowed: >= 1)")
+    if args.address and args.engine != "ray":
+        raise ConfigError("--address", "address", "is for --engine ray (a Ray cluster)")
     from .campaign.driver import run_campaign
     from .campaign.report import make_report
     try:
@@ -105,6 +107,9 @@ def cmd_campaign(args) -> int:
     except RuntimeError as exc:             # e.g. engine 'ray' without the extra installed
         log.error("%s", exc)
         return 2
+    except KeyboardInterrupt:
+        log.error("interrupted: every finished run is in the store; --resume flies the rest")
+        return 130
     log.info("campaign: %d runs flown in %.1f s (engine start-up %.2f s), %d stored in %s", stats["flown"],
              stats["wall_s"], stats["startup_s"], stats["stored"], stats["out"])
     text, _ = make_report(stats["out"], plots=not args.no_plots)
