@@ -1,0 +1,161 @@
+"""The Dockerfile built and its image run, here: no Docker engine, but podman builds it (chroot
+isolation) on a Debian bookworm base made by mmdebstrap, and buildah runs commands inside it.
+
+Checked inside the image: ``fc-companion --help`` and ``fc-sim --help``; the non-root user (uid
+10001); a short lockstep flight (fc-sim + fc-companion run, torque mode, 2 s hover, over 127.0.0.1)
+flown to "mission flown; landed"; and that no numba kernel compiles when fc-sim starts (numba's
+cache log: every kernel loaded from the image's NUMBA_CACHE_DIR, none saved, i.e. none compiled).
+
+Cost: the base tarball is cached under ~/.cache/fc-docker (``FC_DOCKER_CACHE``), one per day;
+podman's layer cache keeps the dependency layer (it changes only with pyproject.toml and
+constraints.txt), so a build after a source edit reinstalls the project and re-runs the warm-up
+(~1.5 min on the 2-core VM), an unchanged tree builds from cache in seconds.
+Marked ``docker`` (skipped where podman, buildah or mmdebstrap is missing; .ci/run installs them)
+and ``slow``.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import ssl
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+TOOLS = ("podman", "buildah", "mmdebstrap")
+MISSING = [t for t in TOOLS if shutil.which(t) is None]
+IMAGE = "localhost/fc-companion:test"
+CACHE = Path(os.environ.get("FC_DOCKER_CACHE", Path.home() / ".cache" / "fc-docker"))
+
+pytestmark = [pytest.mark.docker, pytest.mark.slow, pytest.mark.timeout(1800),
+              pytest.mark.skipif(bool(MISSING), reason=f"not installed: {', '.join(MISSING)} "
+                                                       "(apt-get install podman buildah mmdebstrap)")]
+
+FLIGHT_SH = r"""
+set -u
+printf 'kind: hover\nduration_s: 2.0\nhover: {pos_m: [0.0, 0.5, 0.5]}\n' > /tmp/hover.yaml
+NUMBA_DEBUG_CACHE=1 fc-sim --config /app/configs/sim_paper.yaml --lockstep --link api=127.0.0.1:$1 \
+    --link gcs=127.0.0.1:$2 --log-dir /tmp/simlog --log-level warning > /tmp/sim.out 2>&1 &
+SIM=$!
+timeout 120 fc-companion --log-level warning run --connect udpin:127.0.0.1:$1 --mode torque --lockstep \
+    --trajectory /tmp/hover.yaml --log-dir /tmp/run > /tmp/run.out 2>&1
+rc=$?
+kill -TERM $SIM; wait $SIM; src=$?
+echo "daemon_exit=$rc sim_exit=$src uid=$(id -u)"
+echo "--- sim"; cat /tmp/sim.out
+echo "--- daemon"; cat /tmp/run.out
+"""
+
+
+def _run(cmd, timeout=900, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def _check(cmd, timeout=900, **kw) -> str:
+    r = _run(cmd, timeout, **kw)
+    assert r.returncode == 0, f"{' '.join(map(str, cmd))} exited {r.returncode}:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
+    return r.stdout
+
+
+def base_image() -> str:
+    """localhost/fc-debian-base:bookworm-YYYYMMDD: mmdebstrap's minbase bookworm with python3, venv and
+    CA certificates, made once a day (the tarball cached under CACHE, older ones removed)."""
+    day = time.strftime("%Y%m%d")
+    tag = f"localhost/fc-debian-base:bookworm-{day}"
+    if _run(["podman", "image", "exists", tag]).returncode == 0:
+        return tag
+    CACHE.mkdir(parents=True, exist_ok=True)
+    tar = CACHE / f"debian-bookworm-{day}.tar"
+    if not tar.exists():
+        tmp = tar.with_name(tar.stem + ".part.tar")          # mmdebstrap: the format from the suffix
+        _check(["mmdebstrap", "--variant=minbase", "--include=python3,python3-venv,ca-certificates", "bookworm",
+                str(tmp)], timeout=900)
+        tmp.rename(tar)
+    for old in CACHE.glob("debian-bookworm-*.tar"):
+        if old != tar:
+            old.unlink()
+    _check(["podman", "import", str(tar), tag], timeout=300)
+    return tag
+
+
+def _trust_args(tmp: Path) -> list[str]:
+    """Where this machine reaches PyPI through a TLS-intercepting proxy, its CA bundle (and a pip.conf
+    pointing pip at it) is mounted into the build's RUN steps only: nothing of it lands in the image."""
+    bundle = os.environ.get("PIP_CERT") or os.environ.get("SSL_CERT_FILE") or ssl.get_default_verify_paths().cafile
+    if not bundle or not Path(bundle).is_file():
+        return []
+    conf = tmp / "pip.conf"
+    conf.write_text("[global]\ncert = /etc/ssl/certs/ca-certificates.crt\n")
+    return ["-v", f"{Path(bundle).resolve()}:/etc/ssl/certs/ca-certificates.crt:ro", "-v", f"{conf}:/etc/pip.conf:ro"]
+
+
+@pytest.fixture(scope="module")
+def image(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("docker")
+    t0 = time.monotonic()
+    base = base_image()
+    t1 = time.monotonic()
+    _check(["podman", "build", "--isolation", "chroot", *_trust_args(tmp), "--build-arg", f"BASE={base}",
+            "-t", IMAGE, str(REPO)], timeout=1500)
+    t2 = time.monotonic()
+    print(f"\ndocker: base image {t1 - t0:.1f} s, build {t2 - t1:.1f} s")
+    yield IMAGE
+    _run(["podman", "image", "prune", "-f"], timeout=300)       # the previous builds' dangling layers
+
+
+@pytest.fixture
+def container(image):
+    name = _check(["buildah", "from", image]).strip().splitlines()[-1]
+    try:
+        yield name
+    finally:
+        _run(["buildah", "rm", name], timeout=120)
+
+
+def _inside(ctr: str, *cmd: str, timeout=300) -> subprocess.CompletedProcess:
+    return _run(["buildah", "run", "--isolation", "chroot", ctr, "--", *cmd], timeout)
+
+
+def test_help_and_non_root_user(container):
+    for tool in ("fc-companion", "fc-sim"):
+        r = _inside(container, tool, "--help")
+        assert r.returncode == 0 and r.stdout.startswith(f"usage: {tool}"), (tool, r.stdout[:300], r.stderr[-1000:])
+    r = _inside(container, "id", "-u")
+    assert r.returncode == 0 and r.stdout.strip() == "10001"
+    # the default command is the daemon; the installed package is not writable by that user
+    r = _inside(container, "python", "-c", "import os, sim; print(os.access(os.path.dirname(sim.__file__), os.W_OK))")
+    assert r.stdout.strip() == "False", r.stderr[-1000:]
+
+
+def _free_ports(n: int) -> list[int]:
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def test_lockstep_flight_in_the_image_compiles_nothing(container, tmp_path):
+    script = tmp_path / "flight.sh"
+    script.write_text(FLIGHT_SH)
+    _check(["buildah", "copy", container, str(script), "/tmp/flight.sh"])
+    api, gcs = _free_ports(2)                  # chroot isolation: the host's network namespace
+    r = _inside(container, "sh", "/tmp/flight.sh", str(api), str(gcs), timeout=240)
+    out = r.stdout
+    head, _, rest = out.partition("--- sim")
+    sim_out, _, daemon_out = rest.partition("--- daemon")
+    assert "daemon_exit=0 sim_exit=0 uid=10001" in head, out[-4000:]
+    assert "mission: exit 0 - mission flown; landed" in daemon_out, daemon_out[-3000:]
+    # numba's cache log of the sim: nothing compiled (a compilation saves its result: "data saved"),
+    # and the kernels came from the cache the image's build wrote
+    saved = [ln for ln in sim_out.splitlines() if ln.startswith("[cache] data saved")]
+    assert not saved, saved
+    loaded = {ln.split("/")[-1].split("-")[0] for ln in sim_out.splitlines()
+              if ln.startswith("[cache] data loaded from '/tmp/numba-cache/")}
+    assert {"autopilot.fw_run", "server._truth_row", "plant.new_work"} <= loaded, sorted(loaded)
