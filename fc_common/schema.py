@@ -223,3 +223,34 @@ def describe(cls: type, prefix: str = "") -> list[tuple[str, str, str]]:
         else:
             rows.append((key, _range_text(f.metadata), f.metadata.get("doc", "")))
     return rows
+
+
+def _type_text(typ: Any) -> str:
+    item = _tuple_item_type(typ) if typing.get_origin(typ) is tuple else None
+    if item is not None:
+        return f"list[{_type_text(item)}]"
+    return getattr(typ, "__name__", str(typ))
+
+
+def describe_rows(cls: type, prefix: str = "") -> list[tuple[str, str, str, str, str]]:
+    """(key, type, allowed range, default, description) for every field (``--describe``)."""
+    rows = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}.{f.name}" if prefix else f.name
+        typ = _optional_inner(hints[f.name]) or hints[f.name]
+        if dataclasses.is_dataclass(typ):
+            rows.extend(describe_rows(typ, key))
+            continue
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            default = f.default_factory()
+        else:
+            default = "(required)"
+        if isinstance(default, tuple):
+            default = list(default) if not (default and dataclasses.is_dataclass(default[0])) else \
+                [dataclasses.asdict(x) for x in default]
+        rows.append((key, _type_text(typ), _range_text(f.metadata), repr(default) if isinstance(default, str)
+                     else str(default), f.metadata.get("doc", "")))
+    return rows

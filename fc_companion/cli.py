@@ -134,6 +134,18 @@ def load_companion_config(args):
                  ("link.signing_key_file", args.signing_key, "--signing-key")]
     if args.lockstep:
         overrides.append(("loop.lockstep", True, "--lockstep"))
+    for item in getattr(args, "set", None) or []:
+        key, sep, val = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError("--set", item, "expected KEY=VALUE (a dotted key, e.g. loop.rate_hz=50)")
+        import yaml
+        try:
+            value = yaml.safe_load(val)
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"--set {item}", key.strip(), f"malformed value: {exc}") from exc
+        if value is None:
+            raise ConfigError(f"--set {item}", key.strip(), "a value is required")
+        overrides.append((key.strip(), value, f"--set {item}"))
     for key, value, flag in overrides:
         if value is not None:
             cfg = replace_path(cfg, key, value, flag)
@@ -185,14 +197,48 @@ def metrics_states():
     return STATES
 
 
+def check_writable(path: Path, is_dir: bool) -> str | None:
+    """None if ``path`` (a directory to create, or a file to write) can be written; else why not."""
+    target = path if is_dir else path.parent
+    try:
+        if is_dir and path.exists() and not path.is_dir():
+            return "exists and is not a directory"
+        if not is_dir and path.is_dir():
+            return "is a directory"
+        target.mkdir(parents=True, exist_ok=True)
+        probe = target / f".fc-write-probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        return f"not writable ({exc.strerror or exc})"
+    return None
+
+
 def cmd_run(args) -> int:
     import time
+    from fc_common.schema import describe_rows
+    from .config import CompanionConfig
+    if args.describe:
+        try:
+            for key, typ, rng, default, doc in describe_rows(CompanionConfig):
+                print(f"{key:48s} {typ:12s} {rng:34s} {default:24s} {doc}")
+        except BrokenPipeError:                 # `| head`: the reader has what it wanted
+            sys.stdout = None
+        return 0
     from .daemon import Daemon, install_signal_handlers, write_summary
     from .link import LinkError
     from fc_common.mav import SigningKeyError
     cfg = load_companion_config(args)
+    # paths first: a summary must never be lost after the flight (it goes into the log directory
+    # first, then to --json)
+    for path, is_dir, flag in ((cfg.log_dir, True, "--log-dir"), (args.json, False, "--json")):
+        if path:
+            why = check_writable(Path(path), is_dir)
+            if why:
+                log.error("%s %s: %s", flag, path, why)
+                return 2
     try:
-        daemon = Daemon(cfg)
+        daemon = Daemon(cfg, progress=not args.quiet)
     except (LinkError, OSError, SigningKeyError) as exc:
         log.error("cannot open the link %s: %s", cfg.link.connect, exc)
         return 2
@@ -205,19 +251,58 @@ def cmd_run(args) -> int:
     while time.monotonic() < t_end and daemon.link.sent["HEARTBEAT"] == 0:
         daemon.tick(time.monotonic())
         daemon.link.wait(0.01)
-    daemon.build_controller()
+    if cfg.output.mode != "position":
+        daemon.build_controller()
     if not cfg.loop.lockstep:
         daemon.calibrate_timer(cfg.loop.calibrate_timer_s)
     try:
         code = daemon.run()
     finally:
         daemon.close()
+        if daemon.progress and sys.stderr.isatty():
+            sys.stderr.write("\n")
     summary = daemon.summary()
-    print(format_run_summary(summary))
-    if args.json:
-        write_summary(daemon, args.json)
     if cfg.log_dir:
         write_summary(daemon, Path(cfg.log_dir) / "summary.json")
+    print(format_run_summary(summary))
+    if args.json:
+        try:
+            write_summary(daemon, args.json)
+        except OSError as exc:
+            log.error("--json %s: %s (the summary is in %s)", args.json, exc.strerror or exc,
+                      Path(cfg.log_dir) / "summary.json" if cfg.log_dir else "nowhere else")
+            return 2 if code == 0 else code
+    return code
+
+
+def cmd_identify(args) -> int:
+    """``fc-companion identify``: attitude doublets in flight, first order + delay fitted per axis,
+    a ``controller.inner_loop`` fragment written (fc_companion/identify.py)."""
+    from fc_common.schema import replace_path
+    from .identify import identify_config, run_identify
+    args.mode, args.trajectory, args.rate = None, None, getattr(args, "rate", None)
+    cfg = load_companion_config(args)
+    if not cfg.log_dir:
+        cfg = replace_path(cfg, "log_dir", "out/identify", "identify")
+    for key, value, flag in (("controller.excitation.amplitude_rad", args.amplitude, "--amplitude"),
+                             ("controller.excitation.step_s", args.step, "--step"),
+                             ("controller.excitation.repeats", args.repeats, "--repeats"),
+                             ("controller.excitation.axes", args.axes.split(",") if args.axes else None, "--axes"),
+                             ("controller.excitation.inner", args.controller, "--controller")):
+        if value is not None:
+            cfg = replace_path(cfg, key, value, flag)
+    cfg = identify_config(cfg)
+    out = Path(args.out) if args.out else Path(cfg.log_dir) / "inner_loop.yaml"
+    code, report = run_identify(cfg, out)
+    for axis, f in report.get("fits", {}).items():
+        print(f"{axis:6s} tau {f['tau_s']:.4f} s  delay {f['delay_s']:.4f} s  offset {f['offset']:+.4f} rad  "
+              f"rmse {f['rmse']:.2e} rad  r2 {f['r2']:.4f}  ({f['n']} samples)")
+    if "fragment" in report:
+        print(f"wrote {report['fragment']}")
+    else:
+        print(f"identify failed: {report.get('error', 'flight exit ' + str(report.get('flight_exit')))}")
+    if args.json:
+        _write_json(args.json, report)
     return code
 
 
@@ -298,14 +383,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="YAML (default: the profile's configs/companion.yaml, px4.yaml, ardupilot.yaml)")
     p.add_argument("--connect", help="MAVLink URL, e.g. udpin:127.0.0.1:14540, tcp:HOST:PORT, /dev/ttyACM0,921600")
     p.add_argument("--profile", choices=("sim", "px4", "ardupilot"))
-    p.add_argument("--mode", choices=("attitude", "rates", "torque"), help="output mode")
+    p.add_argument("--mode", choices=("attitude", "rates", "torque", "position"),
+                   help="output mode (position: the autopilot's own position controller flies the reference)")
     p.add_argument("--trajectory", help="paper, hover, waypoints, helix, or a YAML file with a trajectory")
     p.add_argument("--rate", type=float, help="control rate, Hz")
     p.add_argument("--lockstep", action="store_true", help="tick on each sim state, echo its stamp")
     p.add_argument("--log-dir", help="write flight.csv, flight.tlog and summary.json here")
     p.add_argument("--json", help="write the summary as JSON to PATH")
     p.add_argument("--signing-key", help="file with the 32-byte MAVLink 2 signing key")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config key (dotted, YAML value; repeatable), e.g. --set mission.takeoff_alt_m=2")
+    p.add_argument("--describe", action="store_true", help="print every config key with type, range, default; exit")
+    p.add_argument("--quiet", action="store_true", help="no progress line while flying")
     p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("identify", help="measure the autopilot's attitude loop in flight (first order + delay "
+                                        "per axis) and write a controller.inner_loop fragment")
+    p.add_argument("--config", help="YAML (default: the profile's configs/companion.yaml, px4.yaml, ardupilot.yaml)")
+    p.add_argument("--connect", help="MAVLink URL, e.g. udpin:127.0.0.1:14540")
+    p.add_argument("--profile", choices=("sim", "px4", "ardupilot"))
+    p.add_argument("--lockstep", action="store_true", help="tick on each sim state, echo its stamp")
+    p.add_argument("--log-dir", help="the flight's records (default out/identify)")
+    p.add_argument("--out", help="the fragment (default LOG_DIR/inner_loop.yaml)")
+    p.add_argument("--json", help="write the fits as JSON to PATH")
+    p.add_argument("--signing-key", help="file with the 32-byte MAVLink 2 signing key")
+    p.add_argument("--controller", help="the controller holding position meanwhile (default mpfismc_bl)")
+    p.add_argument("--amplitude", type=float, help="doublet size, rad (default 0.06, at most 0.2)")
+    p.add_argument("--step", type=float, help="duration of each half of a doublet, s (default 0.8)")
+    p.add_argument("--repeats", type=int, help="doublets per axis (default 2)")
+    p.add_argument("--axes", help="comma-separated: roll,pitch[,yaw] (default roll,pitch)")
+    p.set_defaults(func=cmd_identify)
 
     p = sub.add_parser("plot", help="paper-style figures from a flight's CSV (a run's --log-dir)")
     p.add_argument("dir", help="the run's log directory (holding flight.csv)")

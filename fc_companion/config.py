@@ -212,6 +212,25 @@ class DesignConfig:
 
 
 @dataclass(frozen=True)
+class ExcitationConfig:
+    """Attitude steps superimposed on a controller's command for ``fc-companion identify``
+    (control/excitation.py): per axis, ``repeats`` doublets +A for ``step_s``, −A for ``step_s``, then
+    ``pause_s`` at the controller's own command; roll first, then pitch (one axis at a time)."""
+
+    inner: str = param("mpfismc_bl", doc="the controller that holds position meanwhile (a make_controller name)")
+    axes: tuple[str, ...] = param(("roll", "pitch"), choices=("roll", "pitch", "yaw"), length=(1, 3))
+    amplitude_rad: float = param(0.06, lo=0.005, hi=0.2, unit="rad", doc="step size (bounded: ≤ 0.2 rad)")
+    step_s: float = param(0.8, lo=0.05, hi=10.0, unit="s", doc="duration of each half of a doublet")
+    pause_s: float = param(1.5, lo=0.0, hi=30.0, unit="s", doc="between doublets")
+    repeats: int = param(2, lo=1, hi=20, doc="doublets per axis")
+    settle_s: float = param(3.0, lo=0.0, hi=60.0, unit="s", doc="before the first step (the vehicle settles)")
+
+    def duration_s(self) -> float:
+        """From the flight's start to the end of the last pause."""
+        return self.settle_s + len(self.axes) * self.repeats * (2.0 * self.step_s + self.pause_s)
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """Everything the MPFISMC-BL controller needs; the vehicle model is the controller's own."""
 
@@ -232,6 +251,7 @@ class ControllerConfig:
     pid: "PidConfig" = param(default_factory=lambda: PidConfig())
     inner_loop: InnerLoopConfig = param(default_factory=InnerLoopConfig)
     design: DesignConfig = param(default_factory=DesignConfig)
+    excitation: ExcitationConfig = param(default_factory=ExcitationConfig)
 
 
 @dataclass(frozen=True)

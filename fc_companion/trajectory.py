@@ -3,10 +3,17 @@
 * ``paper``: the public reconstruction of the §4 reference (PAPER_NOTES, "Scenario of §4").
 * ``hover``: a fixed point and heading.
 * ``waypoints``: straight segments joined by quintic (minimum-jerk) time scaling, so velocity and
-  acceleration are continuous and zero at every waypoint; an optional dwell at each.
+  acceleration are continuous and zero at every waypoint; an optional dwell at each. With
+  ``timing: constant_speed`` each segment is flown at ``speed_m_s`` with the velocity stepping at the
+  corners (the square of the SITL benchmarks: what a position-target stream would ask for).
 * ``helix``: a circle in x-y with a constant climb rate, heading fixed or along the path.
 
 All generators are pure: ``__call__(t_s) -> Reference`` with no state.
+
+:class:`Prelude` puts smooth legs in front of any of them: the climb of a take-off flown by the
+controller and the transit from where the vehicle engaged to the trajectory's start, each a
+minimum-jerk move whose duration keeps the peak speed and acceleration within limits (PX4's
+MPC_TKO_SPEED / MPC_XY_VEL_MAX idea), so that no flight starts with a step in the reference.
 """
 from __future__ import annotations
 
@@ -39,8 +46,11 @@ class Waypoint:
 class WaypointsConfig:
     points: tuple[Waypoint, ...] = param((), length=(1, 1000), doc="waypoints, flown in order")
     speed_m_s: float = param(1.0, lo=0.05, hi=20.0, unit="m/s",
-                             doc="peak speed of a segment (its duration = 1.875 · length / speed)")
-    min_segment_s: float = param(1.0, lo=0.01, hi=600.0, unit="s", doc="shortest segment duration")
+                             doc="peak speed of a segment (min_jerk: duration = 1.875 · length / speed; "
+                                 "constant_speed: the speed along the segment)")
+    min_segment_s: float = param(1.0, lo=0.01, hi=600.0, unit="s", doc="shortest segment duration (min_jerk)")
+    timing: str = param("min_jerk", choices=("min_jerk", "constant_speed"),
+                        doc="min_jerk: rest to rest; constant_speed: velocity steps at the corners")
 
 
 @dataclass(frozen=True)
@@ -124,6 +134,7 @@ class WaypointTrajectory:
         pts = list(cfg.points)
         if not pts:
             raise ValueError("waypoints.points must hold at least one waypoint")
+        self._constant = cfg.timing == "constant_speed"
         # (t_start, t_end, p0, p1, yaw0, dyaw) per moving segment; dwell segments have p0 == p1.
         self._segments: list[tuple[float, float, tuple, tuple, float, float]] = []
         prev = tuple(start_pos_m) if start_pos_m is not None else tuple(pts[0].pos_m)
@@ -134,7 +145,10 @@ class WaypointTrajectory:
             length = math.dist(prev, p1)
             dyaw = math.atan2(math.sin(wp.yaw_rad - prev_yaw), math.cos(wp.yaw_rad - prev_yaw))
             if length > 0.0 or abs(dyaw) > 0.0:
-                dur = max(cfg.min_segment_s, 1.875 * length / cfg.speed_m_s if length else 0.0)
+                if self._constant:
+                    dur = max(length / cfg.speed_m_s, 1e-3)
+                else:
+                    dur = max(cfg.min_segment_s, 1.875 * length / cfg.speed_m_s if length else 0.0)
                 self._segments.append((t, t + dur, prev, p1, prev_yaw, dyaw))
                 t += dur
             if wp.dwell_s > 0.0:
@@ -152,7 +166,8 @@ class WaypointTrajectory:
         i = max(0, bisect.bisect_right(self._starts, t) - 1)
         t0, t1, p0, p1, yaw0, dyaw = self._segments[i]
         dur = t1 - t0
-        s, ds, dds = _min_jerk(min(1.0, max(0.0, (t - t0) / dur)))
+        tau = min(1.0, max(0.0, (t - t0) / dur))
+        s, ds, dds = (tau, 1.0 if p0 != p1 else 0.0, 0.0) if self._constant else _min_jerk(tau)
         ds /= dur
         dds /= dur * dur
         d = (p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2])
@@ -198,3 +213,72 @@ def make_trajectory(cfg: TrajectoryConfig, start_pos_m: tuple[float, float, floa
     if cfg.kind == "helix":
         return HelixTrajectory(cfg.helix)
     raise ValueError(f"unknown trajectory kind {cfg.kind!r}")
+
+
+def min_jerk_duration(distance_m: float, v_max_m_s: float, a_max_m_s2: float, min_s: float = 0.0) -> float:
+    """Shortest minimum-jerk move over ``distance_m`` within a peak speed and acceleration: the
+    quintic's peak speed is 1.875·d/T and its peak acceleration 5.7735·d/T²."""
+    if distance_m <= 0.0:
+        return min_s
+    return max(min_s, 1.875 * distance_m / v_max_m_s, math.sqrt(5.7735 * distance_m / a_max_m_s2))
+
+
+class Prelude:
+    """Legs flown before a trajectory: from ``start_pos_m`` through each leg's target (minimum-jerk,
+    within the leg's speed and acceleration limits, yaw held), then ``inner`` with its time shifted.
+
+    ``legs``: (target_pos_m or None for "the inner trajectory's start", v_max, a_max, label).
+    ``segment(t)`` names the part flown at t (the leg's label, or "main")."""
+
+    def __init__(self, inner, start_pos_m, start_yaw_rad: float, legs, min_leg_s: float = 0.5,
+                 hold_yaw: bool = True):
+        self.inner = inner
+        ref0 = inner(0.0)
+        self._legs = []
+        t = 0.0
+        prev = tuple(float(v) for v in start_pos_m)
+        yaw0 = start_yaw_rad
+        for target, v_max, a_max, label in legs:
+            p1 = tuple(float(v) for v in (ref0.pos_m if target is None else target))
+            d = math.dist(prev, p1)
+            if d < 0.01:
+                prev = p1
+                continue
+            dur = min_jerk_duration(d, v_max, a_max, min_leg_s)
+            self._legs.append((t, t + dur, prev, p1, label))
+            t += dur
+            prev = p1
+        self._yaw0 = yaw0 if hold_yaw else ref0.yaw_rad
+        self._yaw1 = ref0.yaw_rad
+        dyaw = abs(math.atan2(math.sin(self._yaw1 - self._yaw0), math.cos(self._yaw1 - self._yaw0)))
+        if not self._legs and dyaw > 0.01:            # turn on the spot (at most ~1 rad/s)
+            dur = max(min_leg_s, 1.875 * dyaw)
+            self._legs.append((0.0, dur, prev, prev, "turn"))
+            t = dur
+        self.prelude_s = t
+
+    def segment(self, t: float) -> str:
+        for t0, t1, _p0, _p1, label in self._legs:
+            if t < t1:
+                return label
+        return "main"
+
+    def __call__(self, t: float) -> Reference:
+        if t >= self.prelude_s:
+            r = self.inner(t - self.prelude_s)
+            return Reference(t, r.pos_m, r.vel_m_s, r.acc_m_s2, r.yaw_rad, r.yaw_rate_rad_s, r.yaw_acc_rad_s2)
+        for i, (t0, t1, p0, p1, _label) in enumerate(self._legs):
+            if t < t1:
+                break
+        dur = t1 - t0
+        s, ds, dds = _min_jerk(min(1.0, max(0.0, (t - t0) / dur)))
+        ds /= dur
+        dds /= dur * dur
+        d = (p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2])
+        # yaw: the engaged heading through the legs, turned to the trajectory's over the last leg
+        last = i == len(self._legs) - 1
+        dyaw = math.atan2(math.sin(self._yaw1 - self._yaw0), math.cos(self._yaw1 - self._yaw0)) if last else 0.0
+        yaw = self._yaw0 + (s * dyaw if last else 0.0)
+        return Reference(t, (p0[0] + s * d[0], p0[1] + s * d[1], p0[2] + s * d[2]),
+                         (ds * d[0], ds * d[1], ds * d[2]), (dds * d[0], dds * d[1], dds * d[2]),
+                         math.atan2(math.sin(yaw), math.cos(yaw)), ds * dyaw, dds * dyaw)

@@ -2,7 +2,11 @@
 
 * identity learnt from the first autopilot heartbeat (or configured), messages of other systems
   ignored and counted;
-* mode, armed state, landed state, sensor health, parameters, command ACKs, STATUSTEXT;
+* mode, armed state (and the timeline of their changes), landed state, sensor health and the
+  pre-arm check bit of SYS_STATUS, estimator flags (ESTIMATOR_STATUS), parameters (decoded as the
+  autopilot encodes them: PX4 bytewise, ArduPilot C cast), command ACKs, STATUSTEXT;
+* the autopilot's clock: every time-stamped message feeds ``clock`` (an AutopilotClock) with its
+  stamp and arrival time;
 * the vehicle state, converted once from NED/FRD into the paper frame (``fc_common.frames``), from
   ODOMETRY or from ATTITUDE_QUATERNION + LOCAL_POSITION_NED; only the newest sample of each message
   is kept; a sample older than the one held is refused as out of order; time going back by more
@@ -15,6 +19,7 @@ from collections import Counter, deque
 from dataclasses import dataclass
 
 from fc_common.frames import ned_to_paper, quat_ned_to_paper, quat_to_euler
+from fc_common.params import decode_param_value, param_id_text
 
 from .link import M
 from .types import VehicleState
@@ -22,6 +27,23 @@ from .types import VehicleState
 MAV_AUTOPILOT_INVALID = 8
 MAV_TYPE_GCS = 6
 NON_VEHICLE_TYPES = {6, 18, 26, 27}     # GCS, onboard controller, gimbal, ADSB... not autopilots
+MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
+MAV_SYS_STATUS_AHRS = 0x200000
+# SYS_STATUS sensor bits → names, for "waiting for ..." and refusal reports
+SENSOR_NAMES = {0x1: "gyro", 0x2: "accelerometer", 0x4: "magnetometer", 0x8: "absolute pressure",
+                0x10: "differential pressure", 0x20: "GPS", 0x40: "optical flow", 0x80: "vision position",
+                0x100: "laser position", 0x200: "external ground truth", 0x400: "angular rate control",
+                0x800: "attitude stabilization", 0x1000: "yaw position", 0x2000: "altitude control",
+                0x4000: "x/y position control", 0x8000: "motor outputs", 0x10000: "RC receiver",
+                0x20000: "gyro 2", 0x40000: "accelerometer 2", 0x80000: "magnetometer 2", 0x100000: "geofence",
+                0x200000: "AHRS/estimator", 0x400000: "terrain", 0x800000: "reverse motor", 0x1000000: "logging",
+                0x2000000: "battery", 0x4000000: "proximity", 0x8000000: "satellite communication",
+                0x10000000: "pre-arm check", 0x20000000: "obstacle avoidance", 0x40000000: "propulsion"}
+# ESTIMATOR_STATUS flags a position controller needs (attitude, horizontal/vertical velocity and
+# position); ESTIMATOR_ACCEL_ERROR (1024) and the GPS glitch flag (2048) report trouble
+EST_ATTITUDE, EST_VEL_HORIZ, EST_VEL_VERT, EST_POS_HORIZ_REL, EST_POS_VERT_ABS = 1, 2, 4, 8, 32
+EST_NEEDED = EST_ATTITUDE | EST_VEL_HORIZ | EST_VEL_VERT | EST_POS_HORIZ_REL | EST_POS_VERT_ABS
+EST_ACCEL_ERROR = 1024
 
 PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED",
             8: "RATTITUDE"}
@@ -53,8 +75,10 @@ class StateSample:
 class VehicleView:
     def __init__(self, autopilot: str = "px4", target_system: int = 0, target_component: int = 1,
                  reboot_backstep_s: float = 1.0, state_source: str = "auto", our_system: int = 1,
-                 our_component: int = 191):
+                 our_component: int = 191, clock=None):
         self.autopilot = autopilot
+        self.clock = clock                 # AutopilotClock fed with every stamp (or None)
+        self.param_bytewise = autopilot == "px4"
         self.our_system = our_system
         self.our_component = our_component
         self.target_system = target_system
@@ -68,7 +92,14 @@ class VehicleView:
         self.system_status = 0
         self.landed_state = 0          # MAV_LANDED_STATE
         self.sensors_ok: bool | None = None
+        self.unhealthy_sensors: list[str] = []
+        self.prearm_ok: bool | None = None      # None: the autopilot does not report the bit
+        self.ahrs_ok: bool | None = None
+        self.estimator_flags: int | None = None
+        self.odometry_resets: int | None = None  # ODOMETRY reset_counter
         self.params: dict[str, float] = {}
+        self.param_types: dict[str, int] = {}
+        self.mode_timeline: list[tuple[float, str, bool]] = []   # (arrival, mode, armed) changes
         self.acks: dict[int, tuple[int, float]] = {}
         self.statustext: deque[tuple[float, int, str]] = deque(maxlen=50)
         self.sample: StateSample | None = None
@@ -127,23 +158,62 @@ class VehicleView:
     def _on_HEARTBEAT(self, m, rx, addr):
         self.hb_rx_s = rx
         self.hb_count += 1
+        changed = (m.base_mode, m.custom_mode) != (self.base_mode, self.custom_mode) or self.hb_count == 1
         self.base_mode, self.custom_mode, self.system_status = m.base_mode, m.custom_mode, m.system_status
         self.peer = addr
-        return ["heartbeat"]
+        if changed:
+            self.mode_timeline.append((rx, self.mode, self.armed))
+        return ["heartbeat", "mode_change"] if changed else ["heartbeat"]
 
     def _on_EXTENDED_SYS_STATE(self, m, rx, addr):
         self.landed_state = m.landed_state
         return []
 
     def _on_SYS_STATUS(self, m, rx, addr):
-        need = m.onboard_control_sensors_present & m.onboard_control_sensors_enabled
-        self.sensors_ok = (m.onboard_control_sensors_health & need) == need
+        present, enabled, health = (m.onboard_control_sensors_present, m.onboard_control_sensors_enabled,
+                                    m.onboard_control_sensors_health)
+        need = present & enabled & ~MAV_SYS_STATUS_PREARM_CHECK
+        bad = need & ~health
+        self.sensors_ok = bad == 0
+        self.unhealthy_sensors = [n for b, n in SENSOR_NAMES.items() if bad & b]
+        # pre-arm check bit (PX4 and ArduPilot set it when the vehicle would arm)
+        self.prearm_ok = bool(health & MAV_SYS_STATUS_PREARM_CHECK) if present & MAV_SYS_STATUS_PREARM_CHECK \
+            else None
+        self.ahrs_ok = bool(health & MAV_SYS_STATUS_AHRS) if present & enabled & MAV_SYS_STATUS_AHRS else None
+        return []
+
+    def _on_ESTIMATOR_STATUS(self, m, rx, addr):
+        self.estimator_flags = int(m.flags)
         return []
 
     def _on_PARAM_VALUE(self, m, rx, addr):
-        pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode(errors="replace")
-        self.params[pid.rstrip("\x00")] = float(m.param_value)
+        pid = param_id_text(m.param_id)
+        ptype = int(m.param_type)
+        self.params[pid] = decode_param_value(float(m.param_value), ptype, self.param_bytewise)
+        self.param_types[pid] = ptype
         return ["param"]
+
+    def _on_SYSTEM_TIME(self, m, rx, addr):
+        if self.clock is not None and m.time_boot_ms > 0:
+            self.clock.observe(m.time_boot_ms / 1000.0, rx)
+        return []
+
+    def _on_ATTITUDE(self, m, rx, addr):
+        if self.clock is not None:
+            self.clock.observe(m.time_boot_ms / 1000.0, rx)
+        return []
+
+    def _on_TIMESYNC(self, m, rx, addr):
+        return ["timesync"]
+
+    @property
+    def estimator_ok(self) -> bool | None:
+        """The estimate is usable for position control (ESTIMATOR_STATUS flags, else the AHRS bit of
+        SYS_STATUS); None while neither was reported."""
+        f = self.estimator_flags
+        if f is not None:
+            return (f & EST_NEEDED) == EST_NEEDED and not f & EST_ACCEL_ERROR
+        return self.ahrs_ok
 
     def _on_COMMAND_ACK(self, m, rx, addr):
         ts, tc = getattr(m, "target_system", 0), getattr(m, "target_component", 0)
@@ -195,6 +265,9 @@ class VehicleView:
         self._att = self._pos = None
         self.landed_state = 0
         self.sensors_ok = None
+        self.prearm_ok = self.ahrs_ok = self.estimator_flags = self.odometry_resets = None
+        if self.clock is not None:
+            self.clock.reset()
         return ["reboot"]
 
     def _on_ODOMETRY(self, m, rx, addr):
@@ -218,6 +291,11 @@ class VehicleView:
         if verdict != "new":
             return self._verdict(verdict, rx)
         self.saw_odometry = True
+        events = ["state"]
+        rc = int(getattr(m, "reset_counter", 0))
+        if self.odometry_resets is not None and rc != self.odometry_resets:
+            events.append("estimator_reset")
+        self.odometry_resets = rc
         q = quat_ned_to_paper((q0, q1, q2, q3))
         if n != 1.0:
             q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
@@ -227,7 +305,9 @@ class VehicleView:
         st = VehicleState(stamp_ms / 1000.0, ned_to_paper((m.x, m.y, m.z)), vel, quat_to_euler(q),
                           ned_to_paper((m.rollspeed, m.pitchspeed, m.yawspeed)))
         self.sample = StateSample(st, stamp_ms, rx)
-        return ["state"]
+        if self.clock is not None:
+            self.clock.observe(stamp_ms / 1000.0, rx)
+        return events
 
     def _on_ATTITUDE_QUATERNION(self, m, rx, addr):
         if self.state_source == "odometry" or (self.state_source == "auto" and self.saw_odometry):
@@ -243,6 +323,8 @@ class VehicleView:
         if verdict != "new":
             return self._verdict(verdict, rx) if verdict != "same" or self._pos is None else []
         self._att = (m.time_boot_ms, (m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed), rx)
+        if self.clock is not None:
+            self.clock.observe(m.time_boot_ms / 1000.0, rx)
         return self._combine()
 
     def _on_LOCAL_POSITION_NED(self, m, rx, addr):
@@ -256,6 +338,8 @@ class VehicleView:
         if verdict != "new":
             return self._verdict(verdict, rx)
         self._pos = (m.time_boot_ms, (m.x, m.y, m.z), (m.vx, m.vy, m.vz), rx)
+        if self.clock is not None:
+            self.clock.observe(m.time_boot_ms / 1000.0, rx)
         return self._combine()
 
     def _combine(self) -> list[str]:

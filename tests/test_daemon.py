@@ -475,7 +475,8 @@ def test_wrong_sysid_ignored():
 def test_ardupilot_sets_guid_options_or_refuses():
     ap = FakeAutopilot(autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA)
     ap.custom_mode = 2
-    ap.params = {"MOT_THST_HOVER": 0.36, "GUID_OPTIONS": 0.0}
+    ap.params = {"MOT_THST_HOVER": 0.36, "GUID_OPTIONS": 0.0, "FENCE_ENABLE": 0.0, "FENCE_TYPE": 7.0,
+                 "FENCE_RADIUS": 150.0, "FENCE_ALT_MAX": 100.0}
     over = {"profile": {"autopilot": "ardupilot", "allowed_outputs": ["attitude", "rates"]},
             "output": {"hover_thrust_param": "MOT_THST_HOVER"}, "profile_name": "ardupilot"}
     d, ap, clock = make(over, autopilot=ap)
@@ -486,7 +487,8 @@ def test_ardupilot_sets_guid_options_or_refuses():
     assert modes and int(modes[0].param2) == 20               # GUIDED_NOGPS
     assert d.hover_thrust == pytest.approx(0.36)
     ap2 = FakeAutopilot(autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA)
-    ap2.params = {"MOT_THST_HOVER": 0.36, "GUID_OPTIONS": 0.0}
+    ap2.params = {"MOT_THST_HOVER": 0.36, "GUID_OPTIONS": 0.0, "FENCE_ENABLE": 0.0, "FENCE_TYPE": 7.0,
+                  "FENCE_RADIUS": 150.0, "FENCE_ALT_MAX": 100.0}
     over2 = dict(over, profile=dict(over["profile"], allow_thrust_option=False))
     d2, ap2, clock2 = make(over2, autopilot=ap2)
     ap2.heartbeat()

@@ -1,0 +1,724 @@
+"""Mission phases and failsafes (the daemon's state machine).
+
+CONNECT (autopilot heartbeat) → PREPARE (streams, parameters, health, estimate; parameters the
+profile sets, written and read back) → ARM (once the pre-arm checks pass; refusals with a pre-arm
+reason retried) → TAKEOFF (autopilot take-off, when landed) → STREAM (setpoints before the mode
+switch, as PX4 wants) → ENGAGE (OFFBOARD / GUIDED_NOGPS, ACK and heartbeat) → FLY (a smooth climb
+and transit from where the vehicle is, then the trajectory) → LAND → DONE (parameters put back).
+
+Failsafes: stale state → level hover for a grace period, then HOLD/LAND requested; autopilot
+heartbeat lost → stop commanding, keep listening; autopilot reboot → controller reset, stop
+commanding; a pilot or GCS switching modes → yield for good; the estimate reported bad, or the
+vehicle leaving the safety envelope → control handed back (HOLD/LAND) with the reason; an
+estimator reset (ODOMETRY reset_counter, a position jump) → integrators and reference re-anchored;
+non-finite controller output or an exception → level hover, counted; SIGINT/SIGTERM → HOLD (or
+LAND) requested and acknowledged.
+
+Times: ``now`` is the mission clock — the autopilot's time in real time (``runtime.clock``), the
+wall clock in lockstep (where the sim's time only moves when we answer); ages of the held state
+and heartbeat are converted to it by the daemon (``age``).
+"""
+from __future__ import annotations
+
+import enum
+import logging
+import math
+
+from ..link import M
+from ..trajectory import Prelude, make_trajectory
+from .commands import MAV_RESULT_ACCEPTED, RESULT_NAMES
+from .envelope import FENCE_PARAMS, fence_limits
+from .readiness import is_prearm_refusal
+
+log = logging.getLogger("fc_companion.daemon")
+
+EXIT_OK, EXIT_ABORTED, EXIT_CONFIG = 0, 1, 2
+LANDED_ON_GROUND, LANDED_IN_AIR = 1, 2
+GUID_OPTIONS_THRUST = 8
+
+
+class Phase(enum.Enum):
+    CONNECT = "connect"
+    PREPARE = "prepare"
+    ARM = "arm"
+    TAKEOFF = "takeoff"
+    STREAM = "stream"
+    ENGAGE = "engage"
+    FLY = "fly"
+    STALE = "stale"
+    FAILSAFE = "failsafe"
+    LAND = "land"
+    LINK_LOST = "link_lost"
+    DONE = "done"
+
+
+# lockstep: phases in which the daemon echoes the sim's stamp without commanding (the vehicle is in
+# an autopilot mode: preparing, arming, taking off, landing, in its failsafe)
+ECHO_ONLY_PHASES = (Phase.PREPARE, Phase.ARM, Phase.TAKEOFF, Phase.LAND, Phase.FAILSAFE)
+STREAMING_PHASES = (Phase.STREAM, Phase.ENGAGE, Phase.FLY, Phase.STALE)
+
+
+class Mission:
+    """The state machine; ``d`` is the daemon, which owns the parts (view, commands, params,
+    readiness, controller, output, records) this machine acts on."""
+
+    def __init__(self, d):
+        self.d = d
+        cfg = d.cfg
+        self.cfg = cfg
+        self.phase = Phase.CONNECT
+        self.phase_t = d.now(d.mono)
+        self.exit_code: int | None = None
+        self.exit_reason = ""
+        self.traj = None
+        self.last_link_trouble = -math.inf
+        self.expect_mode_change = False
+        self.engage_stamp_ms: int | None = None
+        self.engage_t: float | None = None
+        self.fly_t_offset = 0.0
+        self.stale_since: float | None = None
+        self.consecutive_errors = 0
+        self.signal: int | None = None
+        self.engage_ack_hb: int | None = None
+        self.engage_cmd_stamp_ms: int | None = None
+        self.land_reason = "landed"
+        self.land_exit = EXIT_OK
+        self.failsafe_cause = ""
+        self.fly_wall: list | None = None
+        self.start_t: float | None = None          # first heartbeat (start-up timeout from here)
+        self.arm_retry_at: float | None = None
+        self.arm_refusals = 0
+        self.prepared = False
+        self.params_asked_t: float | None = None
+        self.spool_until: float | None = None       # controller climb: idle thrust until then
+        self.estimator_bad_since: float | None = None
+        self.anchor = (0.0, 0.0, 0.0)               # reference offset after estimator resets
+        self.estimator_resets = 0
+        self.timeline: list[tuple[float, str, bool, str]] = []   # (autopilot s, mode, armed, phase)
+        self.handback_reason = ""
+        self.phase_mt = self.phase_t
+        self.arm_asked_t = 0.0
+        self._arm_asked_wall = 0.0
+        self._engage_asked_wall = 0.0
+        self._takeoff_sent_wall = 0.0
+        self._takeoff_wait_param = False
+        self._climb_pending = False
+        self._optional_params: list[str] = []
+        self.fence_applied = not (cfg.envelope.enabled and cfg.envelope.use_autopilot_fence)
+
+    # ================================================================== helpers
+    def set_phase(self, phase: Phase, now: float, why: str = "") -> None:
+        if phase != self.phase:
+            log.info("phase %s -> %s%s", self.phase.value, phase.value, f" ({why})" if why else "")
+            self.phase = phase
+            self.phase_t = now
+            self.phase_mt = self.mission_time(now)
+
+    def exit(self, code: int, reason: str, now: float) -> None:
+        if self.exit_code is None:
+            self.exit_code = code
+            self.exit_reason = reason
+            (log.info if code == EXIT_OK else log.error)("mission end (exit %d): %s", code, reason)
+            self.set_phase(Phase.DONE, now, reason)
+            restored = self.d.params.restore_all()
+            if restored:
+                log.info("putting back parameters %s", ", ".join(restored))
+
+    def cmd(self, command: int, params: tuple, now_wall: float | None = None) -> None:
+        p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+        self.d.commands.submit(command, p, self.d.mono if now_wall is None else now_wall)
+
+    def mode_cmd(self, kind: str) -> None:
+        """Ask for a mode by role: offboard, hold, land (profile-specific numbers)."""
+        pr = self.cfg.profile
+        if pr.autopilot == "px4":
+            main, sub = {"offboard": (pr.offboard_main_mode, 0), "hold": (4, 3), "land": (4, 6)}[kind]
+        else:
+            main = {"offboard": self.control_mode_number(), "hold": pr.hold_mode, "land": pr.land_mode}[kind]
+            sub = 0
+        self.cmd(M.MAV_CMD_DO_SET_MODE, (M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub))
+        if kind != "offboard":
+            self.expect_mode_change = True
+
+    def control_mode_number(self) -> int:
+        pr = self.cfg.profile
+        return pr.position_mode if self.cfg.output.mode == "position" else pr.guided_mode
+
+    def in_control_mode(self) -> bool:
+        """In OFFBOARD / GUIDED(_NOGPS) per the newest heartbeat; after an accepted mode switch, also
+        until the first heartbeat that follows the ACK (lockstep sims beat at 1 Hz of sim time)."""
+        v = self.d.view
+        if self.engage_ack_hb is not None and v.hb_count == self.engage_ack_hb:
+            return True
+        return v.in_mode(self.cfg.profile.offboard_main_mode, self.control_mode_number())
+
+    def mode_settled(self, now: float) -> bool:
+        """Act on the mode of the newest heartbeat only once a state received with or after it is
+        held (or none came within stale_state_s): an autopilot that restarted shows it by its time
+        going back in that state (a reboot), not in its heartbeat, and must not be taken for a pilot
+        or a failsafe of the vehicle we knew."""
+        v = self.d.view
+        s = v.sample
+        if s is None or v.hb_rx_s is None:
+            return True
+        return s.rx_s >= v.hb_rx_s or self.d.age(v.hb_rx_s) > self.cfg.failsafe.stale_state_s
+
+    def ack(self, command: int):
+        return self.d.commands.result(command)
+
+    def reason_text(self, since_wall: float) -> str:
+        texts = [t for (rx, _sev, t) in self.d.view.statustext if rx >= since_wall]
+        return f" (autopilot: {'; '.join(texts[-3:])})" if texts else ""
+
+    def recent_texts(self, since_wall: float) -> list[str]:
+        return [t for (rx, _sev, t) in self.d.view.statustext if rx >= since_wall]
+
+    def mission_time(self, now: float) -> float:
+        """Lockstep: autopilot (sim) time of the newest state; real time: the mission clock."""
+        v = self.d.view
+        if self.cfg.loop.lockstep and v.sample is not None:
+            return v.sample.stamp_ms / 1000.0
+        return now
+
+    def state_fresh(self) -> bool:
+        return self.d.state_age() < self.cfg.failsafe.stale_state_s
+
+    # ================================================================== the machine
+    def step(self, now: float, events: list[str]) -> None:
+        d, v, cfg, ph = self.d, self.d.view, self.cfg, self.phase
+        if "mode_change" in events:
+            self.timeline.append((round(now, 3), v.mode, v.armed, ph.value))
+        if not self.fence_applied and "param" in events:
+            self._apply_fence()
+        if ph == Phase.DONE:
+            return
+        if self.signal is not None:
+            self.on_signal(now)
+            return
+        hb_lost = v.known and d.age(v.hb_rx_s) > cfg.link.heartbeat_timeout_s
+        if hb_lost and ph not in (Phase.CONNECT, Phase.LINK_LOST):
+            self.last_link_trouble = now
+            log.error("autopilot heartbeat lost for %.1f s: stop commanding, keep listening", d.age(v.hb_rx_s))
+            self.set_phase(Phase.LINK_LOST, now, "heartbeat lost")
+            return
+        getattr(self, "_ph_" + ph.value)(now, events)
+
+    # ------------------------------------------------------------------ start-up
+    def _startup_expired(self, now: float) -> bool:
+        to = self.cfg.mission.startup_timeout_s
+        return to > 0 and self.start_t is not None and now - self.start_t > to
+
+    def _ph_connect(self, now, events):
+        v = self.d.view
+        if v.known and self.d.age(v.hb_rx_s) < self.cfg.link.heartbeat_timeout_s:
+            log.info("autopilot sysid %d compid %d, mode %s, %s", v.target_system, v.target_component, v.mode,
+                     "armed" if v.armed else "disarmed")
+            if self.start_t is None:
+                self.start_t = now
+            self.set_phase(Phase.PREPARE, now)
+        elif now - self.phase_t > self.cfg.link.connect_timeout_s:
+            self.exit(EXIT_ABORTED, f"no autopilot heartbeat within {self.cfg.link.connect_timeout_s:g} s", now)
+
+    def wanted_params(self) -> tuple[list[str], list[str], list[str]]:
+        """Parameters to read: (required, optional, background). Required ones are waited for (the
+        daemon writes them, or cannot fly right without them); optional ones for at most
+        ``mission.param_timeout_s`` (then the configured values stand); background ones are read
+        but never waited for (the autopilot's fence, the originals of values written later)."""
+        o, pr, ms = self.cfg.output, self.cfg.profile, self.cfg.mission
+        required = [p.name for p in pr.set_params]
+        optional, background = [], []
+        if o.hover_thrust_param and o.mode != "position":
+            optional.append(o.hover_thrust_param)
+        if o.mode == "torque":
+            optional += [p for p in o.torque_max_params if p]
+        if o.mode == "rates":
+            optional += [p for p in o.rate_bandwidth_params if p]
+        if pr.autopilot == "ardupilot" and o.mode != "position":
+            required.append("GUID_OPTIONS")
+        if pr.autopilot == "px4" and ms.takeoff_by == "autopilot":
+            background.append("MIS_TAKEOFF_ALT")
+        if self.cfg.envelope.enabled and self.cfg.envelope.use_autopilot_fence:
+            background += list(FENCE_PARAMS[pr.autopilot])
+        return required, optional, background
+
+    def _ph_prepare(self, now, events):
+        d, cfg = self.d, self.cfg
+        d.readiness.request_streams(now)
+        if self.params_asked_t is None:
+            required, optional, background = self.wanted_params()
+            d.params.want(*required, *optional)
+            d.params.background(*background)         # asked, not waited for
+            self._optional_params = optional
+            self.params_asked_t = now
+        elif now - self.params_asked_t > cfg.mission.param_timeout_s:
+            late = [p for p in self._optional_params if p in d.params.missing()]
+            if late:
+                log.warning("parameters %s not received: using configured values", ", ".join(late))
+                d.params.give_up(late)
+        missing = d.readiness.missing(now, self.state_fresh(), d.params.missing(), need_prearm=False)
+        if not missing and not self.prepared:
+            if d.controller is None and cfg.output.mode != "position":
+                d.build_controller()
+            if not self._apply_params(now):
+                return
+            self.prepared = True
+        if not missing and self.prepared:
+            pending = d.params.pending()
+            if pending:
+                missing = [f"waiting for the autopilot to take parameters {', '.join(pending)}"]
+            elif d.params.failed():
+                self.exit(EXIT_ABORTED, f"the autopilot did not take parameters {', '.join(d.params.failed())}", now)
+                return
+            else:
+                self._decide_start(now)
+                return
+        d.readiness.report(now, missing)
+        if self._startup_expired(now):
+            self.exit(EXIT_ABORTED, f"autopilot not ready within {cfg.mission.startup_timeout_s:g} s: "
+                                    f"{'; '.join(missing) or 'unknown'}", now)
+
+    def _apply_fence(self) -> None:
+        """The autopilot's fence tightens the envelope once all its parameters are known."""
+        pr = self.cfg.profile
+        names = FENCE_PARAMS[pr.autopilot]
+        params = self.d.view.params
+        enable = names[0]
+        if enable in params and (params[enable] <= 0 or all(n in params for n in names)):
+            h, vt = fence_limits(pr.autopilot, params)
+            self.d.envelope.apply_fence(h, vt)
+            self.fence_applied = True
+            log.info("safety envelope: %s", self.d.envelope.limits())
+
+    def _apply_params(self, now: float) -> bool:
+        """Hover thrust, torque scale, rate bandwidth, the autopilot's fence; the profile's
+        parameters and ArduPilot's GUID_OPTIONS bit 3 (thrust as thrust) written (read back later)."""
+        d, o, pr = self.d, self.cfg.output, self.cfg.profile
+        params = d.view.params
+        if o.hover_thrust_param and o.hover_thrust_param in params:
+            h = params[o.hover_thrust_param]
+            if 0.05 <= h <= 0.95:
+                if abs(h - d.output.hover_thrust) > 1e-6:
+                    log.info("hover thrust %.3f from %s", h, o.hover_thrust_param)
+                d.output.hover_thrust = h
+            else:
+                log.warning("%s = %g is implausible: keeping %.3f", o.hover_thrust_param, h, d.output.hover_thrust)
+        if o.mode == "torque":
+            got = [params.get(p) for p in o.torque_max_params]
+            if all(g is not None and g > 0 for g in got):
+                d.output.torque_max = tuple(got)
+        if o.mode == "rates" and len(o.rate_bandwidth_params) == 3:
+            got = [params.get(p) for p in o.rate_bandwidth_params]
+            setter = getattr(d.controller, "set_rate_loop_bandwidth", None)
+            if all(g is not None and g > 0 for g in got) and setter is not None:
+                log.info("rate-loop bandwidth %s rad/s from %s", got, ", ".join(o.rate_bandwidth_params))
+                setter(tuple(got))
+        if pr.autopilot == "ardupilot" and o.mode != "position":
+            opts = int(params.get("GUID_OPTIONS", 0))
+            if not opts & GUID_OPTIONS_THRUST:
+                if not pr.allow_thrust_option:
+                    self.exit(EXIT_ABORTED, "ArduPilot GUID_OPTIONS bit 3 is not set: SET_ATTITUDE_TARGET thrust "
+                                            "would be a climb rate; set it or allow_thrust_option", now)
+                    return False
+                log.info("setting GUID_OPTIONS %d -> %d (thrust as thrust)", opts, opts | GUID_OPTIONS_THRUST)
+                d.params.set("GUID_OPTIONS", float(opts | GUID_OPTIONS_THRUST))
+        for p in pr.set_params:
+            if params.get(p.name) != p.value:
+                log.info("setting %s %s -> %g", p.name, params.get(p.name), p.value)
+            d.params.set(p.name, p.value)
+        return True
+
+    def _decide_start(self, now: float) -> None:
+        v, mc = self.d.view, self.cfg.mission
+        airborne = v.armed and v.landed_state != LANDED_ON_GROUND
+        if airborne:
+            self.set_phase(Phase.STREAM, now, "airborne: engage in the air")
+        elif mc.on_ground == "abort":
+            self.exit(EXIT_ABORTED, "vehicle on the ground and mission.on_ground is abort", now)
+        elif self.cfg.profile.autopilot == "ardupilot":
+            self.set_phase(Phase.STREAM, now, "ArduPilot: mode first, then arm")
+        else:
+            self.set_phase(Phase.ARM, now, "on the ground: arm when ready")
+            self.arm_retry_at = now
+
+    # ------------------------------------------------------------------ arming and take-off
+    def _ph_arm(self, now, events):
+        d, v = self.d, self.d.view
+        if v.armed and not d.commands.waiting(M.MAV_CMD_COMPONENT_ARM_DISARM):
+            self._armed(now)
+            return
+        if self.arm_retry_at is not None:        # not asked yet (or retrying after a refusal)
+            missing = d.readiness.missing(now, self.state_fresh(), [], need_prearm=True)
+            if missing:
+                d.readiness.report(now, missing)
+                if self._startup_expired(now):
+                    self.exit(EXIT_ABORTED, f"autopilot not ready to arm within "
+                                            f"{self.cfg.mission.startup_timeout_s:g} s: {'; '.join(missing)}", now)
+                return
+            if now >= self.arm_retry_at:
+                self.arm_retry_at = None
+                self._arm_asked_wall = d.mono
+                d.commands.forget(M.MAV_CMD_COMPONENT_ARM_DISARM)
+                self.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,))
+                self.arm_asked_t = now
+            return
+        res = self.ack(M.MAV_CMD_COMPONENT_ARM_DISARM)
+        if res is None:
+            return
+        if res != MAV_RESULT_ACCEPTED:
+            texts = self.recent_texts(self._arm_asked_wall - 1.0)
+            why = f"{RESULT_NAMES.get(res, res)}{self.reason_text(self._arm_asked_wall - 1.0)}"
+            if res != "timeout" and is_prearm_refusal(res, texts) and not self._startup_expired(now):
+                self.arm_refusals += 1
+                if self.arm_refusals == 1 or self.arm_refusals % 5 == 0:
+                    log.warning("arming refused: %s, retrying in %g s", why, self.cfg.mission.arm_retry_s)
+                self.arm_retry_at = now + self.cfg.mission.arm_retry_s
+                return
+            self.exit(EXIT_ABORTED, f"arming refused: {why}", now)
+            return
+        if not v.armed and now - self.arm_asked_t > 3.0:
+            self.exit(EXIT_ABORTED, "arming acknowledged but the heartbeat never showed armed", now)
+
+    def _armed(self, now: float) -> None:
+        d, ms = self.d, self.cfg.mission
+        log.info("armed after %.1f s of start-up%s", now - (self.start_t or now),
+                 f" ({self.arm_refusals} refusals)" if self.arm_refusals else "")
+        if self.cfg.profile.autopilot == "ardupilot":
+            if ms.takeoff_by == "autopilot":
+                self._takeoff(now)
+            else:
+                self._start_flight(now, climb=True)     # GUIDED_NOGPS already engaged; the climb is ours
+            return
+        if ms.takeoff_by == "controller":
+            self._climb_pending = True
+            self.set_phase(Phase.STREAM, now, "armed; the controller flies the climb")
+            return
+        d.params.set("MIS_TAKEOFF_ALT", float(ms.takeoff_alt_m))
+        self._takeoff_wait_param = True
+        self.set_phase(Phase.TAKEOFF, now, "armed")
+
+    def _takeoff(self, now: float) -> None:
+        alt = self.cfg.mission.takeoff_alt_m
+        # PX4: NaN altitude = MIS_TAKEOFF_ALT (set and read back before); ArduPilot GUIDED: param7
+        # is the altitude above home
+        p7 = alt if self.cfg.profile.autopilot == "ardupilot" else math.nan
+        self.cmd(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan, math.nan, p7))
+        self._takeoff_wait_param = False
+        self._takeoff_sent_wall = self.d.mono
+        self.set_phase(Phase.TAKEOFF, now, f"take-off to {alt:g} m asked")
+
+    def _ph_takeoff(self, now, events):
+        d, v = self.d, self.d.view
+        if self._takeoff_wait_param:
+            if d.params.confirmed("MIS_TAKEOFF_ALT") or "MIS_TAKEOFF_ALT" in d.params.failed() \
+                    or d.view.params.get("MIS_TAKEOFF_ALT") is None and "MIS_TAKEOFF_ALT" not in d.params.pending():
+                self._takeoff(now)
+            elif now - self.phase_t > 3.0:
+                log.warning("MIS_TAKEOFF_ALT not read back: taking off anyway")
+                self._takeoff(now)
+            return
+        res = self.ack(M.MAV_CMD_NAV_TAKEOFF)
+        if res is not None and res != MAV_RESULT_ACCEPTED:
+            self.exit(EXIT_ABORTED, f"takeoff refused: {RESULT_NAMES.get(res, res)}"
+                                    f"{self.reason_text(self._takeoff_sent_wall - 1.0)}", now)
+            return
+        s = v.sample
+        alt = self.cfg.mission.takeoff_alt_m
+        # done when the autopilot says so (in air, out of its takeoff mode: PX4 goes to HOLD) and the
+        # climb has stopped, or at 90 % of the height; PX4's HOLD keeps where the climb ended
+        in_takeoff_mode = v.autopilot == "px4" and v.in_mode(4, -1) and (v.custom_mode >> 24) & 0xFF == 2
+        if s is not None and v.landed_state == LANDED_IN_AIR and abs(s.state.vel_m_s[2]) < 0.3 and (
+                s.state.pos_m[2] >= 0.9 * alt or (not in_takeoff_mode and s.state.pos_m[2] >= 0.5 * alt)):
+            if self.cfg.profile.autopilot == "ardupilot":
+                self._start_flight(now)                 # already in GUIDED
+            else:
+                self.set_phase(Phase.STREAM, now, f"took off to {s.state.pos_m[2]:.2f} m")
+        elif now - self.phase_t > self.cfg.mission.takeoff_timeout_s:
+            z = f"{s.state.pos_m[2]:.2f} m" if s is not None else "no state"
+            self.exit(EXIT_ABORTED, f"takeoff did not reach its altitude in {self.cfg.mission.takeoff_timeout_s:g} s "
+                                    f"(at {z}, mode {v.mode})", now)
+
+    # ------------------------------------------------------------------ engaging
+    def _ph_stream(self, now, events):
+        # level-hover setpoints flow from the control step; after pre_stream_s ask for the mode
+        if self.mission_time(now) - self.phase_mt >= self.cfg.mission.pre_stream_s:
+            self.mode_cmd("offboard")
+            self.engage_ack_hb = None
+            s = self.d.view.sample
+            self.engage_cmd_stamp_ms = s.stamp_ms if s else None
+            self._engage_asked_wall = self.d.mono
+            self.set_phase(Phase.ENGAGE, now)
+
+    def _ph_engage(self, now, events):
+        res = self.ack(M.MAV_CMD_DO_SET_MODE)
+        pr = self.cfg.profile
+        if res is not None and res != MAV_RESULT_ACCEPTED:
+            self.exit(EXIT_ABORTED, f"mode switch refused: {RESULT_NAMES.get(res, res)}"
+                                    f"{self.reason_text(self._engage_asked_wall - 1.0)}", now)
+            return
+        if res == MAV_RESULT_ACCEPTED and self.engage_ack_hb is None:
+            self.engage_ack_hb = self.d.view.hb_count
+        if res == MAV_RESULT_ACCEPTED and self.in_control_mode():
+            if pr.autopilot == "ardupilot" and not self.d.view.armed:
+                self.set_phase(Phase.ARM, now, "ArduPilot: arm in " + self.d.view.mode)
+                self.arm_retry_at = now
+                return
+            self._start_flight(now, climb=self._climb_pending)
+        elif now - self.phase_t > self.cfg.mission.engage_timeout_s:
+            name = "OFFBOARD" if pr.autopilot == "px4" else ("GUIDED" if self.cfg.output.mode == "position"
+                                                             else "GUIDED_NOGPS")
+            self.exit(EXIT_ABORTED, f"the autopilot did not enter {name} within {self.cfg.mission.engage_timeout_s:g} s "
+                                    f"(mode {self.d.view.mode}){self.reason_text(self._engage_asked_wall - 1.0)}", now)
+
+    def _start_flight(self, now: float, climb: bool = False) -> None:
+        d, ms = self.d, self.cfg.mission
+        s = d.view.sample
+        if d.controller is not None:
+            d.controller.reset()
+        # trajectory time 0 = the autopilot time at which it engaged: in lockstep the sim switches
+        # mode while it holds the state our command was sent with
+        if self.cfg.loop.lockstep and self.engage_cmd_stamp_ms is not None:
+            self.engage_stamp_ms = self.engage_cmd_stamp_ms
+        else:
+            self.engage_stamp_ms = s.stamp_ms if s else 0
+        self.engage_t = now
+        self.fly_wall = [d.mono, None]
+        self.spool_until = now + ms.climb_delay_s if climb and ms.climb_delay_s > 0 else None
+        if self.traj is None:
+            self.traj = self._build_trajectory(s, climb)
+        self._climb_pending = False
+        self.set_phase(Phase.FLY, now, "mode switch accepted" if not climb else "armed: climbing")
+
+    def _build_trajectory(self, s, climb: bool):
+        """The configured trajectory; from where the vehicle is (``start_from: engaged``) with a
+        smooth climb (a take-off flown by the controller) and transit in front, never a step."""
+        ms = self.cfg.mission
+        pos = s.state.pos_m if s else (0.0, 0.0, 0.0)
+        yaw = s.state.euler_rad[2] if s else 0.0
+        inner = make_trajectory(self.cfg.trajectory, pos, yaw)
+        start = ms.start_from
+        if start == "auto":
+            start = "reference" if self.cfg.trajectory.kind == "paper" else "engaged"
+        if start == "reference" and not climb:
+            return inner
+        legs = []
+        if climb:
+            legs.append(((pos[0], pos[1], ms.takeoff_alt_m), ms.takeoff_speed_m_s, ms.takeoff_accel_m_s2, "climb"))
+        legs.append((None, ms.transit_speed_m_s, ms.transit_accel_m_s2, "transit"))
+        pre = Prelude(inner, pos, yaw, legs)
+        if pre.prelude_s > 0:
+            log.info("trajectory: %.1f s of %s before the %s trajectory", pre.prelude_s,
+                     " + ".join(lbl for *_x, lbl in pre._legs), self.cfg.trajectory.kind)
+        return pre
+
+    def flight_time(self, now: float) -> float:
+        """Trajectory time: since engagement (sim time in lockstep), plus time flown before a resume;
+        a controller climb's idle spool-up is not part of it."""
+        v = self.d.view
+        if self.cfg.loop.lockstep and v.sample is not None:
+            t = (v.sample.stamp_ms - self.engage_stamp_ms) / 1000.0
+        else:
+            t = now - self.engage_t
+        if self.spool_until is not None:
+            t -= self.spool_until - self.engage_t
+        return self.fly_t_offset + t
+
+    def spooling(self, now: float) -> bool:
+        return self.spool_until is not None and now < self.spool_until
+
+    def duration(self) -> float:
+        pre = getattr(self.traj, "prelude_s", 0.0)
+        return pre + self.cfg.trajectory.duration_s
+
+    def segment(self, t: float) -> str:
+        seg = getattr(self.traj, "segment", None)
+        return seg(t) if seg is not None else "main"
+
+    # ------------------------------------------------------------------ flying
+    def _ph_fly(self, now, events):
+        d, v, fs = self.d, self.d.view, self.cfg.failsafe
+        if not self.in_control_mode():
+            if self.mode_settled(now):
+                self.left_control_mode(now)
+            return
+        if d.state_age() > fs.stale_state_s:
+            self.last_link_trouble = now
+            self.stale_since = now
+            log.warning("state stale (%.0f ms): level hover for %.2f s", d.state_age() * 1e3, fs.stale_grace_s)
+            self.set_phase(Phase.STALE, now, "stale state")
+            return
+        if "estimator_reset" in events or "position_jump" in events:
+            self.reanchor(now, "estimator reset (ODOMETRY reset_counter)" if "estimator_reset" in events
+                          else "position jump")
+        est = v.estimator_ok
+        if est is False:
+            if self.estimator_bad_since is None:
+                self.estimator_bad_since = now
+            elif now - self.estimator_bad_since >= fs.estimator_grace_s:
+                self.hand_back(now, "the autopilot reports its estimate bad", self.cfg.failsafe.action)
+                return
+        else:
+            self.estimator_bad_since = None
+        if self.spooling(now):
+            return
+        s = v.sample
+        ref = d.last_ref
+        if s is not None:
+            why = d.envelope.check(now, s.state.pos_m, s.state.euler_rad, ref.pos_m if ref is not None else None)
+            if why is not None:
+                self.hand_back(now, f"left the safety envelope: {why}", self.cfg.envelope.action)
+                return
+        if self.flight_time(now) >= self.duration():
+            self.complete(now)
+
+    def reanchor(self, now: float, why: str) -> None:
+        """The estimate jumped (a reset): restart the controller's integrators and filters, and
+        shift the reference by the jump so that the error does not."""
+        d = self.d
+        self.estimator_resets += 1
+        jump = d.last_jump
+        if jump is not None:
+            self.anchor = tuple(a + j for a, j in zip(self.anchor, jump))
+        if d.controller is not None:
+            d.controller.reset()
+        log.warning("%s: controller re-anchored, reference shifted by %s m", why,
+                    tuple(round(j, 3) for j in (jump or (0.0, 0.0, 0.0))))
+
+    def hand_back(self, now: float, why: str, action: str) -> None:
+        """Give the vehicle back to the autopilot (HOLD or LAND) with the reason."""
+        self.handback_reason = why
+        log.error("%s: %s requested", why, action.upper())
+        self.mode_cmd(action)
+        self.failsafe_cause = "handback"
+        if action == "land":
+            self.land_reason = f"{why}; LAND requested; landed"
+            self.land_exit = EXIT_ABORTED
+            self.set_phase(Phase.LAND, now, why)
+        else:
+            self.set_phase(Phase.FAILSAFE, now, why)
+
+    def _ph_stale(self, now, events):
+        d, fs = self.d, self.cfg.failsafe
+        if not self.in_control_mode():
+            if self.mode_settled(now):
+                self.left_control_mode(now)
+            return
+        if d.state_age() <= fs.stale_state_s:
+            log.info("state fresh again after %.0f ms", (now - self.stale_since) * 1e3)
+            self.set_phase(Phase.FLY, now, "state fresh")
+            return
+        if now - self.phase_t >= fs.stale_grace_s:
+            self.mode_cmd(fs.action)
+            self.failsafe_cause = "stale"
+            self.set_phase(Phase.FAILSAFE, now, f"stale state: {fs.action.upper()} requested")
+
+    def _ph_failsafe(self, now, events):
+        left = not self.in_control_mode()
+        if left and not self.mode_settled(now):
+            return
+        if left and self.failsafe_cause == "stale" and self.cfg.failsafe.after_link_loss != "hold":
+            # out of OFFBOARD after the state went stale: the autopilot's offboard-loss failsafe or our
+            # own request, either way a link loss: land or resume as configured
+            self.left_control_mode(now)
+        elif left or now - self.phase_t > 3.0:
+            why = f": {self.handback_reason}" if self.handback_reason else ""
+            self.exit(EXIT_ABORTED, f"aborted by a failsafe{why}; vehicle in {self.d.view.mode}", now)
+
+    def left_control_mode(self, now: float) -> None:
+        """The vehicle left OFFBOARD/GUIDED without us asking: autopilot failsafe or pilot/GCS."""
+        fs = self.cfg.failsafe
+        mode = self.d.view.mode
+        if now - self.last_link_trouble <= fs.link_loss_memory_s or self.phase == Phase.STALE:
+            log.warning("autopilot failsafe after link trouble: mode %s", mode)
+            if fs.after_link_loss == "resume":
+                self.fly_t_offset = self.flight_time(now)
+                self.set_phase(Phase.STREAM, now, "resuming through the lifecycle")
+            elif fs.after_link_loss == "land":
+                self.mode_cmd("land")
+                self.set_phase(Phase.LAND, now, "LAND after the autopilot's failsafe")
+                self.land_reason = f"autopilot failsafe ({mode}) after link loss; landed"
+                self.land_exit = EXIT_ABORTED
+            else:
+                self.exit(EXIT_ABORTED, f"aborted by the autopilot's failsafe after link loss (mode {mode})", now)
+        else:
+            self.exit(EXIT_ABORTED, f"vehicle taken out of control mode by the pilot or a ground station "
+                                    f"(mode {mode}): yielding{self.reason_text(self.d.mono - 2.0)}", now)
+
+    def complete(self, now: float) -> None:
+        if self.fly_wall is not None:
+            self.fly_wall[1] = self.d.mono
+        if self.cfg.mission.on_complete == "land":
+            self.mode_cmd("land")
+            self.land_reason = "mission flown; landed"
+            self.land_exit = EXIT_OK
+            self.set_phase(Phase.LAND, now, "trajectory complete")
+        else:
+            self.mode_cmd("hold")
+            self.exit(EXIT_OK, "mission flown; HOLD requested", now)
+
+    def _ph_land(self, now, events):
+        v = self.d.view
+        if not v.armed and now - self.phase_t > 0.2:
+            self.exit(self.land_exit, self.land_reason, now)
+        elif now - self.phase_t > self.cfg.mission.land_timeout_s:
+            s = v.sample
+            z = f"altitude {s.state.pos_m[2]:.2f} m, vz {s.state.vel_m_s[2]:.2f} m/s" if s else "no state"
+            landed = {0: "unknown", 1: "on ground", 2: "in air", 3: "taking off", 4: "landing"}.get(v.landed_state,
+                                                                                                  v.landed_state)
+            self.exit(EXIT_ABORTED, f"not disarmed within {self.cfg.mission.land_timeout_s:g} s of LAND: mode {v.mode}, "
+                                    f"{'armed' if v.armed else 'disarmed'}, landed state {landed}, {z}", now)
+        elif self.ack(M.MAV_CMD_DO_SET_MODE) not in (None, MAV_RESULT_ACCEPTED):
+            self.exit(EXIT_ABORTED, f"LAND refused by the autopilot{self.reason_text(self.d.mono - 2.0)}", now)
+
+    def _ph_link_lost(self, now, events):
+        d, v = self.d, self.d.view
+        if d.age(v.hb_rx_s) < 1.0 and self.mode_settled(now):
+            log.info("autopilot heartbeat back (mode %s)", v.mode)
+            if self.in_control_mode() and self.cfg.failsafe.after_link_loss == "resume":
+                self.set_phase(Phase.FLY, now, "still in control mode")
+            elif self.cfg.failsafe.after_link_loss == "resume":
+                self.fly_t_offset = self.flight_time(now) if self.engage_t is not None else 0.0
+                self.prepared = False
+                self.params_asked_t = None
+                self.set_phase(Phase.PREPARE, now, "lifecycle again")
+            elif self.in_control_mode():
+                # the autopilot kept offboard through the outage: we do not know the vehicle now
+                self.mode_cmd(self.cfg.failsafe.action)
+                self.exit(EXIT_ABORTED, f"link lost; {self.cfg.failsafe.action.upper()} requested", now)
+            elif self.cfg.failsafe.after_link_loss == "land":
+                self.mode_cmd("land")
+                self.set_phase(Phase.LAND, now, "LAND after the link loss")
+                self.land_reason = f"heartbeat lost, back in {v.mode}: LAND requested after link loss; landed"
+                self.land_exit = EXIT_ABORTED
+            else:
+                self.exit(EXIT_ABORTED, f"link lost; the autopilot is in {v.mode}: yielding", now)
+        elif now - self.phase_t > self.cfg.link.connect_timeout_s:
+            self.exit(EXIT_ABORTED, "autopilot heartbeat lost and not back", now)
+
+    def on_reboot(self, now: float) -> None:
+        d = self.d
+        log.error("autopilot reboot detected (its time went backwards): controller reset, not commanding")
+        if d.controller is not None:
+            d.controller.reset()
+        d.commands.clear()                 # nothing we asked the vehicle we knew goes to this one
+        self.last_link_trouble = now
+        if self.phase in (Phase.CONNECT, Phase.DONE):
+            return
+        if self.cfg.failsafe.after_link_loss == "resume":
+            self.engage_t = None
+            self.fly_t_offset = 0.0
+            self.traj = None
+            self.prepared = False
+            self.params_asked_t = None
+            self.set_phase(Phase.CONNECT, now, "autopilot rebooted: lifecycle again")
+        else:
+            self.exit(EXIT_ABORTED, "autopilot rebooted mid-flight: not commanding a vehicle we no longer know", now)
+
+    def on_signal(self, now: float) -> None:
+        action = self.cfg.failsafe.on_signal
+        if self.phase in (Phase.FLY, Phase.STALE, Phase.ENGAGE, Phase.STREAM) and self.d.view.known:
+            self.mode_cmd(action)
+            self.d.send_due_commands()
+            log.info("signal %d: %s requested", self.signal, action.upper())
+            self.exit(EXIT_OK, f"stopped by signal {self.signal}; {action.upper()} requested", now)
+        else:
+            self.exit(EXIT_OK, f"stopped by signal {self.signal}", now)

@@ -1,0 +1,167 @@
+"""Start-up like a companion that boots with its autopilot: what the autopilot must show before the
+daemon acts, the streams it asks for (again, until they come), and what it still waits for, said
+every few seconds.
+
+The pieces, in order: a fresh vehicle state (ODOMETRY, or ATTITUDE_QUATERNION + LOCAL_POSITION_NED:
+ArduPilot sends a local position only once its EKF has an origin), the parameters the daemon
+reads, healthy sensors (SYS_STATUS), a usable estimate (ESTIMATOR_STATUS flags, else the AHRS bit),
+and — when it must arm — the pre-arm check bit of SYS_STATUS. Pure logic: message arrival times
+and the clocks come in; requests go out through ``send_interval``.
+
+Serial links: the streams and the control rate are sized from the baud rate (a 57600-baud radio
+carries ~5.7 kB/s each way): :func:`budget_rate_hz`.
+"""
+from __future__ import annotations
+
+import logging
+
+from ..link import M
+
+log = logging.getLogger(__name__)
+
+# bytes of one frame on the wire (MAVLink 2 header 10 + CRC 2 + payload, unsigned, untruncated)
+FRAME_BYTES = {"ODOMETRY": 12 + 232, "ATTITUDE_QUATERNION": 12 + 48, "LOCAL_POSITION_NED": 12 + 28,
+               "SET_ATTITUDE_TARGET": 12 + 39, "SET_POSITION_TARGET_LOCAL_NED": 12 + 53}
+HOUSEKEEPING_BYTES_S = 300.0     # heartbeats, SYS_STATUS, EXTENDED_SYS_STATE, STATUSTEXT, acks
+
+
+def budget_rate_hz(baud: int, state_source: str, fraction: float) -> float:
+    """The fastest state stream (Hz) that fits ``fraction`` of a serial link's byte rate (10 bits a
+    byte) beside the housekeeping traffic; the setpoints go the other way and are smaller."""
+    per_state = FRAME_BYTES["ODOMETRY"] if state_source == "odometry" else \
+        FRAME_BYTES["ATTITUDE_QUATERNION"] + FRAME_BYTES["LOCAL_POSITION_NED"]
+    return max(1.0, (fraction * baud / 10.0 - HOUSEKEEPING_BYTES_S) / per_state)
+
+
+def effective_rate_hz(cfg, baud: int | None) -> float:
+    """The control (and state stream) rate: the configured one, capped on a serial link to what its
+    baud rate carries (``link.stream_budget_fraction`` of it)."""
+    rate = cfg.loop.rate_hz
+    if baud:
+        cap = budget_rate_hz(baud, cfg.link.state_source, cfg.link.stream_budget_fraction)
+        if cap < rate:
+            log.info("serial link at %d baud: control and state stream at %.0f Hz instead of %g Hz", baud, cap, rate)
+            return float(int(cap))
+    return rate
+
+
+class Readiness:
+    """Tracks the streams and answers "what is still missing?"."""
+
+    def __init__(self, view, state_source: str, rate_hz: float, autopilot: str, send_interval,
+                 request_every_s: float = 2.0, report_every_s: float = 5.0):
+        self.view = view
+        self.state_source = state_source
+        self.rate_hz = rate_hz
+        self.autopilot = autopilot
+        self.send_interval = send_interval          # f(msg_id, interval_us)
+        self.request_every_s = request_every_s
+        self.report_every_s = report_every_s
+        self.last_rx: dict[str, float] = {}         # message type -> autopilot time of its last arrival
+        self._asked: dict[int, float] = {}          # msg id -> autopilot time of the last request
+        self._fallback_at: float | None = None      # auto: ask ATT_Q + LPOS if no ODOMETRY by then
+        self._use_att_pos = state_source == "attitude_position"
+        self._last_report: float | None = None
+        self._last_missing: tuple = ()
+
+    # ------------------------------------------------------------------ streams
+    def seen(self, msg_type: str, now: float) -> None:
+        self.last_rx[msg_type] = now
+
+    def wanted_streams(self) -> list[tuple[int, str, int]]:
+        """(msg id, name, interval µs) of every stream the daemon needs."""
+        iv = int(round(1e6 / self.rate_hz))
+        out = []
+        if self._use_att_pos:
+            out += [(M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, "ATTITUDE_QUATERNION", iv),
+                    (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, "LOCAL_POSITION_NED", iv)]
+        else:
+            out.append((M.MAVLINK_MSG_ID_ODOMETRY, "ODOMETRY", iv))
+        out += [(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, "EXTENDED_SYS_STATE", 200_000),
+                (M.MAVLINK_MSG_ID_SYS_STATUS, "SYS_STATUS", 500_000)]
+        return out
+
+    def optional_streams(self) -> list[tuple[int, str, int]]:
+        """Asked for once (an autopilot without them refuses; the daemon does without)."""
+        if self.autopilot == "px4":
+            return [(M.MAVLINK_MSG_ID_ESTIMATOR_STATUS, "ESTIMATOR_STATUS", 500_000)]
+        return []
+
+    def request_streams(self, now: float, force: bool = False) -> None:
+        """Ask (SET_MESSAGE_INTERVAL) for every wanted stream once (at our rate, whatever the
+        autopilot streams by default), then again for each one not seen within
+        ``request_every_s``, at most once per ``request_every_s`` each; ``auto`` falls back from
+        ODOMETRY to ATTITUDE_QUATERNION + LOCAL_POSITION_NED when no ODOMETRY came within 1 s."""
+        if self.state_source == "auto" and not self._use_att_pos and not self.view.saw_odometry:
+            if self._fallback_at is None:
+                self._fallback_at = now + 1.0
+            elif now >= self._fallback_at:
+                log.info("no ODOMETRY from the autopilot: asking for ATTITUDE_QUATERNION + LOCAL_POSITION_NED")
+                self._use_att_pos = True
+        for msg_id, _name, iv in self.optional_streams():
+            if msg_id not in self._asked:
+                self._asked[msg_id] = now
+                self.send_interval(msg_id, iv)
+        for msg_id, name, iv in self.wanted_streams():
+            fresh = now - self.last_rx.get(name, -1e18) < self.request_every_s
+            if fresh and not force and msg_id in self._asked:
+                continue
+            if force or now - self._asked.get(msg_id, -1e18) >= self.request_every_s:
+                self._asked[msg_id] = now
+                self.send_interval(msg_id, iv)
+
+    # ------------------------------------------------------------------ what is missing
+    def missing(self, now: float, state_fresh: bool, params_missing: list[str], need_prearm: bool) -> list[str]:
+        """What the daemon still waits for, each as the line it logs."""
+        v = self.view
+        out = []
+        if not state_fresh:
+            if self._use_att_pos:
+                if "ATTITUDE_QUATERNION" not in self.last_rx:
+                    out.append("waiting for ATTITUDE_QUATERNION: no attitude yet")
+                if "LOCAL_POSITION_NED" not in self.last_rx or now - self.last_rx["LOCAL_POSITION_NED"] > 1.0:
+                    out.append("waiting for LOCAL_POSITION_NED: no position estimate yet")
+                if not out:
+                    out.append("waiting for a fresh state")
+            else:
+                out.append("waiting for ODOMETRY: no state yet" if "ODOMETRY" not in self.last_rx
+                           else "waiting for a fresh ODOMETRY")
+        if params_missing:
+            out.append("waiting for parameters " + ", ".join(params_missing))
+        if v.sensors_ok is False:
+            out.append("waiting for healthy sensors: " + (", ".join(v.unhealthy_sensors) or "unhealthy") + " not healthy")
+        if v.estimator_ok is False:
+            flags = v.estimator_flags
+            out.append("waiting for the estimator: " + (f"ESTIMATOR_STATUS flags 0x{flags:x}" if flags is not None
+                                                        else "AHRS not healthy"))
+        if need_prearm and v.prearm_ok is False:
+            out.append("waiting for the pre-arm checks" + self._prearm_reason())
+        return out
+
+    def _prearm_reason(self) -> str:
+        texts = [t for (_rx, _sev, t) in self.view.statustext if _is_prearm_text(t)]
+        return f" (autopilot: {texts[-1]})" if texts else ""
+
+    def report(self, now: float, missing: list[str]) -> None:
+        """Log what is missing when it changes and every ``report_every_s`` while it lasts."""
+        key = tuple(missing)
+        due = self._last_report is None or now - self._last_report >= self.report_every_s
+        if missing and (key != self._last_missing or due):
+            for line in missing:
+                log.info("%s", line)
+            self._last_report = now
+        self._last_missing = key
+
+
+def _is_prearm_text(text: str) -> bool:
+    t = text.lower()
+    return t.startswith("prearm") or "arming denied" in t or "resolve system health" in t or "preflight" in t
+
+
+def is_prearm_refusal(result: int, texts: list[str]) -> bool:
+    """An arming refusal that comes with a pre-arm reason (retried): PX4's TEMPORARILY_REJECTED, or
+    a refusal with a "PreArm:"/"Arming denied" STATUSTEXT (ArduPilot answers FAILED)."""
+    if result == 1:                   # MAV_RESULT_TEMPORARILY_REJECTED (PX4: health not ready yet)
+        return True
+    # ArduPilot: MAV_RESULT_FAILED with its "PreArm: ..." reasons; a DENIED is final
+    return result == 4 and any(t.lower().startswith("prearm") for t in texts)

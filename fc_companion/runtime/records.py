@@ -1,0 +1,109 @@
+"""Records of a flight: every control tick in ``flight.csv`` (and in memory for the summary), the
+loop's timing samples, and the flight part of the summary.
+
+Timing figures of a control tick (µs, wall clock):
+* ``state_age_at_send``: from the arrival of the state used (the kernel's receive stamp) to the
+  setpoint leaving: what the autopilot's state had aged when our answer to it went out;
+* ``processing``: from the tick's start to the setpoint leaving (our own work);
+* ``lateness``: from what triggered the tick (a state's arrival, or the fallback deadline when no
+  state came) to the tick's start (wake-up delay).
+"""
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+from .. import metrics
+
+CSV_COLUMNS = (["t_s", "stamp_ms", "phase", "mode", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s",
+                "phi_rad", "theta_rad", "psi_rad", "p_rad_s", "q_rad_s", "r_rad_s",
+                "x_ref_m", "y_ref_m", "z_ref_m", "vx_ref_m_s", "vy_ref_m_s", "vz_ref_m_s", "psi_ref_rad",
+                "thrust_n", "thrust_norm", "phi_cmd_rad", "theta_cmd_rad", "psi_cmd_rad",
+                "p_cmd_rad_s", "q_cmd_rad_s", "r_cmd_rad_s", "tau_phi_nm", "tau_theta_nm", "tau_psi_nm"]
+               + [f"e_{c}" for c in metrics.STATES] + [f"s_{c}" for c in metrics.STATES]
+               + [f"k_{c}" for c in metrics.STATES] + [f"lam_{c}" for c in metrics.STATES]
+               + ["mpc_status", "lateness_us", "compute_us", "state_age_us", "autopilot_s", "segment"])
+
+
+class Records:
+    def __init__(self):
+        self.csv = None
+        self._csv_file = None
+        self.history: list[tuple] = []
+        self.lateness_us: list[float] = []
+        self.compute_us: list[float] = []
+        self.state_age_us: list[float] = []
+        self.bare_lateness_us: list[float] = []
+
+    def open(self, log_dir: str | Path) -> None:
+        d = Path(log_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        self._csv_file = open(d / "flight.csv", "w", newline="", buffering=1 << 16)  # noqa: SIM115
+        self.csv = csv.writer(self._csv_file)
+        self.csv.writerow(CSV_COLUMNS)
+
+    def tick(self, t: float, sample, phase: str, mode: str, ref, cmd, thrust_norm: float,
+             lateness_s: float, compute_s: float, state_age_s: float | None, autopilot_s: float,
+             segment: str, new_state: bool) -> None:
+        """One control tick of the flight (FLY or STALE)."""
+        st = sample.state
+        self.lateness_us.append(lateness_s * 1e6)
+        self.compute_us.append(compute_s * 1e6)
+        if state_age_s is not None and new_state:
+            self.state_age_us.append(state_age_s * 1e6)
+        if cmd is not None:
+            d = cmd.diag
+            self.history.append((t, st.pos_m, ref.pos_m, st.euler_rad, cmd.attitude_rad, d.error, cmd.thrust_n,
+                                 cmd.torque_nm, cmd.ang_acc_rad_s2, d.s, d.k, d.lam))
+        if self.csv is None:
+            return
+        age = "" if state_age_s is None else state_age_s * 1e6
+        tail = (lateness_s * 1e6, compute_s * 1e6, age, autopilot_s, segment)
+        if cmd is not None:
+            d = cmd.diag
+            row = (t, sample.stamp_ms, phase, mode, *st.pos_m, *st.vel_m_s, *st.euler_rad,
+                   *st.body_rate_rad_s, *ref.pos_m, *ref.vel_m_s, ref.yaw_rad, cmd.thrust_n,
+                   thrust_norm, *cmd.attitude_rad, *cmd.body_rate_rad_s, *cmd.torque_nm,
+                   *d.error, *d.s, *d.k, *d.lam, d.mpc_status, *tail)
+        else:
+            row = (t, sample.stamp_ms, phase, mode, *st.pos_m, *st.vel_m_s, *st.euler_rad,
+                   *st.body_rate_rad_s, *ref.pos_m, *ref.vel_m_s, ref.yaw_rad, "", thrust_norm,
+                   *([""] * 9), *([""] * 24), "level_hover", *tail)
+        self.csv.writerow(row)
+
+    def flush(self) -> None:
+        if self._csv_file is not None:
+            self._csv_file.flush()
+
+    def close(self) -> None:
+        if self._csv_file is not None:
+            self._csv_file.close()
+            self._csv_file = None
+            self.csv = None
+
+    def flight_summary(self, wall_s: float | None) -> dict | None:
+        if not self.history:
+            return None
+        import numpy as np
+        cols = list(zip(*self.history))
+        t = np.asarray(cols[0])
+        err = np.asarray(cols[5])
+        thr = np.asarray(cols[6])
+        tq = np.asarray(cols[7])
+        errors = {n: err[:, i] for i, n in enumerate(metrics.STATES)}
+        signals = {"U": thr, "tau_phi": tq[:, 0], "tau_theta": tq[:, 1], "tau_psi": tq[:, 2]}
+        pos_err = np.linalg.norm(np.asarray(cols[1]) - np.asarray(cols[2]), axis=1)
+        return {"ticks": int(t.size), "t_end_s": float(t[-1]), "wall_s": wall_s,
+                "whole_run": metrics.tracking_indices(t, errors, signals),
+                "window_0_40": metrics.tracking_indices(t, errors, signals, 0.0, 40.0),
+                "max_abs_error": {n: float(np.max(np.abs(err[:, i]))) for i, n in enumerate(metrics.STATES)},
+                "position_error_rms_m": float(np.sqrt(np.mean(pos_err ** 2))),
+                "position_error_max_m": float(np.max(pos_err))}
+
+    def loop_summary(self) -> dict:
+        return {"lateness_us": metrics.timing_stats(self.lateness_us),
+                "bare_timer_lateness_us": metrics.timing_stats(self.bare_lateness_us),
+                "compute_us": metrics.timing_stats(self.compute_us),
+                "processing_us": metrics.timing_stats(self.compute_us),
+                "state_age_at_send_us": metrics.timing_stats(self.state_age_us),
+                "state_to_setpoint_us": metrics.timing_stats(self.state_age_us)}
