@@ -133,7 +133,14 @@ class CascadedPid:
 
 
 def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 0.01, fuzzy=None, mpc=None):
-    """Controllers by name: mpfismc_bl, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade."""
+    """Controllers by name: mpfismc_bl, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade,
+    pid_px4_defaults; ``excitation``: ``cfg.excitation.inner`` with the identify steps on top."""
+    if name == "excitation":
+        from .excitation import ExcitationController
+        if cfg.excitation.inner == "excitation":
+            raise ValueError("excitation.inner cannot be 'excitation'")
+        return ExcitationController(make_controller(cfg, cfg.excitation.inner, control_period_s, fuzzy, mpc),
+                                    cfg.excitation)
     if name == "mpfismc_bl":
         return MPFISMC(cfg, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name)
     if name == "mpfismc_bl_effort":

@@ -1,0 +1,171 @@
+"""``fc-companion identify``: the autopilot's attitude loop measured in flight (issue 10 item 1).
+
+1. Fly: the daemon as ``fc-companion run`` flies it (attitude mode, a hover at the start point),
+   with the controller wrapped by ``control.excitation.ExcitationController`` — small, bounded
+   roll and pitch doublets on top of the normal controller, which keeps holding position.
+2. Fit: per axis, a first order + delay (``control.inner_loop.fit_first_order_delay``) of the
+   measured angle (``phi_rad``, ``theta_rad``) on the commanded one (``phi_cmd_rad``,
+   ``theta_cmd_rad``) over that axis's window of the flight CSV, on the samples' own times
+   (``stamp_ms``: the autopilot's clock; a repeated sample is dropped).
+3. Write a YAML fragment ``controller: {inner_loop: {...}}`` that a run configuration takes
+   (the figures the design rule, ``controller.design``, turns into the outer loop).
+
+The fit and the fragment are pure functions of the records (tested on synthetic data); only
+``run_identify`` does I/O (the daemon, files).
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .config import CompanionConfig, InnerLoopConfig
+from .control.excitation import axis_windows
+from .control.inner_loop import FitResult, fit_first_order_delay
+
+log = logging.getLogger(__name__)
+
+AXIS_COLUMNS = {"roll": ("phi_cmd_rad", "phi_rad"), "pitch": ("theta_cmd_rad", "theta_rad"),
+                "yaw": ("psi_cmd_rad", "psi_rad")}
+MIN_R2 = 0.9
+# what the holding controller is designed for when no inner-loop figures are configured: slower
+# than PX4's defaults on SIH (τ 0.15 s + d 0.09 s), so that the outer loop is slow enough for any
+# autopilot a companion is likely to meet; the fit does not depend on it
+CONSERVATIVE = InnerLoopConfig(enabled=True, source="identify: conservative guess for holding position",
+                               tau_s=(0.25, 0.25, 0.4), delay_s=(0.12, 0.12, 0.2), thrust_tau_s=0.06,
+                               tilt_max_rad=0.0)
+
+
+def read_records(path: str | Path) -> dict[str, np.ndarray]:
+    """The controller ticks of a flight CSV (level-hover rows left out) as arrays: time (the sample's
+    own stamp when recorded, else the flight time), flight time, and the attitude columns."""
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("thrust_n", "") != ""]
+    if not rows:
+        raise ValueError(f"{path}: no controller ticks")
+    out = {"t_flight": np.array([float(r["t_s"]) for r in rows])}
+    if rows[0].get("stamp_ms", "") != "":
+        out["t"] = np.array([float(r["stamp_ms"]) / 1000.0 for r in rows])
+    else:
+        out["t"] = out["t_flight"]
+    for cols in AXIS_COLUMNS.values():
+        for c in cols:
+            out[c] = np.array([float(r[c]) for r in rows])
+    return out
+
+
+def fit_axes(rec: dict[str, np.ndarray], windows: dict[str, tuple[float, float]], lead_s: float = 0.5) -> dict[str, FitResult]:
+    """First order + delay per axis on its window (flight time, extended ``lead_s`` before its first
+    step so that the fit starts at rest), on the samples' times; repeated samples dropped."""
+    out = {}
+    for axis, (t0, t1) in windows.items():
+        ucol, ycol = AXIS_COLUMNS[axis]
+        m = (rec["t_flight"] >= t0 - lead_s) & (rec["t_flight"] <= t1)
+        t, u, y = rec["t"][m], rec[ucol][m], rec[ycol][m]
+        keep = np.concatenate([[True], np.diff(t) > 0.0])[:len(t)]  # a repeated sample is no new information
+        t, u, y = t[keep], u[keep], y[keep]
+        if axis == "yaw":
+            y = u + np.angle(np.exp(1j * (y - u)))                     # unwrapped about the command
+        if len(t) < 20:
+            raise ValueError(f"{axis}: only {len(t)} samples in its window {t0:.1f}-{t1:.1f} s: did the flight last?")
+        out[axis] = fit_first_order_delay(t, u, y)
+    return out
+
+
+def model_from_fits(fits: dict[str, FitResult], base: InnerLoopConfig, source: str) -> InnerLoopConfig:
+    """``base`` with the fitted axes' τ and delay (axes not identified keep base's figures)."""
+    tau, delay = list(base.tau_s), list(base.delay_s)
+    for axis, f in fits.items():
+        i = ("roll", "pitch", "yaw").index(axis)
+        tau[i], delay[i] = round(f.tau_s, 4), round(f.delay_s, 4)
+    return dataclasses.replace(base, enabled=True, source=source, tau_s=tuple(tau), delay_s=tuple(delay))
+
+
+def fragment_yaml(model: InnerLoopConfig, fits: dict[str, FitResult] | None = None) -> str:
+    """The YAML fragment ``controller: {inner_loop: ...}`` (with the fit's quality as comments)."""
+    lines = ["# fc-companion identify: the autopilot's attitude loop, first order + delay per axis", "controller:",
+             "  inner_loop:", "    enabled: true", f"    source: {_q(model.source)}",
+             f"    tau_s: [{', '.join(f'{v:.4f}' for v in model.tau_s)}]      # roll, pitch, yaw",
+             f"    delay_s: [{', '.join(f'{v:.4f}' for v in model.delay_s)}]",
+             f"    rate_tau_s: [{', '.join(f'{v:.4f}' for v in model.rate_tau_s)}]",
+             f"    thrust_tau_s: {model.thrust_tau_s:.4f}", f"    thrust_delay_s: {model.thrust_delay_s:.4f}",
+             f"    tilt_max_rad: {model.tilt_max_rad:.4f}"]
+    for axis, f in (fits or {}).items():
+        lines.append(f"# {axis}: tau {f.tau_s:.4f} s, delay {f.delay_s:.4f} s, offset {f.offset:+.4f} rad, "
+                     f"rmse {f.rmse:.2e} rad, r2 {f.r2:.4f}, {f.n} samples")
+    return "\n".join(lines) + "\n"
+
+
+def _q(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def identify_config(cfg: CompanionConfig) -> CompanionConfig:
+    """The run configuration of an identification flight: attitude mode, a hover at the start point
+    for the excitation's duration plus a second."""
+    from fc_common.schema import replace_path
+    if not cfg.controller.inner_loop.enabled:
+        # nothing known yet: the holding controller is designed for a slow loop (a safe guess)
+        c = cfg.controller
+        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(
+            c, inner_loop=CONSERVATIVE, design=dataclasses.replace(c.design, rule="separation")))
+    dur = cfg.controller.excitation.duration_s() + 1.0
+    cfg = replace_path(cfg, "output.mode", "attitude", "identify")
+    cfg = replace_path(cfg, "trajectory.kind", "hover", "identify")
+    cfg = replace_path(cfg, "trajectory.duration_s", dur, "identify")
+    return cfg
+
+
+def run_identify(cfg: CompanionConfig, out_path: str | Path) -> tuple[int, dict]:
+    """Fly the excitation with the daemon, fit, write the fragment to ``out_path``. Returns
+    (exit status, report): 0 fitted (r² ≥ 0.9 on every axis), 1 the flight or the fit failed."""
+    from .control.baselines import make_controller
+    from .control.inner_loop import apply_design
+    from .daemon import Daemon
+    if not cfg.log_dir:
+        raise ValueError("identify needs log_dir (the flight CSV is what it fits)")
+    period = 1.0 / cfg.loop.rate_hz
+    ccfg = apply_design(cfg.controller, "attitude", period)
+    fuzzy = None
+    if ccfg.fuzzy.enabled and ccfg.excitation.inner.startswith("mpfismc"):
+        from .fuzzy_cache import cached_fuzzy_slope
+        fuzzy = cached_fuzzy_slope(ccfg.fuzzy)
+    controller = make_controller(ccfg, "excitation", period, fuzzy=fuzzy)
+    log.info("identify: %s, axes %s, ±%.3f rad doublets of %.2f s, %d per axis, %.1f s of flight",
+             controller.name, ", ".join(ccfg.excitation.axes), ccfg.excitation.amplitude_rad,
+             ccfg.excitation.step_s, ccfg.excitation.repeats, cfg.trajectory.duration_s)
+    daemon = Daemon(cfg, controller=controller)
+    try:
+        if hasattr(daemon, "open_records"):
+            daemon.open_records(cfg.log_dir)
+        if not cfg.loop.lockstep and hasattr(daemon, "calibrate_timer"):
+            daemon.calibrate_timer(cfg.loop.calibrate_timer_s)
+        code = daemon.run()
+    finally:
+        daemon.close()
+    report: dict = {"flight_exit": code}
+    csv_path = Path(cfg.log_dir) / "flight.csv"
+    try:
+        rec = read_records(csv_path)
+        fits = fit_axes(rec, axis_windows(ccfg.excitation))
+    except (OSError, ValueError) as exc:
+        log.error("identify: no fit: %s", exc)
+        report["error"] = str(exc)
+        return 1, report
+    base = cfg.controller.inner_loop if cfg.controller.inner_loop != CONSERVATIVE else InnerLoopConfig()
+    model = model_from_fits(fits, base,
+                            f"identified by fc-companion identify on {cfg.profile_name} ({cfg.link.connect}), "
+                            f"±{ccfg.excitation.amplitude_rad:g} rad doublets")
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+    Path(out_path).write_text(fragment_yaml(model, fits))
+    report["fits"] = {a: f._asdict() for a, f in fits.items()}
+    report["fragment"] = str(out_path)
+    bad = [a for a, f in fits.items() if not (f.r2 >= MIN_R2 and math.isfinite(f.tau_s))]
+    if bad:
+        log.error("identify: poor fit on %s (r2 < %.2f): the figures are written but not trustworthy", bad, MIN_R2)
+        return 1, report
+    return (0 if code == 0 else 1), report

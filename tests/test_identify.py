@@ -1,0 +1,194 @@
+"""fc-companion identify: the excitation controller, the fit of a flight CSV, the fragment; and the
+whole procedure in-process on the bundled sim's firmware against the preset's own step response."""
+import csv
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fc_companion.config import CompanionConfig, ControllerConfig, ExcitationConfig, InnerLoopConfig, load_mapping
+from fc_companion.control.baselines import make_controller
+from fc_companion.control.excitation import ExcitationController, axis_windows, schedule
+from fc_companion.identify import fit_axes, fragment_yaml, model_from_fits, read_records
+from fc_companion.types import Reference, VehicleState
+
+REF = Reference(0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+EXC = ExcitationConfig(amplitude_rad=0.06, step_s=0.8, pause_s=1.5, repeats=2, settle_s=3.0)
+
+
+def hover(t):
+    return VehicleState(t, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+# ---------------------------------------------------------------- the excitation
+def test_schedule_is_bounded_doublets_one_axis_at_a_time():
+    steps = schedule(EXC)
+    assert len(steps) == 8
+    assert all(abs(s.offset_rad) == 0.06 for s in steps)
+    assert [s.axis for s in steps] == [0, 0, 0, 0, 1, 1, 1, 1]
+    # doublets: + then −, back to back, then a pause
+    assert steps[0].t0_s == 3.0 and steps[0].t1_s == steps[1].t0_s and steps[1].offset_rad < 0
+    assert steps[2].t0_s == pytest.approx(3.0 + 1.6 + 1.5)
+    assert EXC.duration_s() == pytest.approx(3.0 + 4 * 3.1)
+    w = axis_windows(EXC)
+    assert w["roll"] == pytest.approx((3.0, 9.2)) and w["pitch"] == pytest.approx((9.2, 15.4))
+    with pytest.raises(Exception):
+        load_mapping(ExcitationConfig, {"amplitude_rad": 0.5}, "t.yaml")        # ≤ 0.2 rad
+
+
+def test_excitation_adds_the_offset_to_the_attitude_setpoint_and_keeps_the_vertical_thrust():
+    from fc_common.frames import quat_to_euler
+    cfg = ControllerConfig()
+    plain = make_controller(cfg, "pid_cascade", 0.01)
+    exc = ExcitationController(make_controller(cfg, "pid_cascade", 0.01), EXC)
+    assert exc.name == "excitation(pid_cascade)" and exc.mpc_failures == 0
+    for i in range(600):
+        t = i * 0.01
+        a, b = plain.update(t, hover(t), REF), exc.update(t, hover(t), REF)
+        d = exc.offsets(t)
+        assert b.attitude_rad == pytest.approx((a.attitude_rad[0] + d[0], a.attitude_rad[1] + d[1], a.attitude_rad[2]))
+        assert quat_to_euler(b.attitude_q) == pytest.approx(b.attitude_rad, abs=1e-12)
+        vert_a = a.thrust_n * math.cos(a.attitude_rad[0]) * math.cos(a.attitude_rad[1])
+        vert_b = b.thrust_n * math.cos(b.attitude_rad[0]) * math.cos(b.attitude_rad[1])
+        assert vert_b == pytest.approx(vert_a, rel=1e-12)
+        if 3.0 <= t < 3.8:
+            assert d == (0.06, 0.0, 0.0)
+        elif 3.8 <= t < 4.6:
+            assert d == (-0.06, 0.0, 0.0)
+        elif t < 3.0 or 4.6 <= t < 6.1:
+            assert d == (0.0, 0.0, 0.0) and b is not None
+    # registered like the other controllers
+    c = make_controller(dataclasses.replace(cfg, excitation=dataclasses.replace(EXC, inner="ismc_bl_kmax")),
+                        "excitation", 0.01)
+    assert c.name == "excitation(ismc_bl_kmax)"
+    c.reset()
+
+
+# ---------------------------------------------------------------- the fit of a flight CSV
+COLUMNS = ["t_s", "stamp_ms", "thrust_n", "phi_rad", "theta_rad", "psi_rad", "phi_cmd_rad", "theta_cmd_rad",
+           "psi_cmd_rad"]
+
+
+def synthetic_flight(path, tau, delay, dt=0.01, repeat_every=0):
+    """A flight CSV whose attitude answers its commanded attitude exactly as a first order + delay
+    (the closed form, not the code under test), the command being the schedule's doublets plus a
+    small slow wander (a holding controller); stamps from an autopilot clock offset by 12.3 s;
+    a few level-hover rows (empty thrust) and, optionally, repeated samples."""
+    t = np.arange(0.0, EXC.duration_s() + 1.0, dt)
+    exc = ExcitationController(make_controller(ControllerConfig(), "pid_cascade", dt), EXC)
+    wander = 0.01 * np.sin(0.7 * t)
+    u = np.array([[exc.offsets(ti)[0] + wander[i], exc.offsets(ti)[1] - wander[i]] for i, ti in enumerate(t)])
+    # exact response to the zero-order-held command: per-period closed form
+    y = np.zeros_like(u)
+    m = int(math.floor(delay / dt + 1e-12))
+    frac = delay - m * dt
+    for j in range(len(t) - 1):
+        ua = u[max(j - m - 1, 0)]
+        ub = u[max(j - m, 0)]
+        mid = ua + (y[j] - ua) * math.exp(-frac / tau)
+        y[j + 1] = ub + (mid - ub) * math.exp(-(dt - frac) / tau)
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(COLUMNS)
+        w.writerow([0.0, 12300, "", 0.0, 0.0, 0.0, "", "", ""])           # a level-hover row
+        for i, ti in enumerate(t):
+            row = [ti, int(round((ti + 12.3) * 1000)), 7.26, y[i, 0], y[i, 1], 0.0, u[i, 0], u[i, 1], 0.0]
+            w.writerow(row)
+            if repeat_every and i % repeat_every == 0:
+                w.writerow([ti + 0.004] + row[1:])                          # the same sample again
+    return path
+
+
+@pytest.mark.parametrize("tau,delay", [(0.154, 0.0956), (0.0912, 0.0597), (0.25, 0.15)])
+def test_fit_of_a_flight_csv_recovers_tau_and_delay(tmp_path, tau, delay):
+    rec = read_records(synthetic_flight(tmp_path / "flight.csv", tau, delay, repeat_every=9))
+    fits = fit_axes(rec, axis_windows(EXC))
+    for axis in ("roll", "pitch"):
+        assert fits[axis].tau_s == pytest.approx(tau, rel=0.01), axis
+        assert fits[axis].delay_s == pytest.approx(delay, abs=0.001), axis
+        assert fits[axis].r2 > 0.999
+
+
+def test_fragment_loads_into_a_run_configuration(tmp_path):
+    rec = read_records(synthetic_flight(tmp_path / "flight.csv", 0.12, 0.07))
+    fits = fit_axes(rec, axis_windows(EXC))
+    base = InnerLoopConfig(tau_s=(0.1, 0.1, 0.33), delay_s=(0.02, 0.02, 0.11), thrust_tau_s=0.05)
+    model = model_from_fits(fits, base, 'identified "here"')
+    import yaml
+    data = yaml.safe_load(fragment_yaml(model, fits))
+    cfg = load_mapping(CompanionConfig, data, "fragment.yaml")
+    il = cfg.controller.inner_loop
+    assert il.enabled and il.source == 'identified "here"'
+    assert il.tau_s[:2] == pytest.approx((0.12, 0.12), rel=0.01) and il.tau_s[2] == 0.33   # yaw kept
+    assert il.delay_s[:2] == pytest.approx((0.07, 0.07), abs=0.001) and il.thrust_tau_s == 0.05
+
+
+def test_too_short_a_flight_is_an_error(tmp_path):
+    rec = read_records(synthetic_flight(tmp_path / "flight.csv", 0.12, 0.07))
+    short = {k: v[:300] for k, v in rec.items()}
+    with pytest.raises(ValueError, match="pitch: only"):
+        fit_axes(short, axis_windows(EXC))
+
+
+# ---------------------------------------------------------------- in-process on the sim's firmware
+def _sim_truth_and_identify(preset):
+    """The preset's truth (the first order + delay of its attitude step response, measured through
+    sim/autopilot.py) and what the identify procedure (excitation + fit) finds on the same firmware."""
+    from fc_common.frames import euler_to_quat
+    from fc_companion.control.inner_loop import apply_design, fit_first_order_delay
+    from fc_companion.identify import CONSERVATIVE
+    from sim import autopilot as fw
+    from sim.autopilot import Autopilot, StartConfig
+    from sim.config import load_config
+    from fc_companion.paths import bundled_config
+    sc = load_config(bundled_config(preset))
+
+    def hovering():
+        ap = Autopilot(sc.plant, sc.firmware, None, StartConfig(airborne=True, pos_m=(0.0, 0.0, 1.0), armed=True))
+        ap.setpoint_attitude((1.0, 0.0, 0.0, 0.0), ap.hover_thrust, 0)
+        assert ap.request_mode(1, fw.MAIN_OFFBOARD, 0).ok
+        return ap
+    # truth: a 0.06 rad roll step held at 100 Hz
+    ap = hovering()
+    ts, us, ys = [], [], []
+    for i in range(300):
+        t = i * 0.01
+        cmd = 0.06 if t >= 0.2 else 0.0
+        ts.append(t)
+        us.append(cmd)
+        ys.append(float(ap.obs[fw.OB_EULER]))
+        ap.setpoint_attitude(euler_to_quat(cmd, 0.0, 0.0), ap.hover_thrust, 0)
+        ap.advance(10)
+    truth = fit_first_order_delay(ts, us, ys, fit_offset=False)
+    # identify: the excitation on the conservatively designed controller, the records, the fit
+    ccfg = dataclasses.replace(ControllerConfig(), mass_kg=sc.plant.vehicle.mass_kg, inner_loop=CONSERVATIVE,
+                               design=dataclasses.replace(ControllerConfig().design, rule="separation"),
+                               excitation=EXC)
+    ctrl = make_controller(apply_design(ccfg, "attitude", 0.01), "excitation", 0.01)
+    ap = hovering()
+    mg = sc.plant.vehicle.mass_kg * sc.plant.vehicle.gravity_m_s2
+    rec = {k: [] for k in ("t", "t_flight", "phi_cmd_rad", "phi_rad", "theta_cmd_rad", "theta_rad", "psi_cmd_rad",
+                           "psi_rad")}
+    for i in range(int(EXC.duration_s() * 100)):
+        t = i * 0.01
+        o = ap.obs
+        st = VehicleState(ap.t_s, tuple(o[0:3]), tuple(o[3:6]), tuple(o[fw.OB_EULER:fw.OB_EULER + 3]),
+                          tuple(o[fw.OB_RATE:fw.OB_RATE + 3]))
+        cmd = ctrl.update(t, st, REF)
+        for k, v in (("t", st.t_s), ("t_flight", t), ("phi_cmd_rad", cmd.attitude_rad[0]), ("phi_rad", st.euler_rad[0]),
+                     ("theta_cmd_rad", cmd.attitude_rad[1]), ("theta_rad", st.euler_rad[1]),
+                     ("psi_cmd_rad", cmd.attitude_rad[2]), ("psi_rad", st.euler_rad[2])):
+            rec[k].append(v)
+        ap.setpoint_attitude(cmd.attitude_q, min(max(cmd.thrust_n / mg * ap.hover_thrust, 0.0), 1.0), 0)
+        ap.advance(10)
+    fits = fit_axes({k: np.asarray(v) for k, v in rec.items()}, axis_windows(EXC))
+    return truth, fits
+
+
+@pytest.mark.parametrize("preset", ["sim_px4.yaml", "sim.yaml"])
+def test_identify_recovers_the_presets_inner_loop_in_process(preset):
+    truth, fits = _sim_truth_and_identify(preset)
+    for axis in ("roll", "pitch"):
+        assert fits[axis].tau_s == pytest.approx(truth.tau_s, rel=0.10), (axis, fits[axis], truth)
+        assert fits[axis].delay_s == pytest.approx(truth.delay_s, rel=0.10), (axis, fits[axis], truth)
