@@ -9,10 +9,12 @@ Definitions (what the tables say):
   same draws (scenario, seed). Win rate = share of draws where the reference's metric is lower (ties
   ½; a run not flown to the end counts as worse than any flown one); median of the differences
   reference − other over the draws both flew, with a 95 % bootstrap CI.
-* influence of a perturbation: |Spearman ρ| between its drawn value and failure (status not ok) over
-  all runs; when no run (or every run) failed, with ``ise_pos`` over the flown runs instead. The
-  failure map plots the two most influential perturbations against each other, one panel per
-  controller, each run marked by its status.
+* influence of a perturbation: the mean over the controllers of |Spearman ρ| between its drawn value
+  and failure (status not ok, 0/1) in that controller's runs; when no run (or every run) failed, with
+  ``max_error_m`` (the largest position error after the start transient, the metric gusts move most)
+  over the flown runs instead. The failure map plots the two most influential perturbations against
+  each other, one panel per controller, each run marked by its status (and coloured by max_error_m
+  when nothing failed).
 """
 from __future__ import annotations
 
@@ -39,6 +41,7 @@ METRICS = (
     ("diverged", "diverged (status not ok)"),
 )
 FLOWN = ("ok", "diverged")
+INFLUENCE_METRIC = "max_error_m"     # the target of "influence" when no run (or every run) failed
 BOOT = 2000
 
 
@@ -134,28 +137,30 @@ def analyse(rows: list[dict], controllers: list[str]) -> dict:
         res["paired"][other]["failures"] = {"reference_only": sum(a > b for a, b in fail),
                                             "other_only": sum(b > a for a, b in fail),
                                             "both": sum(a == b == 1.0 for a, b in fail)}
-    # influence of each perturbation
+    # influence of each perturbation: |Spearman ρ| with the target within each controller, averaged
     cols = sorted({k for r in rows for k in flatten_draw(r["draw"])})
     failed = np.array([metric_value(r, "diverged") for r in rows])
-    target = "failure" if 0 < failed.sum() < failed.size else "ise_pos"
-    infl = {}
-    for k in cols:
-        if target == "failure":
-            x = np.array([flatten_draw(r["draw"]).get(k, math.nan) for r in rows])
-            y = failed
-        else:
-            flown = [r for r in rows if math.isfinite(metric_value(r, "ise_pos"))]
-            x = np.array([flatten_draw(r["draw"]).get(k, math.nan) for r in flown])
-            y = np.array([metric_value(r, "ise_pos") for r in flown])
-        ok = np.isfinite(x) & np.isfinite(y)
-        if ok.sum() < 3 or np.ptp(x[ok]) == 0 or np.ptp(y[ok]) == 0:
+    target = "failure" if 0 < failed.sum() < failed.size else INFLUENCE_METRIC
+    per_c: dict[str, dict[str, float]] = {}
+    for c, rs in by_c.items():
+        per_c[c] = {}
+        for k in cols:
+            if target == "failure":
+                sel = rs
+                y = np.array([metric_value(r, "diverged") for r in sel])
+            else:
+                sel = [r for r in rs if math.isfinite(metric_value(r, target))]
+                y = np.array([metric_value(r, target) for r in sel])
+            x = np.array([flatten_draw(r["draw"]).get(k, math.nan) for r in sel])
+            ok = np.isfinite(x) & np.isfinite(y)
             rho = 0.0
-        else:
-            rho = float(spearmanr(x[ok], y[ok]).statistic)
-            rho = 0.0 if not math.isfinite(rho) else rho
-        infl[k] = rho
-    ranked = sorted(infl, key=lambda k: (-abs(infl[k]), k))
-    res["influence"] = {"target": target, "spearman_rho": infl, "ranked": ranked}
+            if ok.sum() >= 3 and np.ptp(x[ok]) > 0 and np.ptp(y[ok]) > 0:
+                rho = float(spearmanr(x[ok], y[ok]).statistic)
+                rho = rho if math.isfinite(rho) else 0.0
+            per_c[c][k] = rho
+    infl = {k: float(np.mean([abs(per_c[c][k]) for c in per_c])) if per_c else 0.0 for k in cols}
+    ranked = sorted(infl, key=lambda k: (-infl[k], k))
+    res["influence"] = {"target": target, "mean_abs_spearman_rho": infl, "spearman_rho": per_c, "ranked": ranked}
     return res
 
 
@@ -198,8 +203,8 @@ def format_report(res: dict, title: str = "") -> str:
         lines.append("")
     inf = res["influence"]
     if inf["ranked"]:
-        lines += [f"Influence (|Spearman ρ| of the draw with {inf['target']}): " +
-                  ", ".join(f"{k} {inf['spearman_rho'][k]:+.3f}" for k in inf["ranked"][:6]), ""]
+        lines += [f"Influence (mean over the controllers of |Spearman ρ| of the draw with {inf['target']}): " +
+                  ", ".join(f"{k} {inf['mean_abs_spearman_rho'][k]:.3f}" for k in inf["ranked"][:6]), ""]
     return "\n".join(lines)
 
 
@@ -260,23 +265,34 @@ def plot_report(rows: list[dict], res: dict, fig_dir: Path) -> list[Path]:
         fig, axes = plt.subplots(1, len(ctrls), figsize=(3.8 * len(ctrls), 3.6), squeeze=False)
         colors = {"ok": "tab:green", "diverged": "tab:orange", "fly_away": "tab:red", "nan": "tab:purple",
                   "crashed": "black", "timeout": "tab:gray"}
+        by_metric = res["influence"]["target"] != "failure"
+        vals = [metric_value(r, INFLUENCE_METRIC) for r in rows]
+        vals = [v for v in vals if math.isfinite(v)]
+        norm = matplotlib.colors.Normalize(min(vals), max(vals)) if by_metric and vals else None
         for ax, c in zip(axes.flat, ctrls):
             rs = [r for r in rows if r["controller"] == c]
             for st in sorted({base_status(r["status"]) for r in rs}):
                 sel = [r for r in rs if base_status(r["status"]) == st]
                 x = [flatten_draw(r["draw"]).get(kx, math.nan) for r in sel]
                 y = [flatten_draw(r["draw"]).get(ky, math.nan) if ky else r["seed"] for r in sel]
-                ax.scatter(x, y, s=14, c=colors.get(st, "tab:blue"), marker="o" if st == "ok" else "x",
-                           label=f"{st} ({len(sel)})")
+                if by_metric and st == "ok":
+                    sc_ = ax.scatter(x, y, s=16, c=[metric_value(r, INFLUENCE_METRIC) for r in sel], cmap="viridis",
+                                     norm=norm, marker="o", label=f"{st} ({len(sel)})")
+                else:
+                    ax.scatter(x, y, s=14, c=colors.get(st, "tab:blue"), marker="o" if st == "ok" else "x",
+                               label=f"{st} ({len(sel)})")
             ax.set_title(c, fontsize=9)
             ax.set_xlabel(kx, fontsize=8)
             ax.set_ylabel(ky or "seed", fontsize=8)
             ax.legend(fontsize=7)
             ax.grid(alpha=0.3)
-        rho = res["influence"]["spearman_rho"]
+        rho = res["influence"]["mean_abs_spearman_rho"]
         fig.suptitle(f"failure map: the two perturbations most rank-correlated with {res['influence']['target']} "
-                     f"({kx} ρ={rho[kx]:+.2f}" + (f", {ky} ρ={rho[ky]:+.2f})" if ky else ")"), fontsize=9)
+                     f"({kx} |ρ|={rho[kx]:.2f}" + (f", {ky} |ρ|={rho[ky]:.2f})" if ky else ")"), fontsize=9)
         fig.tight_layout()
+        if by_metric and norm is not None:
+            fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap="viridis"), ax=list(axes.flat),
+                         label=f"{INFLUENCE_METRIC} (ok runs)", shrink=0.9)
         files.append(fig_dir / "failure_map.png")
         fig.savefig(files[-1], dpi=110)
         plt.close(fig)
