@@ -10,6 +10,10 @@ from ``sim``):
 * time from process start to the daemon's first HEARTBEAT on the wire;
 * the bundled sim's own figures (``python -m sim.bench``: lockstep throughput against a minimal
   responder, real-time telemetry jitter beside a bare timer).
+
+The sim's kernels are compiled or loaded first (``python -m sim.warmup``), so no flight measures a
+compilation. A part that cannot be measured (a flight that fails, the sim bench exiting non-zero)
+is an error in ``res["errors"]`` naming the part and why; its figures print "not measured".
 """
 from __future__ import annotations
 
@@ -23,7 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from .demo import ROOT, fly_mode, free_udp_port
+from .benchreport import Figure
+from .demo import ROOT, WarmupError, fly_mode, free_udp_port, last_error_line, warm_sim
 
 log = logging.getLogger(__name__)
 
@@ -73,80 +78,149 @@ def _hover(tmp: Path, seconds: float) -> str:
     return str(p)
 
 
+def _loop_latency(lp: dict) -> tuple[dict | None, dict | None]:
+    """(state age at send, processing) from the daemon's loop summary; older daemons reported one
+    figure, state received → setpoint sent, and the compute time."""
+    age = lp.get("state_age_at_send_us") or lp.get("state_to_setpoint_us")
+    proc = lp.get("processing_us") or lp.get("compute_us")
+    return age, proc
+
+
 def run_udp_bench(out: Path | None = None, sim_bench: bool = True) -> dict:
     tmp = Path(out or tempfile.mkdtemp(prefix="fc-bench-"))
     tmp.mkdir(parents=True, exist_ok=True)
-    res: dict = {}
+    res: dict = {"errors": []}
+    err = res["errors"]
+    try:
+        res["sim_warmup_s"] = warm_sim()
+    except WarmupError as exc:
+        err.append(str(exc))
+        return res
+
+    def flight(key: str, *a, **kw) -> dict | None:
+        f = fly_mode(*a, **kw)
+        if f.get("failure"):
+            err.append(f"{key}: {f['failure']}")
+            return None
+        return f
+
     log.info("lockstep: the 50 s paper scenario over UDP (torque mode)")
-    f = fly_mode("torque", tmp, True, 180.0, name="lockstep_paper", plots=False)
-    fl = f.get("flight", {})
-    res["lockstep_paper_udp"] = {
-        "daemon_exit": f.get("daemon_exit"), "flight_s": fl.get("t_end_s"), "flight_wall_s": fl.get("wall_s"),
-        "real_time_factor": (fl["t_end_s"] / fl["wall_s"]) if fl.get("wall_s") else None,
-        "process_wall_s": f.get("wall_s"), "sim_lockstep": f.get("sim_lockstep"),
-        "state_to_setpoint_us": f.get("loop", {}).get("state_to_setpoint_us"),
-        "daemon_rss_peak_mb": f.get("daemon_rss_peak_mb")}
+    f = flight("lockstep_paper_udp", "torque", tmp, True, 180.0, name="lockstep_paper", plots=False)
+    if f:
+        fl = f.get("flight", {})
+        age, proc = _loop_latency(f.get("loop", {}))
+        res["lockstep_paper_udp"] = {
+            "daemon_exit": f.get("daemon_exit"), "flight_s": fl.get("t_end_s"), "flight_wall_s": fl.get("wall_s"),
+            "real_time_factor": (fl["t_end_s"] / fl["wall_s"]) if fl.get("wall_s") else None,
+            "process_wall_s": f.get("wall_s"), "sim_lockstep": f.get("sim_lockstep"),
+            "state_age_at_send_us": age, "processing_us": proc, "daemon_rss_peak_mb": f.get("daemon_rss_peak_mb")}
     log.info("real time: 20 s at 100 Hz")
-    f = fly_mode("torque", tmp, False, 90.0, ("--trajectory", _hover(tmp, 20.0), "--rate", "100"),
-                 name="realtime_100hz", plots=False)
-    lp = f.get("loop", {})
-    res["real_time_100hz"] = {"daemon_exit": f.get("daemon_exit"), "ticks": lp.get("ticks"),
-                              "overruns": lp.get("overruns"), "lateness_us": lp.get("lateness_us"),
-                              "bare_timer_lateness_us": lp.get("bare_timer_lateness_us"),
-                              "compute_us": lp.get("compute_us"),
-                              "state_to_setpoint_us": lp.get("state_to_setpoint_us"),
-                              "daemon_rss_peak_mb": f.get("daemon_rss_peak_mb")}
+    f = flight("real_time_100hz", "torque", tmp, False, 90.0, ("--trajectory", _hover(tmp, 20.0), "--rate", "100"),
+               name="realtime_100hz", plots=False)
+    if f:
+        lp = f.get("loop", {})
+        age, proc = _loop_latency(lp)
+        res["real_time_100hz"] = {"daemon_exit": f.get("daemon_exit"), "ticks": lp.get("ticks"),
+                                  "overruns": lp.get("overruns"), "lateness_us": lp.get("lateness_us"),
+                                  "bare_timer_lateness_us": lp.get("bare_timer_lateness_us"),
+                                  "state_age_at_send_us": age, "processing_us": proc,
+                                  "daemon_rss_peak_mb": f.get("daemon_rss_peak_mb")}
     for rate in (250, 500):
         log.info("real time: 5 s at %d Hz", rate)
-        f = fly_mode("attitude", tmp, False, 60.0, ("--trajectory", _hover(tmp, 5.0), "--rate", str(rate)),
-                     name=f"realtime_{rate}hz", plots=False)
-        lp = f.get("loop", {})
-        res[f"real_time_{rate}hz"] = {"daemon_exit": f.get("daemon_exit"),
-                                      "control_ticks": f.get("flight", {}).get("ticks"),
-                                      "expected_ticks": int(5.0 * rate), "overruns": lp.get("overruns"),
-                                      "lateness_us": lp.get("lateness_us"), "compute_us": lp.get("compute_us")}
-    res["first_heartbeat_s"] = first_heartbeat_s()
+        f = flight(f"real_time_{rate}hz", "attitude", tmp, False, 60.0,
+                   ("--trajectory", _hover(tmp, 5.0), "--rate", str(rate)), name=f"realtime_{rate}hz", plots=False)
+        if f:
+            lp = f.get("loop", {})
+            res[f"real_time_{rate}hz"] = {"daemon_exit": f.get("daemon_exit"),
+                                          "control_ticks": f.get("flight", {}).get("ticks"),
+                                          "expected_ticks": int(5.0 * rate), "overruns": lp.get("overruns"),
+                                          "lateness_us": lp.get("lateness_us"), "processing_us": _loop_latency(lp)[1]}
+    hb = first_heartbeat_s()
+    res["first_heartbeat_s"] = hb
+    if hb != hb:
+        err.append("first heartbeat: none within 20 s")
     if sim_bench:
         log.info("the sim alone: python -m sim.bench")
         path = tmp / "sim_bench.json"
-        subprocess.run([sys.executable, "-m", "sim.bench", "--duration", "30", "--seconds", "8", "--json", str(path)],
-                       cwd=ROOT, env=dict(os.environ, MAVLINK20="1"), check=False, capture_output=True, timeout=600)
-        res["sim"] = json.loads(path.read_text()) if path.exists() else None
+        path.unlink(missing_ok=True)
+        r = subprocess.run([sys.executable, "-m", "sim.bench", "--duration", "30", "--seconds", "8", "--json", str(path)],
+                           cwd=ROOT, env=dict(os.environ, MAVLINK20="1"), check=False, capture_output=True,
+                           text=True, timeout=600)
+        if r.returncode != 0 or not path.exists():
+            err.append(f"python -m sim.bench exited {r.returncode}: {last_error_line(r.stderr)}")
+            res["sim"] = None
+        else:
+            res["sim"] = json.loads(path.read_text())
     return res
 
 
-def format_udp_bench(res: dict) -> str:
-    def st(d, key="median"):
-        return f"{d[key]:.0f}" if d and d.get(key) == d.get(key) else "n/a"
-    ls = res["lockstep_paper_udp"]
-    rt = res["real_time_100hz"]
-    lines = [
-        f"paper scenario over UDP, lockstep: {ls['flight_s']:.1f} s flown in {ls['flight_wall_s']:.2f} s wall = "
-        f"{ls['real_time_factor']:.1f}x real time   target >= 20x (<= 2.5 s)",
-        f"real time 100 Hz: {rt['ticks']} ticks, {rt['overruns']} overruns; lateness p50 {st(rt['lateness_us'])} us "
-        f"p99 {st(rt['lateness_us'], 'p99')} us beside a bare timer p50 {st(rt['bare_timer_lateness_us'])} us "
-        f"p99 {st(rt['bare_timer_lateness_us'], 'p99')} us   target within 1.2x of the bare timer",
-        f"state received -> setpoint sent (100 Hz, real time): median {st(rt['state_to_setpoint_us'])} us, "
-        f"p99 {st(rt['state_to_setpoint_us'], 'p99')} us   target median <= 300 us",
+def _ratio(a, b):
+    try:
+        return a / b if b else None
+    except TypeError:
+        return None
+
+
+def udp_figures(res: dict) -> list[Figure]:
+    """The figures over UDP and of the sim alone, with their targets (README "Figures to reach")."""
+    ls = res.get("lockstep_paper_udp") or {}
+    rt = res.get("real_time_100hz") or {}
+    g = lambda d, *ks: _get(d, ks)  # noqa: E731
+    late, bare = rt.get("lateness_us") or {}, rt.get("bare_timer_lateness_us") or {}
+    age, proc = rt.get("state_age_at_send_us") or {}, rt.get("processing_us") or {}
+    figs = [
+        Figure("udp_lockstep_realtime_factor", "paper scenario over UDP in lockstep (50 s, torque)",
+               ls.get("real_time_factor"), "x", ">=", 20,
+               note=f"{_f(ls.get('flight_wall_s'), '.2f')} s wall for {_f(ls.get('flight_s'), '.1f')} s flown"),
+        Figure("state_age_at_send_us.median", "state age when its setpoint left, 100 Hz real time, median",
+               age.get("median"), "us", "<=", 300,
+               note=f"p99 {_f(age.get('p99'), '.0f')} us; lockstep median "
+                    f"{_f(g(ls, 'state_age_at_send_us', 'median'), '.0f')} us"),
+        Figure("processing_us.median", "processing (tick start to setpoint sent), 100 Hz, median",
+               proc.get("median"), "us", note=f"p99 {_f(proc.get('p99'), '.0f')} us"),
+        Figure("lateness_vs_bare_timer.p99", "tick lateness p99 / a bare timer loop's p99 (same run)",
+               _ratio(late.get("p99"), bare.get("p99")), "x", "<=", 1.2,
+               note=f"p50 {_f(late.get('median'), '.0f')} us vs {_f(bare.get('median'), '.0f')} us, p99 "
+                    f"{_f(late.get('p99'), '.0f')} us vs {_f(bare.get('p99'), '.0f')} us; {rt.get('ticks')} ticks, "
+                    f"{rt.get('overruns')} overruns"),
     ]
-    for rate in (250, 500):
-        r = res[f"real_time_{rate}hz"]
-        lines.append(f"real time {rate} Hz: {r['control_ticks']} of {r['expected_ticks']} control ticks, "
-                     f"{r['overruns']} overruns, compute p50 {st(r['compute_us'])} us")
-    rss = max(x for x in (ls.get("daemon_rss_peak_mb"), rt.get("daemon_rss_peak_mb")) if x is not None)
-    lines.append(f"daemon resident memory, peak: {rss:.0f} MB   target <= 150 MB")
-    lines.append(f"first heartbeat after start: {res['first_heartbeat_s']:.2f} s   target <= 1.5 s")
-    sim = res.get("sim")
-    if sim:
-        for key in ("lockstep", "lockstep_no_logs"):
-            s = sim.get(key)
-            if s:
-                lines.append(f"sim alone, {key}: {s['real_time_factor']:.0f}x real time ({s['us_per_period']:.0f} us per "
-                             f"{s['period_ms']} ms period)   target >= 100x")
-        j = sim.get("jitter")
-        if j:
-            a, b = j["sim_odometry"], j["bare_timer"]
-            lines.append(f"sim telemetry at {j['rate_hz']:.0f} Hz: period |dev| p50 {a['abs_dev_p50_us']:.0f} us p99 "
-                         f"{a['abs_dev_p99_us']:.0f} us; bare timer p50 {b['abs_dev_p50_us']:.0f} us p99 "
-                         f"{b['abs_dev_p99_us']:.0f} us")
-    return "\n".join(lines)
+    for rate, target in ((250, 0.99), (500, None)):
+        r = res.get(f"real_time_{rate}hz") or {}
+        frac = _ratio(r.get("control_ticks"), r.get("expected_ticks"))
+        figs.append(Figure(f"real_time_{rate}hz.ticks_fraction", f"real time {rate} Hz, 5 s: control ticks / expected",
+                           frac, "", ">=" if target else None, target,
+                           note=f"{r.get('control_ticks')} of {r.get('expected_ticks')}, {r.get('overruns')} overruns"))
+    rss = [x for x in (ls.get("daemon_rss_peak_mb"), rt.get("daemon_rss_peak_mb")) if x]
+    figs.append(Figure("daemon_rss_peak_mb", "daemon resident memory, peak", max(rss) if rss else None, "MB", "<=", 150))
+    figs.append(Figure("first_heartbeat_s", "first heartbeat after start", res.get("first_heartbeat_s"), "s", "<=", 1.5))
+    sim = res.get("sim") or {}
+    for key, label in (("lockstep", "sim alone in lockstep vs a minimal responder (1 kHz plant, 100 Hz)"),
+                       ("lockstep_no_logs", "  the same without truth CSV and tlog")):
+        s = sim.get(key) or {}
+        figs.append(Figure(f"sim_{key}_realtime_factor", label, s.get("real_time_factor"), "x", ">=", 100,
+                           note=f"{_f(s.get('us_per_period'), '.0f')} us per {s.get('period_ms')} ms period"
+                           if s else ""))
+    j = sim.get("jitter") or {}
+    a, b = j.get("sim_odometry") or {}, j.get("bare_timer") or {}
+    figs.append(Figure("sim_telemetry_period_dev_p99_us", f"sim telemetry at {_f(j.get('rate_hz'), '.0f')} Hz, "
+                       "period |deviation| p99", a.get("abs_dev_p99_us"), "us",
+                       note=f"p50 {_f(a.get('abs_dev_p50_us'), '.0f')} us; bare timer p50 "
+                            f"{_f(b.get('abs_dev_p50_us'), '.0f')} us p99 {_f(b.get('abs_dev_p99_us'), '.0f')} us"))
+    return figs
+
+
+def _get(d, keys):
+    for k in keys:
+        if not isinstance(d, dict):
+            return None
+        d = d.get(k)
+    return d
+
+
+def _f(x, fmt: str) -> str:
+    return format(x, fmt) if isinstance(x, (int, float)) and x == x else "n/a"
+
+
+def format_udp_bench(res: dict) -> str:
+    from .benchreport import format_figures
+    return format_figures(udp_figures(res), title="over UDP, real processes")

@@ -57,6 +57,9 @@ def cmd_repro(args) -> int:
 
 
 def cmd_bench(args) -> int:
+    """Reports, never fails on a figure: every target printed ✓/✗ and in the JSON as
+    {"value", "target", "met"}; exit 0 whenever everything could be measured, 1 (with the error)
+    when something could not."""
     if args.campaign:                       # the campaign figures alone (issue 11): fc_companion/bench_campaign.py
         from .bench_campaign import format_campaign_bench, run_campaign_bench
         res = run_campaign_bench(args.campaign_flights)
@@ -64,18 +67,45 @@ def cmd_bench(args) -> int:
         if args.json:
             _write_json(args.json, {"campaign": res})
         return 0
-    from .bench import format_bench, run_bench
+    from .bench import bench_figures, machine_load, run_bench
+    from .benchreport import figures_json, format_figures, missed
     from .repro import load_scenario
     sc = load_scenario(config_path(args.config, "paper.yaml"))
-    res = run_bench(sc, repeats=args.repeats)
-    print(format_bench(res))
+    res: dict = {"machine_load_before": machine_load()}
+    errors: list[str] = []
+    figs = []
+    try:
+        res.update(run_bench(sc, repeats=args.repeats))
+        figs = bench_figures(res)
+        print(format_figures(figs, title="in-process"))
+    except Exception as exc:  # noqa: BLE001 - reported as the bench's error, with its reason
+        log.exception("in-process bench")
+        errors.append(f"in-process bench: {type(exc).__name__}: {exc}")
     if args.udp:
-        from .bench_udp import format_udp_bench, run_udp_bench
-        res["udp"] = run_udp_bench(Path(args.json).parent / "bench-udp" if args.json else None)
-        print(format_udp_bench(res["udp"]))
+        from .bench_udp import run_udp_bench, udp_figures
+        try:
+            res["udp"] = run_udp_bench(Path(args.json).parent / "bench-udp" if args.json else None)
+            errors += res["udp"].get("errors", [])
+            ufigs = udp_figures(res["udp"])
+            print(format_figures(ufigs, title="over UDP, real processes"))
+            figs += ufigs
+        except Exception as exc:  # noqa: BLE001
+            log.exception("UDP bench")
+            errors.append(f"UDP bench: {type(exc).__name__}: {exc}")
+    res["machine_load_after"] = machine_load()
+    res["figures"] = figures_json(figs)
+    res["errors"] = errors
+    with_target = [f for f in figs if f.target is not None]
+    miss = missed(figs)
+    print(f"{sum(f.met is True for f in with_target)} of {len(with_target)} targets met"
+          + (f"; missed: {', '.join(f.key for f in miss)}" if miss else "")
+          + f" (load average {res['machine_load_before']['loadavg_1_5_15'][0]:.2f} before, "
+            f"{res['machine_load_after']['loadavg_1_5_15'][0]:.2f} after, {os.cpu_count()} CPUs)")
     if args.json:
         _write_json(args.json, res)
-    return 0
+    for e in errors:
+        log.error("not measured: %s", e)
+    return 1 if errors else 0
 
 
 def cmd_campaign(args) -> int:
