@@ -113,8 +113,10 @@ class MpcConfig:
     """Switching-gain MPC (eq. 29–35, Table 2)."""
 
     enabled: bool = param(True, doc="off: fixed gains sliding.k_fixed (ISMC-BL baseline)")
-    variant: str = param("faithful", choices=("faithful", "effort"),
-                         doc="faithful: eq. 29 as written; effort: adds mu_effort·k² (a named variant)")
+    variant: str = param("faithful", choices=("faithful", "effort", "moving"),
+                         doc="faithful: eq. 29 as written, σ frozen over the horizon; effort: adds mu_effort·k² "
+                             "(a named variant); moving: σ = sat(s/β) moves along the prediction, linearised "
+                             "about the gain in force, with mu_effort·k² (mpfismc_bl_plus)")
     sample_time_s: float = param(0.1, lo=0.001, hi=10.0, unit="s", doc="T_s")
     horizon: int = param(10, lo=1, hi=200, doc="prediction horizon N_p")
     control_horizon: int = param(2, lo=1, hi=50, doc="control horizon N_c (k held after it)")
@@ -128,6 +130,7 @@ class MpcConfig:
     mu_k: float = param(0.1, lo=0.0, hi=1e6, lo_open=True, doc="weight on Δk² (eq. 29)")
     mu_effort: float = param(0.01, lo=0.0, hi=1e6,
                              doc="weight on Σ_{j<N_p} k[j]² (variant 'effort' only; > 0 there)")
+    substeps: int = param(10, lo=1, hi=1000, doc="variant 'moving': integration steps per T_s of the prediction")
     disturbance_smoothing: float = param(1.0, lo=0.0, hi=1.0, lo_open=True,
                                          doc="weight of the newest d̂ sample (1 = no smoothing)")
     osqp: OsqpConfig = param(default_factory=OsqpConfig)
@@ -231,6 +234,22 @@ class ExcitationConfig:
 
 
 @dataclass(frozen=True)
+class PlusConfig:
+    """The improved variant ``mpfismc_bl_plus`` (control/baselines.py; README "Paper fidelity"): the
+    faithful structure with the MPC's prediction in which σ moves (``mpc.variant`` moving) and an
+    effort weight, and its slopes, integral gains and boundary layers scaled from the faithful ones
+    by tools/tune_variant.py (the PID's procedure, on configs/tuning.yaml, never on the paper
+    scenario). Scales: translational λ × pos_scale, k_I × pos_scale²; rotational λ (the fuzzy
+    outputs λ_S, λ_L and λ_ψ) × att_scale, k_I × att_scale²; every β × beta_scale."""
+
+    pos_scale: float = param(1.0, lo=0.1, hi=20.0)
+    att_scale: float = param(1.0, lo=0.1, hi=20.0)
+    beta_scale: float = param(1.0, lo=0.05, hi=20.0)
+    mpc_variant: str = param("moving", choices=("faithful", "effort", "moving"))
+    mu_effort: float = param(0.002, lo=0.0, hi=1e6, doc="weight on Σk² of the MPC (effort and moving variants)")
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """Everything the MPFISMC-BL controller needs; the vehicle model is the controller's own."""
 
@@ -252,6 +271,7 @@ class ControllerConfig:
     inner_loop: InnerLoopConfig = param(default_factory=InnerLoopConfig)
     design: DesignConfig = param(default_factory=DesignConfig)
     excitation: ExcitationConfig = param(default_factory=ExcitationConfig)
+    plus: PlusConfig = param(default_factory=PlusConfig)
 
 
 @dataclass(frozen=True)

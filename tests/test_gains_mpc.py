@@ -476,3 +476,86 @@ def test_closed_loop_sequence_accuracy_and_benchmark():
              np.median(iters), np.percentile(iters, 99), max(iters), worst)
     assert worst <= 1e-4
     assert mpc.failures == 0
+
+
+# ---------------------------------------------------------------- variant 'moving' (mpfismc_bl_plus)
+BETA = (1.0, 0.5, 2.0, 1.0, 1.5, 0.8)
+
+
+def _simulate_plan(s0, d, plan, beta, ts, n_p, nsub):
+    """ṡ = d − k·sat(s/β) with the plan held per step (k[j] = plan[min(j, N_c − 1)]), Euler substeps:
+    written out here independently of the module."""
+    out = [s0]
+    x = s0
+    h = ts / nsub
+    for j in range(n_p):
+        k = plan[min(j, len(plan) - 1)]
+        for _ in range(nsub):
+            x += h * (d - k * max(-1.0, min(1.0, x / beta)))
+        out.append(x)
+    return out
+
+
+def test_moving_prediction_and_its_sensitivities_against_finite_differences():
+    cfg = MpcConfig(variant="moving", mu_effort=0.01)
+    mpc = SwitchingGainMpc(cfg, beta=BETA)
+    for s0, d, k, beta in ((0.3, 0.5, 4.0, 1.0), (2.5, -1.0, 12.0, 1.0), (-0.1, 1.3, 9.0, 0.5)):
+        ss, gg = mpc.predict_moving(s0, d, k, beta)
+        ref = _simulate_plan(s0, d, [k, k], beta, cfg.sample_time_s, cfg.horizon, cfg.substeps)
+        assert ss == pytest.approx(ref, abs=1e-12)
+        for m in range(cfg.control_horizon):
+            plan = [k, k]
+            plan[m] += 1e-6
+            fd = [(a - b) / 1e-6 for a, b in zip(_simulate_plan(s0, d, plan, beta, cfg.sample_time_s, cfg.horizon,
+                                                                cfg.substeps), ref)]
+            assert [row[m] for row in gg] == pytest.approx(fd, abs=1e-4)
+
+
+def test_moving_equals_the_frozen_model_when_sigma_stays_saturated():
+    """|s| beyond β over the whole horizon: σ = ±1 throughout, the moving model is the frozen one
+    (with the same effort weight, large enough that the gains are interior): the same plan."""
+    frozen = SwitchingGainMpc(MpcConfig(variant="effort", mu_effort=1.0))
+    moving = SwitchingGainMpc(MpcConfig(variant="moving", mu_effort=1.0, substeps=1), beta=(1.0,) * 6)
+    s = (9.0, -8.0, 10.0, 9.5, -9.0, 8.5)
+    sig = tuple(1.0 if v > 0 else -1.0 for v in s)
+    d = (1.0, -0.5, 0.3, 0.0, 0.2, -0.1)
+    kf, _ = frozen.update(s, sig, d)
+    km, _ = moving.update(s, sig, d)
+    flat = [v for p in frozen.plan for v in p]
+    assert all(1.5 < v < 9.5 for v in flat)                      # interior: the bounds do not decide
+    for ch in range(6):                                          # and σ did stay saturated
+        ss, _ = moving.predict_moving(s[ch], d[ch], moving.plan[ch][0], 1.0)
+        assert min(abs(v) for v in ss) > 1.0
+    assert km == pytest.approx(kf, abs=1e-6)
+    assert [v for p in moving.plan for v in p] == pytest.approx(flat, abs=1e-6)
+
+
+def test_moving_plan_is_the_optimum_of_its_linearised_cost():
+    """The QP's plan against a brute-force grid over (k[0], k[1]) of the linearised cost built here
+    from the module's s̄ and G (the QP's assembly, the bounds and OSQP are what is checked)."""
+    cfg = MpcConfig(variant="moving", mu_effort=0.01)
+    mpc = SwitchingGainMpc(cfg, beta=BETA)
+    s = (0.4, -0.2, 0.9, 0.05, -0.3, 0.2)
+    d = (1.0, -0.5, 2.0, 0.3, 0.0, -0.4)
+    k_prev = mpc.k
+    mpc.update(s, tuple(max(-1, min(1, a / b)) for a, b in zip(s, BETA)), d)
+    lo, hi = cfg.k_min(), cfg.k_max.as_tuple()
+    for ch in range(6):
+        ss, gg = mpc.predict_moving(s[ch], d[ch], k_prev[ch], BETA[ch])
+
+        def cost(k0, k1):
+            plan = (k0, k1)
+            sj = [ss[j] + sum(gg[j][m] * (plan[m] - k_prev[ch]) for m in range(2)) for j in range(1, len(ss))]
+            w = [1.0, cfg.horizon - 1.0]
+            return (cfg.mu_s * sum(v * v for v in sj) + cfg.mu_k * ((k0 - k_prev[ch]) ** 2 + (k1 - k0) ** 2)
+                    + cfg.mu_effort * (w[0] * k0 * k0 + w[1] * k1 * k1))
+        grid = np.linspace(lo[ch], hi[ch], 281)
+        c = np.array([[cost(a, b) for b in grid] for a in grid])
+        i, j = np.unravel_index(np.argmin(c), c.shape)
+        assert mpc.plan[ch] == pytest.approx((grid[i], grid[j]), abs=(hi[ch] - lo[ch]) / 280 + 1e-6)
+        assert cost(*mpc.plan[ch]) <= c.min() + 1e-9
+
+
+def test_moving_needs_beta():
+    with pytest.raises(ValueError, match="beta"):
+        SwitchingGainMpc(MpcConfig(variant="moving"))

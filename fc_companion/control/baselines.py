@@ -31,6 +31,33 @@ def ismc_bl(cfg: ControllerConfig, gains: str = "min", control_period_s: float =
     return MPFISMC(fixed, control_period_s, name=f"ismc_bl_k{gains}")
 
 
+def plus_config(cfg: ControllerConfig) -> ControllerConfig:
+    """The improved variant's configuration (``cfg.plus``; config.PlusConfig, README fidelity 14):
+    * MPC (eq. 29–35): σ = sat(s/β) moves along the prediction (gains_mpc variant 'moving': the
+      sliding dynamics ṡ = d − k·sat(s/β) integrated, linearised about the gain in force) instead of
+      being frozen over the 1 s horizon, with μ_effort·Σk² added to eq. 29 (the frozen model asks
+      for k = d̂/σ, i.e. k_max whenever σ is small; the moving one knows that inside the layer s
+      decays by itself at k/β);
+    * sliding surfaces eq. 17–21: λ and k_I scaled (translational by pos_scale, rotational by
+      att_scale; k_I by the square: the surfaces' damping kept), boundary layers β × beta_scale —
+      §4's values replaced by the tuning procedure's (tools/tune_variant.py)."""
+    p = cfg.plus
+    lam, ki, beta = list(cfg.sliding.lam.as_tuple()), list(cfg.sliding.k_i.as_tuple()), cfg.sliding.beta.as_tuple()
+    for i in range(3):
+        lam[i] *= p.pos_scale
+        ki[i] *= p.pos_scale ** 2
+    for i in range(3, 6):
+        lam[i] *= p.att_scale
+        ki[i] *= p.att_scale ** 2
+    sliding = dataclasses.replace(cfg.sliding, lam=Channels.of(*lam), k_i=Channels.of(*ki),
+                                  beta=Channels.of(*(b * p.beta_scale for b in beta)))
+    fz = cfg.fuzzy
+    fuzzy = dataclasses.replace(fz, lambda_small=fz.lambda_small * p.att_scale, lambda_large=fz.lambda_large * p.att_scale,
+                                output_halfwidth=fz.output_halfwidth * p.att_scale)
+    mpc = dataclasses.replace(cfg.mpc, variant=p.mpc_variant, mu_effort=p.mu_effort if p.mu_effort > 0 else cfg.mpc.mu_effort)
+    return dataclasses.replace(cfg, sliding=sliding, fuzzy=fuzzy, mpc=mpc)
+
+
 def _clip(x: float, lim: float) -> float:
     return lim if x > lim else (-lim if x < -lim else x)
 
@@ -146,6 +173,8 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
     if name == "mpfismc_bl_effort":
         eff = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, variant="effort"))
         return MPFISMC(eff, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name)
+    if name == "mpfismc_bl_plus":
+        return MPFISMC(plus_config(cfg), control_period_s, fuzzy=None, mpc=mpc, name=name)
     if name == "ismc_bl_kmin":
         return ismc_bl(cfg, "min", control_period_s)
     if name == "ismc_bl_kmax":
@@ -160,4 +189,4 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
 
 
 CONTROLLER_NAMES = ("mpfismc_bl", "mpfismc_bl_effort", "ismc_bl_kmin", "ismc_bl_kmax", "pid_cascade",
-                    "pid_px4_defaults")
+                    "pid_px4_defaults", "mpfismc_bl_plus")

@@ -91,7 +91,7 @@ class SwitchingGainMpc:
     the disturbance estimate d̂ (channel order x, y, z, φ, θ, ψ). The gains it returns are k[0] of
     the optimal plan; they stay in force until the next update."""
 
-    def __init__(self, cfg: MpcConfig, *, use_bindings: bool = True):
+    def __init__(self, cfg: MpcConfig, *, use_bindings: bool = True, beta: Sequence[float] | None = None):
         import numpy as np          # lazily: importing osqp costs ~0.4 s (jinja2 and friends)
         import osqp
         import scipy.sparse as sp
@@ -101,7 +101,14 @@ class SwitchingGainMpc:
         self._osqp = osqp
         nc, n_p = cfg.control_horizon, cfg.horizon
         ts, mu_s, mu_k = cfg.sample_time_s, cfg.mu_s, cfg.mu_k
-        mu_e = cfg.mu_effort if cfg.variant == "effort" else 0.0
+        mu_e = cfg.mu_effort if cfg.variant in ("effort", "moving") else 0.0
+        self._moving = cfg.variant == "moving"
+        if self._moving:
+            if beta is None or len(beta) != _NCH or not all(_isfinite(b) and b > 0.0 for b in beta):
+                raise ValueError("variant 'moving' needs the six boundary-layer widths beta (> 0)")
+            self._beta = tuple(float(b) for b in beta)
+            self._ts, self._np_h, self._mu_s = ts, n_p, mu_s
+            self._nsub = max(1, int(cfg.substeps))
         self._nc = nc
         self._n = n = _NCH * nc
         self._mu_k = mu_k
@@ -120,6 +127,7 @@ class SwitchingGainMpc:
         w = [1.0] * (nc - 1) + [float(n_p - nc + 1)]  # Σ_{j<N_p} k[j]² with the hold
         # Upper triangle in CSC order: column q, rows 0..q.
         ut = [(r, q) for q in range(nc) for r in range(q + 1)]
+        self._ut = ut
         self._nt = len(ut)
         self._g = [mu_s * ts * ts * gram[r][q] for r, q in ut]                      # × σ²
         self._b = [mu_k * dtd[r][q] + (mu_e * w[r] if r == q else 0.0) for r, q in ut]
@@ -267,13 +275,17 @@ class SwitchingGainMpc:
                 d_hat = [alpha * d + (1.0 - alpha) * dp for d, dp in zip(d_hat, prev)]
             self._d_prev = tuple(d_hat)
         array = self._array
-        # q_b[m] = σ·(s0·a0[m] + d̂·a1[m]) − μ_k·k_prev·[m = 0], all blocks in one comprehension
-        q = [sg * (s0 * a0 + dd * a1) - c * kp
-             for sg, s0, dd, kp in zip(sigma, s, d_hat, self._k) for a0, a1, c in self._aac]
-        sig2 = [x * x for x in sigma]
-        px = None
-        if sig2 != self._sig2_prev:           # σ saturated on every channel: P unchanged, no refactor
-            px = [a * g + b for a in sig2 for g, b in self._gb]
+        if self._moving:
+            px, q = self._moving_qp(s, d_hat)
+            sig2 = None
+        else:
+            # q_b[m] = σ·(s0·a0[m] + d̂·a1[m]) − μ_k·k_prev·[m = 0], all blocks in one comprehension
+            q = [sg * (s0 * a0 + dd * a1) - c * kp
+                 for sg, s0, dd, kp in zip(sigma, s, d_hat, self._k) for a0, a1, c in self._aac]
+            sig2 = [x * x for x in sigma]
+            px = None
+            if sig2 != self._sig2_prev:       # σ saturated on every channel: P unchanged, no refactor
+                px = [a * g + b for a in sig2 for g, b in self._gb]
         if not _isfinite(sum(q) + (sum(px) if px is not None else 0.0)):
             self._iter = 0                    # finite but huge inputs overflowed: refused as well
             return self._fail("non-finite input")
@@ -305,6 +317,58 @@ class SwitchingGainMpc:
         self._status = "solved"
         self._reason = "solved"
         return k, "solved"  # type: ignore[return-value]
+
+    # ------------------------------------------------------------------ variant 'moving'
+    def predict_moving(self, s0: float, d: float, k: float, beta: float) -> tuple[list[float], list[list[float]]]:
+        """Variant ``moving``: the sliding dynamics ṡ = d − k·sat(s/β) integrated over the horizon
+        (``substeps`` Euler steps per T_s) with the gain in force k held — s̄[j], j = 0 … N_p — and
+        the sensitivities G[j][m] = ∂s[j]/∂k[m] of the plan k[m] (k[j] = k[N_c − 1] for j ≥ N_c),
+        propagated along: d(∂s/∂k_m)/dt = −k·sat'(s/β)/β·∂s/∂k_m − sat(s/β)·[m = the gain of that step]."""
+        nc, h = self._nc, self._ts / self._nsub
+        ss = [s0]
+        gg = [[0.0] * nc]
+        g = [0.0] * nc
+        x = s0
+        for j in range(self._np_h):
+            m = j if j < nc else nc - 1
+            for _ in range(self._nsub):
+                z = x / beta
+                if z > 1.0:
+                    sig, dsig = 1.0, 0.0
+                elif z < -1.0:
+                    sig, dsig = -1.0, 0.0
+                else:
+                    sig, dsig = z, 1.0 / beta
+                a = -k * dsig * h
+                for i in range(nc):
+                    g[i] += a * g[i]
+                g[m] -= sig * h
+                x += h * (d - k * sig)
+            ss.append(x)
+            gg.append(list(g))
+        return ss, gg
+
+    def _moving_qp(self, s: Sequence[float], d_hat: Sequence[float]) -> tuple[list[float], list[float]]:
+        """P values (CSC upper triangles, block by block) and q of the QP linearised about 'hold the
+        gain in force' (one real-time iteration): s[j] ≈ s̄[j] + Σ_m G[j][m]·(k[m] − k_now), so
+        P_b = μ_s·GᵀG + μ_k·DᵀD + μ_e·W and q_b = μ_s·Gᵀ(s̄ − G·k_now) − μ_k·k_now·e_0 (halved as the
+        faithful form; with σ frozen it is exactly that form)."""
+        nc, mu_s = self._nc, self._mu_s
+        px: list[float] = []
+        q: list[float] = []
+        for ch in range(_NCH):
+            k0 = self._k[ch]
+            ss, gg = self.predict_moving(s[ch], d_hat[ch], k0, self._beta[ch])
+            rows = range(1, len(ss))                  # s[0] does not depend on k
+            for idx, (r, c) in enumerate(self._ut):
+                px.append(mu_s * sum(gg[j][r] * gg[j][c] for j in rows) + self._b[idx])
+            for m in range(nc):
+                val = 0.0
+                for j in rows:
+                    gk = sum(gg[j][i] for i in range(nc)) * k0
+                    val += gg[j][m] * (ss[j] - gk)
+                q.append(mu_s * val - (self._mu_k * k0 if m == 0 else 0.0))
+        return px, q
 
     # ------------------------------------------------------------------ OSQP access
     def _bind(self, use_bindings: bool) -> None:

@@ -75,7 +75,7 @@ class MPFISMC:
         if cfg.mpc.enabled:
             if mpc is None:
                 from .gains_mpc import SwitchingGainMpc
-                mpc = SwitchingGainMpc(cfg.mpc)
+                mpc = SwitchingGainMpc(cfg.mpc, beta=sl.beta.as_tuple())
             self._mpc = mpc
             self._ts = cfg.mpc.sample_time_s
         self._fuzzy = None

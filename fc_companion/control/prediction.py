@@ -1,0 +1,149 @@
+"""Latency compensation (issue 10 item 3): the state predicted forward to the moment a setpoint sent
+now takes effect, from the commands still in flight. Pure: no clock, no I/O.
+
+A state sample stamped t_s reaches us late, and the setpoint we answer with reaches the autopilot
+later still: with a link round trip of L (TIMESYNC) the setpoint computed from the sample t_s acts
+from t_s + L on, and the attitude answers it only after the inner loop's delay d (the inner-loop
+model, control/inner_loop.py). Every command sent before is still flying the vehicle meanwhile and
+is known. ``StatePredictor`` integrates the vehicle from the sample over a horizon H (typically
+L + d) with
+
+* attitude (roll, pitch, yaw): the inner-loop model per axis, φ̇ = (φ_cmd(t − L − d) − φ)/τ, the
+  command in effect at autopilot time t being the one computed for the last sample ≤ t − L;
+* thrust: first order τ_T after the same link delay;
+* translation: eq. 5 (paper frame, z up): v̇ = (U/m)·R(φ, θ, ψ)·e_z − g·e_z + b, with b an
+  acceleration bias (drag, wind, thrust scale) learnt from the prediction's own one-sample
+  errors, low-pass filtered (``bias_tau_s``);
+* body rates from the model's Euler rates (inverse of eq. 6).
+
+The daemon calls, per tick: ``pred = p.predict(state, horizon_s, link_delay_s)`` → the controller
+with ``pred`` and the reference at t + horizon_s → ``p.record(state.t_s, cmd)``.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from fc_common.frames import body_rates_from_euler, wrap_pi
+
+from ..config import InnerLoopConfig
+from ..types import Command, VehicleState
+
+__all__ = ["StatePredictor"]
+
+
+class StatePredictor:
+    def __init__(self, model: InnerLoopConfig, mass_kg: float, gravity_m_s2: float = 9.81, *,
+                 step_s: float = 0.002, history_s: float = 2.0, bias_tau_s: float = 1.0,
+                 hover_thrust_n: float | None = None):
+        if not model.enabled:
+            raise ValueError("the predictor needs an inner-loop model (controller.inner_loop.enabled)")
+        self.model = model
+        self.m = mass_kg
+        self.g = gravity_m_s2
+        self.h = step_s
+        self.history_s = history_s
+        self.bias_tau_s = bias_tau_s
+        self.hover_thrust_n = hover_thrust_n if hover_thrust_n is not None else mass_kg * gravity_m_s2
+        self.reset()
+
+    def reset(self) -> None:
+        self._cmds: deque[tuple[float, tuple[float, float, float], float]] = deque()
+        self._bias = [0.0, 0.0, 0.0]
+        self._last: tuple[float, VehicleState] | None = None   # (sample time, state) of the last call
+        self._thrust = self.hover_thrust_n
+
+    # ------------------------------------------------------------------ commands in flight
+    def record(self, sample_t_s: float, cmd: Command) -> None:
+        """The command computed for the sample stamped ``sample_t_s`` (it acts from
+        sample_t_s + link delay on)."""
+        if self._cmds and sample_t_s < self._cmds[-1][0]:
+            raise ValueError("commands must be recorded in sample order")
+        self._cmds.append((sample_t_s, tuple(cmd.attitude_rad), cmd.thrust_n))
+        while len(self._cmds) > 2 and self._cmds[1][0] < sample_t_s - self.history_s:
+            self._cmds.popleft()
+
+    def _command_at(self, t: float, link_delay_s: float, state: VehicleState):
+        """(attitude, thrust) in effect at autopilot time t: the last command computed for a sample
+        ≤ t − L; before any, level at the measured yaw and the hover thrust."""
+        tc = t - link_delay_s
+        best = None
+        for ts, att, thr in reversed(self._cmds):
+            if ts <= tc + 1e-12:
+                best = (att, thr)
+                break
+        if best is None:
+            return (0.0, 0.0, state.euler_rad[2]), self.hover_thrust_n
+        return best
+
+    # ------------------------------------------------------------------ prediction
+    def predict(self, state: VehicleState, horizon_s: float, link_delay_s: float = 0.0) -> VehicleState:
+        """``state`` moved forward by ``horizon_s`` (≥ 0) with the commands in flight; the returned
+        state is stamped state.t_s + horizon_s."""
+        if not (math.isfinite(horizon_s) and horizon_s >= 0.0 and math.isfinite(link_delay_s) and link_delay_s >= 0.0):
+            raise ValueError(f"horizon and link delay must be finite and >= 0 (got {horizon_s}, {link_delay_s})")
+        self._learn_bias(state, link_delay_s)
+        pos, vel, att, thr = self._integrate(state, horizon_s, link_delay_s, self._thrust)
+        self._last = (state.t_s, state)
+        if horizon_s == 0.0:
+            return state
+        phi, theta, psi = att[0], att[1], att[2]
+        tau, d = self.model.tau_s, self.model.delay_s
+        rates_e = []
+        t_end = state.t_s + horizon_s
+        for i in range(3):
+            c = self._command_at(t_end - d[i], link_delay_s, state)[0][i]
+            err = wrap_pi(c - att[i]) if i == 2 else c - att[i]
+            rates_e.append(err / tau[i])
+        body = body_rates_from_euler(phi, theta, *rates_e)
+        return VehicleState(t_end, tuple(pos), tuple(vel), (phi, theta, wrap_pi(psi)), body)
+
+    def _integrate(self, state: VehicleState, horizon_s: float, link_delay_s: float, thrust0: float):
+        m, g, b = self.m, self.g, self._bias
+        tau, d = self.model.tau_s, self.model.delay_s
+        tt = self.model.thrust_tau_s
+        pos = list(state.pos_m)
+        vel = list(state.vel_m_s)
+        att = list(state.euler_rad)
+        thr = thrust0
+        n = max(1, int(math.ceil(horizon_s / self.h - 1e-9))) if horizon_s > 0.0 else 0
+        h = horizon_s / n if n else 0.0
+        t = state.t_s
+        for _ in range(n):
+            cmds = [self._command_at(t - d[i], link_delay_s, state)[0][i] for i in range(3)]
+            u_thr = self._command_at(t - self.model.thrust_delay_s, link_delay_s, state)[1]
+            for i in range(3):
+                err = wrap_pi(cmds[i] - att[i]) if i == 2 else cmds[i] - att[i]
+                att[i] += err * (1.0 - math.exp(-h / tau[i]))          # exact for the held command
+            thr = thr + (u_thr - thr) * (1.0 - math.exp(-h / tt)) if tt > 0.0 else u_thr
+            cr, sr = math.cos(att[0]), math.sin(att[0])
+            cp, sp = math.cos(att[1]), math.sin(att[1])
+            cy, sy = math.cos(att[2]), math.sin(att[2])
+            k = thr / m
+            acc = ((cy * sp * cr + sy * sr) * k + b[0], (sy * sp * cr - cy * sr) * k + b[1], cp * cr * k - g + b[2])
+            for i in range(3):
+                pos[i] += h * vel[i] + 0.5 * h * h * acc[i]
+                vel[i] += h * acc[i]
+            t += h
+        return pos, vel, att, thr
+
+    def _learn_bias(self, state: VehicleState, link_delay_s: float) -> None:
+        """One-sample prediction error of the velocity → acceleration bias (low-pass); also carries
+        the modelled thrust to this sample."""
+        last = self._last
+        if last is None:
+            return
+        t0, s0 = last
+        dt = state.t_s - t0
+        if not dt > 0.0 or dt > 0.5:
+            return
+        _, vel, _, thr = self._integrate(s0, dt, link_delay_s, self._thrust)
+        self._thrust = thr
+        a = min(1.0, dt / self.bias_tau_s) if self.bias_tau_s > 0.0 else 0.0
+        for i in range(3):
+            err = (state.vel_m_s[i] - vel[i]) / dt
+            self._bias[i] += a * err
+
+    @property
+    def bias_m_s2(self) -> tuple[float, float, float]:
+        return tuple(self._bias)
