@@ -334,6 +334,9 @@ class LoopConfig:
                                        "processing time), at the fixed rate only when none comes")
     fallback_periods: float = param(1.5, lo=1.0, hi=10.0,
                                     doc="phase lock: a tick without a new state after this many periods")
+    compensate_latency: bool = param(False, doc="predict the state forward to when the setpoint takes effect "
+                                                "(link delay from TIMESYNC + the state's age + the inner "
+                                                "loop's delay; needs controller.inner_loop)")
     clock: str = param("autopilot", choices=("autopilot", "wall"),
                        doc="real time: periods, timeouts and trajectory time on the autopilot's clock (its "
                            "time_boot_ms; SITL speed-ups) or on the wall clock")
@@ -388,6 +391,11 @@ class MissionConfig:
     param_timeout_s: float = param(3.0, lo=0.1, hi=600.0, unit="s",
                                    doc="optional parameters not received by then: configured values stand")
     arm_retry_s: float = param(2.0, lo=0.1, hi=60.0, unit="s", doc="retry an arming refused for a pre-arm reason")
+    ready_hold_s: float = param(1.0, lo=0.0, hi=60.0, unit="s",
+                                doc="the autopilot must look ready this long without a break before the daemon acts")
+    takeoff_attempts: int = param(3, lo=1, hi=20,
+                                  doc="start-up again when the autopilot disarms during its take-off (e.g. a "
+                                      "failsafe of its own), at most this many times")
     report_every_s: float = param(5.0, lo=0.5, hi=600.0, unit="s", doc="say what start-up still waits for")
     on_complete: str = param("land", choices=("land", "hold"), doc="after the trajectory")
     land_timeout_s: float = param(60.0, lo=1.0, hi=3600.0, unit="s", doc="wait for touchdown and disarm")

@@ -40,7 +40,7 @@ from .runtime.output import Output
 from .runtime.params import ParamManager
 from .runtime.readiness import Readiness, effective_rate_hz
 from .runtime.records import CSV_COLUMNS, Records
-from .types import Command, Reference
+from .types import Command, Reference, VehicleState
 from .vehicle import VehicleView
 
 log = logging.getLogger("fc_companion.daemon")
@@ -75,6 +75,7 @@ class Daemon:
         lc = cfg.link
         self.link = link if link is not None else MavLink(lc.connect, lc.source_system, lc.source_component,
                                                           lc.signing_key_file, clock=clock)
+        self.link.accept_only(VehicleView.handled_ids())
         self.mono = clock()
         self.rate_hz = effective_rate_hz(cfg, getattr(self.link.transport, "baud", None))
         self.period = 1.0 / self.rate_hz
@@ -100,6 +101,8 @@ class Daemon:
         self.last_ref: Reference | None = None
         self.last_jump: tuple[float, float, float] | None = None
         self.progress = progress
+        self.predictor = None
+        self.designed_controller = None
         self._t0 = self.mono
         self._hb_next = -math.inf
         self._ts_next = -math.inf
@@ -163,7 +166,30 @@ class Daemon:
             if self.cfg.controller.fuzzy.enabled and name.startswith("mpfismc"):
                 from .fuzzy_cache import cached_fuzzy_slope
                 fuzzy = cached_fuzzy_slope(self.cfg.controller.fuzzy)
-            self.controller = make_controller(self.cfg.controller, name, self.period, fuzzy=fuzzy)
+            ccfg = self.controller_config()
+            self.controller = make_controller(ccfg, name, self.period, fuzzy=fuzzy)
+        if self.cfg.loop.compensate_latency and self.predictor is None:
+            from .control.prediction import StatePredictor
+            c = self.cfg.controller
+            self.predictor = StatePredictor(c.inner_loop, c.mass_kg, c.gravity_m_s2)
+
+    def controller_config(self):
+        """The controller's settings: the configured ones, or (``controller.design.rule``) the
+        outer loop designed for the autopilot's inner loop (controller.inner_loop), with the
+        link's one-way delay (TIMESYNC) added to the inner loop's when known."""
+        from .control.inner_loop import apply_design
+        c = self.cfg.controller
+        rtt = self.timesync.rtt_s
+        extra = None if rtt is None else rtt / 2 * self.clock_rate
+        designed = apply_design(c, self.cfg.output.mode, self.period, extra_delay_s=extra)
+        if designed is not c:
+            log.info("outer loop designed for the inner loop (%s): lambda %s, k_i %s, beta %s, k_max %s, tilt %.3f rad, "
+                     "MPC T_s %.3f s", c.inner_loop.source or "controller.inner_loop",
+                     _r(designed.sliding.lam.as_tuple()), _r(designed.sliding.k_i.as_tuple()),
+                     _r(designed.sliding.beta.as_tuple()), _r(designed.mpc.k_max.as_tuple()),
+                     designed.limits.tilt_max_rad, designed.mpc.sample_time_s)
+        self.designed_controller = designed
+        return designed
 
     def open_records(self, log_dir: str | Path) -> None:
         d = Path(log_dir)
@@ -343,7 +369,11 @@ class Daemon:
                                 ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
             self.last_ref = ref
             if not position_mode:
+                if self.predictor is not None:
+                    state, ref = self._predict(state, ref, t, now)
                 cmd = self._run_controller(t, state, ref, now)
+                if cmd is not None and self.predictor is not None:
+                    self.predictor.record(sample.state.t_s, cmd)
         if cmd is not None:
             thrust, clipped = self.output.thrust_norm(cmd.thrust_n)
             if clipped:
@@ -364,6 +394,27 @@ class Daemon:
                               t_send - mono, t_send - sample.rx_s, now, m.segment(tr), new_state)
         if self.progress:
             self._progress(now, t_send)
+
+    def _predict(self, state, ref: Reference, t: float, now: float):
+        """Latency compensation: the state moved forward to when this setpoint takes effect
+        (its age now + the link's one-way delay + the inner loop's delay), and the reference there."""
+        rtt = self.timesync.rtt_s
+        down = (rtt / 2 if rtt is not None else 0.0) * self.clock_rate
+        age = max(0.0, now - state.t_s)
+        link = age + down
+        d = self.cfg.controller.inner_loop.delay_s
+        horizon = link + 0.5 * (d[0] + d[1])
+        try:
+            pred = self.predictor.predict(state, horizon, link)
+        except ValueError as exc:
+            log.warning("prediction refused (%s): the measured state is used", exc)
+            return state, ref
+        r = self.mission.traj(t + horizon)
+        a = self.mission.anchor
+        p = r.pos_m
+        ref2 = Reference(t, (p[0] + a[0], p[1] + a[1], p[2] + a[2]), r.vel_m_s, r.acc_m_s2, r.yaw_rad,
+                         r.yaw_rate_rad_s, r.yaw_acc_rad_s2)
+        return VehicleState(state.t_s, pred.pos_m, pred.vel_m_s, pred.euler_rad, pred.body_rate_rad_s), ref2
 
     def _run_controller(self, t: float, state, ref: Reference, now: float) -> Command | None:
         m = self.mission
@@ -465,9 +516,14 @@ class Daemon:
                            "estimator_resets": m.estimator_resets,
                            "mpc_failures": getattr(self.controller, "mpc_failures", 0),
                            "refused_frames": dict(self.link.refused),
+                           "skipped_frames": self.link.skipped,
                            "vehicle": dict(self.view.counters),
                            "sent": dict(self.link.sent), "received": dict(self.link.received)}
         return out
+
+
+def _r(v) -> list[float]:
+    return [round(x, 3) for x in v]
 
 
 def _finite_command(cmd: Command) -> bool:

@@ -205,10 +205,17 @@ class MavLink:
         self._fast_rx = {c.id: fastmav.FastDecoder(c) for c in (
             mavlink2.MAVLink_odometry_message, mavlink2.MAVLink_attitude_quaternion_message,
             mavlink2.MAVLink_local_position_ned_message)} if self.fast else {}
+        self.accept_ids: frozenset[int] | None = None   # None: parse everything
+        self.skipped = 0
         self._fp_att = fastmav.FastPacker(mavlink2.MAVLink_set_attitude_target_message)
         self._fp_act = fastmav.FastPacker(mavlink2.MAVLink_set_actuator_control_target_message)
 
     # ------------------------------------------------------------------ records
+    def accept_only(self, msg_ids) -> None:
+        """Parse only these message ids (single-frame unsigned datagrams of others are skipped
+        unparsed, counted in ``skipped`` and still written to the tlog)."""
+        self.accept_ids = frozenset(msg_ids)
+
     def open_tlog(self, path) -> None:
         self.tlog = open(path, "wb", buffering=1 << 16)
 
@@ -254,7 +261,14 @@ class MavLink:
                 self.parser.errors["oversized"] += 1
                 continue
             if fast_rx:
-                dec = fast_rx.get(fastmav.single_frame_msgid(data))
+                msgid = fastmav.single_frame_msgid(data)
+                if self.accept_ids is not None and msgid is not None and msgid not in self.accept_ids:
+                    # a message nobody here reads (PX4's onboard link streams ~30 kinds): not parsed
+                    self.skipped += 1
+                    if self.tlog is not None:
+                        self._tlog(data)
+                    continue
+                dec = fast_rx.get(msgid)
                 m = dec.decode(data) if dec is not None else None
                 if m is not None:          # anything the fast path declines goes to the parser
                     self.parser.datagrams += 1

@@ -110,6 +110,17 @@ class VehicleView:
         self.counters = Counter()
         self.peer = None               # address of the autopilot's last heartbeat
 
+    @classmethod
+    def handled_ids(cls) -> set[int]:
+        """Message ids this view reads (a handler ``_on_<NAME>`` each)."""
+        out = set()
+        for name in dir(cls):
+            if name.startswith("_on_"):
+                mid = getattr(M, "MAVLINK_MSG_ID_" + name[4:], None)
+                if mid is not None:
+                    out.add(mid)
+        return out
+
     # ------------------------------------------------------------------ derived
     @property
     def known(self) -> bool:
@@ -195,11 +206,6 @@ class VehicleView:
 
     def _on_SYSTEM_TIME(self, m, rx, addr):
         if self.clock is not None and m.time_boot_ms > 0:
-            self.clock.observe(m.time_boot_ms / 1000.0, rx)
-        return []
-
-    def _on_ATTITUDE(self, m, rx, addr):
-        if self.clock is not None:
             self.clock.observe(m.time_boot_ms / 1000.0, rx)
         return []
 

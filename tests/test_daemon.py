@@ -45,7 +45,7 @@ class StubController:
 
 def make(overrides=None, controller=None, autopilot=None, key_file=""):
     base = {"trajectory": {"kind": "hover", "duration_s": 1.0, "hover": {"pos_m": [0, 0, 1]}},
-            "loop": {"rate_hz": 100, "calibrate_timer_s": 0.0}}
+            "loop": {"rate_hz": 100, "calibrate_timer_s": 0.0}, "mission": {"ready_hold_s": 0.0}}
     for k, v in (overrides or {}).items():
         base.setdefault(k, {}).update(v) if isinstance(v, dict) else base.__setitem__(k, v)
     cfg = load_mapping(CompanionConfig, base, "test.yaml")

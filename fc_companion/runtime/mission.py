@@ -104,6 +104,8 @@ class Mission:
         self._takeoff_wait_param = False
         self._climb_pending = False
         self._optional_params: list[str] = []
+        self._ready_since: float | None = None
+        self.takeoff_attempts = 0
         self.fence_applied = not (cfg.envelope.enabled and cfg.envelope.use_autopilot_fence)
 
     # ================================================================== helpers
@@ -204,6 +206,19 @@ class Mission:
         getattr(self, "_ph_" + ph.value)(now, events)
 
     # ------------------------------------------------------------------ start-up
+    def _held(self, now: float, missing: list[str]) -> list[str]:
+        """Readiness must last ``mission.ready_hold_s`` without a break (an autopilot just booted
+        flickers: a GPS fix, an estimator flag)."""
+        if missing:
+            self._ready_since = None
+            return missing
+        if self._ready_since is None:
+            self._ready_since = now
+        hold = self.cfg.mission.ready_hold_s
+        if now - self._ready_since < hold:
+            return [f"waiting for the autopilot to stay ready for {hold:g} s"]
+        return missing
+
     def _startup_expired(self, now: float) -> bool:
         to = self.cfg.mission.startup_timeout_s
         return to > 0 and self.start_t is not None and now - self.start_t > to
@@ -256,6 +271,7 @@ class Mission:
                 log.warning("parameters %s not received: using configured values", ", ".join(late))
                 d.params.give_up(late)
         missing = d.readiness.missing(now, self.state_fresh(), d.params.missing(), need_prearm=False)
+        missing = self._held(now, missing)
         if not missing and not self.prepared:
             if d.controller is None and cfg.output.mode != "position":
                 d.build_controller()
@@ -347,7 +363,10 @@ class Mission:
             self._armed(now)
             return
         if self.arm_retry_at is not None:        # not asked yet (or retrying after a refusal)
-            missing = d.readiness.missing(now, self.state_fresh(), [], need_prearm=True)
+            # PX4's own take-off flies to a global position: it needs GPS, not only the pre-arm checks
+            need_global = self.cfg.mission.takeoff_by == "autopilot" and d.view.landed_state != LANDED_IN_AIR
+            missing = d.readiness.missing(now, self.state_fresh(), [], need_prearm=True, need_global=need_global)
+            missing = self._held(now, missing)
             if missing:
                 d.readiness.report(now, missing)
                 if self._startup_expired(now):
@@ -417,6 +436,19 @@ class Mission:
                 self._takeoff(now)
             return
         res = self.ack(M.MAV_CMD_NAV_TAKEOFF)
+        if not v.armed and now - self.phase_t > 1.0:
+            # the autopilot gave up its own take-off (a failsafe of its own: PX4 SIH loses its GPS
+            # now and then after boot) and disarmed: start up again, a few times
+            self.takeoff_attempts += 1
+            why = self.reason_text(self._takeoff_sent_wall - 1.0)
+            if self.takeoff_attempts < self.cfg.mission.takeoff_attempts:
+                log.warning("the autopilot disarmed during its take-off%s: start-up again (%d of %d)", why,
+                            self.takeoff_attempts + 1, self.cfg.mission.takeoff_attempts)
+                self._ready_since = None
+                self.set_phase(Phase.PREPARE, now, "take-off abandoned by the autopilot")
+            else:
+                self.exit(EXIT_ABORTED, f"the autopilot disarmed during take-off {self.takeoff_attempts} times{why}", now)
+            return
         if res is not None and res != MAV_RESULT_ACCEPTED:
             self.exit(EXIT_ABORTED, f"takeoff refused: {RESULT_NAMES.get(res, res)}"
                                     f"{self.reason_text(self._takeoff_sent_wall - 1.0)}", now)
@@ -494,12 +526,13 @@ class Mission:
         ms = self.cfg.mission
         pos = s.state.pos_m if s else (0.0, 0.0, 0.0)
         yaw = s.state.euler_rad[2] if s else 0.0
-        inner = make_trajectory(self.cfg.trajectory, pos, yaw)
         start = ms.start_from
         if start == "auto":
             start = "reference" if self.cfg.trajectory.kind == "paper" else "engaged"
         if start == "reference" and not climb:
-            return inner
+            return make_trajectory(self.cfg.trajectory, pos, yaw)
+        # the trajectory from its own start (its first waypoint), reached by the transit
+        inner = make_trajectory(self.cfg.trajectory, None, None)
         legs = []
         if climb:
             legs.append(((pos[0], pos[1], ms.takeoff_alt_m), ms.takeoff_speed_m_s, ms.takeoff_accel_m_s2, "climb"))

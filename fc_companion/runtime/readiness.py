@@ -17,6 +17,8 @@ import logging
 
 from ..link import M
 
+EST_POS_HORIZ_ABS = 16          # ESTIMATOR_STATUS: absolute horizontal position (GPS)
+
 log = logging.getLogger(__name__)
 
 # bytes of one frame on the wire (MAVLink 2 header 10 + CRC 2 + payload, unsigned, untruncated)
@@ -111,7 +113,8 @@ class Readiness:
                 self.send_interval(msg_id, iv)
 
     # ------------------------------------------------------------------ what is missing
-    def missing(self, now: float, state_fresh: bool, params_missing: list[str], need_prearm: bool) -> list[str]:
+    def missing(self, now: float, state_fresh: bool, params_missing: list[str], need_prearm: bool,
+                need_global: bool = False) -> list[str]:
         """What the daemon still waits for, each as the line it logs."""
         v = self.view
         out = []
@@ -134,6 +137,8 @@ class Readiness:
             flags = v.estimator_flags
             out.append("waiting for the estimator: " + (f"ESTIMATOR_STATUS flags 0x{flags:x}" if flags is not None
                                                         else "AHRS not healthy"))
+        if need_global and v.estimator_flags is not None and not v.estimator_flags & EST_POS_HORIZ_ABS:
+            out.append("waiting for an absolute horizontal position (GPS): the autopilot's take-off needs one")
         if need_prearm and v.prearm_ok is False:
             out.append("waiting for the pre-arm checks" + self._prearm_reason())
         return out

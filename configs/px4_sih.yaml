@@ -1,0 +1,60 @@
+# fc-companion run on PX4 SITL with SIH (../shared/sitl/: PX4 main 752ecd3d1b, airframe
+# 10040_sihsim_quadx). The SITL mission of the tests and `fc-companion bench --sitl`: ground start →
+# take-off (PX4's own, MIS_TAKEOFF_ALT) → OFFBOARD → a smooth transit to (0, 0, 2) → hover 25 s
+# (5 s settling + the 20 s measured) → the 4 m square at 1 m/s (velocity stepping at the corners)
+# → land → disarm.
+# Airframe (sitl/README.md, SIH_* parameters): mass 1.0 kg, inertia 0.025/0.025/0.030 kg·m²,
+# 5 N per rotor (20 N total), MPC_THR_HOVER 0.5, MPC_TILTMAX_AIR 45°.
+profile_name: px4
+link:
+  connect: udpin:127.0.0.1:14540       # PX4 SITL API (onboard) port
+  source_system: 1
+  source_component: 191
+  state_source: auto                   # ODOMETRY (PX4 streams it on the onboard link)
+  heartbeat_timeout_s: 3.0
+loop:
+  rate_hz: 50                          # of PX4's clock; × the SITL speed-up in wall time
+  clock: autopilot
+output:
+  mode: attitude
+  hover_thrust: 0.5
+  hover_thrust_param: MPC_THR_HOVER
+profile:
+  autopilot: px4
+  allowed_outputs: [attitude, rates, position]
+mission:
+  on_ground: takeoff
+  takeoff_by: autopilot
+  takeoff_alt_m: 2.0
+  takeoff_timeout_s: 40.0
+  start_from: engaged
+  transit_speed_m_s: 1.0
+  on_complete: land
+  land_timeout_s: 90.0
+failsafe:
+  action: hold
+  after_link_loss: hold
+  on_signal: hold
+envelope:
+  max_position_error_m: 3.0
+  max_distance_m: 20.0
+  max_altitude_m: 10.0
+trajectory:
+  kind: waypoints
+  duration_s: 41.0                     # 25 s hover + 16 s square
+  waypoints:
+    timing: constant_speed
+    speed_m_s: 1.0
+    points:                            # paper frame: x north, y WEST, z up (east 4 m = y -4)
+      - {pos_m: [0.0, 0.0, 2.0], dwell_s: 25.0}
+      - {pos_m: [4.0, 0.0, 2.0]}
+      - {pos_m: [4.0, -4.0, 2.0]}
+      - {pos_m: [0.0, -4.0, 2.0]}
+      - {pos_m: [0.0, 0.0, 2.0]}
+controller:
+  kind: mpfismc_bl
+  mass_kg: 1.0
+  inertia_kg_m2: [0.025, 0.025, 0.030]
+  limits:
+    thrust_max_n: 20.0
+    tilt_max_rad: 0.5
