@@ -80,6 +80,9 @@ class FakeAutopilot:
         self.ack_results: dict[int, int] = {}        # command → result to answer (default accepted)
         self.auto_mode_switch = True                 # DO_SET_MODE accepted → mode changes
         self.t_ms = 0
+        self.prearm_ok: bool | None = None           # SYS_STATUS pre-arm bit: None = not reported
+        self.reset_counter = 0                       # ODOMETRY reset_counter
+        self.arm_refusals: list[int] = []            # results for the next arm commands, then accepted
 
     # ---------------------------------------------------------------- what the daemon sent
     def receive(self, data: bytes) -> None:
@@ -101,6 +104,8 @@ class FakeAutopilot:
 
     def _command(self, m) -> None:
         result = self.ack_results.get(m.command, M.MAV_RESULT_ACCEPTED)
+        if m.command == M.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 > 0.5 and self.arm_refusals:
+            result = self.arm_refusals.pop(0)
         if m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = M.MAV_RESULT_ACCEPTED
         self.send(self.mav.command_ack_encode(m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
@@ -132,7 +137,9 @@ class FakeAutopilot:
 
     def status(self) -> None:
         bits = 0b111
-        self.send(self.mav.sys_status_encode(bits, bits, bits, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0))
+        present = bits | (0x10000000 if self.prearm_ok is not None else 0)
+        health = bits | (0x10000000 if self.prearm_ok else 0)
+        self.send(self.mav.sys_status_encode(present, present, health, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0))
         self.send(self.mav.extended_sys_state_encode(0, self.landed))
 
     def odometry(self, t_ms: int, pos_paper=(0.0, 0.0, 1.0), euler_paper=(0.0, 0.0, 0.0),
@@ -144,4 +151,5 @@ class FakeAutopilot:
         nan9 = [math.nan] * 21
         self.send(self.mav.odometry_encode(t_ms * 1000, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_NED,
                                            pos[0], pos[1], pos[2], list(q), vel[0], vel[1], vel[2],
-                                           rates[0], rates[1], rates[2], nan9, nan9, 0, M.MAV_ESTIMATOR_TYPE_VIO, 100))
+                                           rates[0], rates[1], rates[2], nan9, nan9, self.reset_counter,
+                                           M.MAV_ESTIMATOR_TYPE_VIO, 100))

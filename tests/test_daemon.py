@@ -61,7 +61,7 @@ def fly(d, ap, clock, seconds, odometry=True, heartbeat=True, pos=(0.0, 0.0, 1.0
     for _ in range(int(round(seconds * 100))):
         clock.advance(0.01)
         ap.t_ms += 10
-        if heartbeat and ap.t_ms % 500 == 0:
+        if heartbeat and (ap.t_ms % 500 == 0 or ap.t_ms == 10):    # at once, then at 2 Hz
             ap.heartbeat()
             ap.status()
         if odometry:
@@ -524,3 +524,151 @@ def test_records_complete_and_plot_command(tmp_path):
     while mlog.recv_match() is not None:
         n += 1
     assert n >= d.stats.setpoints_sent
+
+
+# ====================================================================== start-up like a companion
+def _on_ground(**kw):
+    ap = FakeAutopilot()
+    ap.armed, ap.landed = False, M.MAV_LANDED_STATE_ON_GROUND
+    for k, v in kw.items():
+        setattr(ap, k, v)
+    return ap
+
+
+def test_arms_only_once_the_prearm_checks_pass():
+    ap = _on_ground(prearm_ok=False)
+    d, ap, clock = make(autopilot=ap)
+    ap.heartbeat()
+    fly(d, ap, clock, 2.0, pos=(0, 0, 0))
+    assert d.phase == Phase.ARM and not ap.commands(M.MAV_CMD_COMPONENT_ARM_DISARM)
+    ap.prearm_ok = True
+    fly(d, ap, clock, 1.0, pos=(0, 0, 0))
+    assert ap.commands(M.MAV_CMD_COMPONENT_ARM_DISARM) and ap.armed
+
+
+def test_arming_temporarily_rejected_is_retried_then_flies():
+    ap = _on_ground(arm_refusals=[M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESULT_TEMPORARILY_REJECTED])
+    d, ap, clock = make({"mission": {"arm_retry_s": 0.5}}, autopilot=ap)
+    ap.heartbeat()
+    fly(d, ap, clock, 3.0, pos=(0, 0, 0))
+    arms = ap.commands(M.MAV_CMD_COMPONENT_ARM_DISARM)
+    assert len({m.confirmation for m in arms} | {id(m) for m in arms}) >= 3      # asked three times
+    assert ap.armed and d.exit_code is None and d.mission.arm_refusals == 2
+    assert d.phase == Phase.TAKEOFF
+
+
+def test_startup_timeout_names_what_is_missing():
+    d, ap, clock = make({"mission": {"startup_timeout_s": 1.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 2.0, odometry=False)
+    assert d.exit_code == 1 and "not ready within 1 s" in d.exit_reason and "ODOMETRY" in d.exit_reason
+
+
+def test_startup_zero_timeout_waits_for_ever():
+    d, ap, clock = make({"mission": {"startup_timeout_s": 0.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 5.0, odometry=False)
+    assert d.exit_code is None and d.phase == Phase.PREPARE
+    fly(d, ap, clock, 1.0)
+    assert d.phase in (Phase.STREAM, Phase.ENGAGE, Phase.FLY)
+
+
+def test_streams_re_requested_until_they_come():
+    d, ap, clock = make()
+    ap.heartbeat()
+    fly(d, ap, clock, 5.0, odometry=False)
+    def asked(msg_id):
+        return [m for m in ap.commands(M.MAV_CMD_SET_MESSAGE_INTERVAL) if int(m.param1) == msg_id]
+    # no ODOMETRY after 1 s: ATTITUDE_QUATERNION + LOCAL_POSITION_NED instead, re-asked every 2 s
+    assert len(asked(M.MAVLINK_MSG_ID_ODOMETRY)) == 1
+    n = len(asked(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED))
+    assert n >= 2
+    for _ in range(300):                                     # 3 s with the position streaming
+        clock.advance(0.01)
+        ap.t_ms += 10
+        if ap.t_ms % 500 == 0:
+            ap.heartbeat()
+            ap.status()
+        ap.send(ap.mav.local_position_ned_encode(ap.t_ms, 0, 0, -1, 0, 0, 0))
+        d.tick(clock())
+    assert len(asked(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED)) == n     # flowing now: not asked again
+
+
+def test_ardupilot_parameters_put_back_after_the_flight():
+    ap = FakeAutopilot(autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    ap.custom_mode = 2
+    ap.params = {"MOT_THST_HOVER": 0.36, "GUID_OPTIONS": 0.0, "FS_GCS_ENABLE": 0.0, "FENCE_ENABLE": 0.0}
+    over = {"profile": {"autopilot": "ardupilot", "allowed_outputs": ["attitude", "rates"],
+                        "set_params": [{"name": "FS_GCS_ENABLE", "value": 5}]},
+            "output": {"hover_thrust_param": "MOT_THST_HOVER"}, "profile_name": "ardupilot"}
+    d, ap, clock = make(over, autopilot=ap)
+    ap.heartbeat()
+    fly(d, ap, clock, 2.0)
+    assert ap.params["GUID_OPTIONS"] == 8.0 and ap.params["FS_GCS_ENABLE"] == 5.0     # written, read back
+    assert d.phase in (Phase.FLY, Phase.LAND)
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.LAND
+    ap.armed = False
+    fly(d, ap, clock, 1.0)
+    assert d.exit_code == 0
+    from fc_companion.runtime.loop import linger
+    linger(d, max_s=0.0)
+    for _ in range(5):                                         # the put-back writes go out and are echoed
+        clock.advance(0.5)
+        d.mono = clock()
+        d.drain(d.mono)
+        d.params.poll(d.mono)
+    assert ap.params["GUID_OPTIONS"] == 0.0 and ap.params["FS_GCS_ENABLE"] == 0.0
+    assert not d.params.pending()
+
+
+def test_envelope_hands_control_back_with_the_reason():
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}, "envelope": {"max_position_error_m": 1.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY
+    for i in range(200):                                     # drifting off at 1 m/s (no jump)
+        clock.advance(0.01)
+        ap.t_ms += 10
+        if ap.t_ms % 500 == 0:
+            ap.heartbeat()
+            ap.status()
+        ap.odometry(ap.t_ms, (0.01 * i, 0.0, 1.0), vel_paper=(1.0, 0.0, 0.0))
+        d.tick(clock())
+    holds = [m for m in ap.commands(M.MAV_CMD_DO_SET_MODE) if (int(m.param2), int(m.param3)) == (4, 3)]
+    assert holds and d.phase in (Phase.FAILSAFE, Phase.DONE) and d.mission.estimator_resets == 0
+    fly(d, ap, clock, 0.5, pos=(2.0, 0.0, 1.0))
+    assert d.exit_code == 1 and "safety envelope" in d.exit_reason and "position error" in d.exit_reason
+
+
+def test_estimator_reset_re_anchors_the_reference():
+    ctrl = StubController()
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}}, controller=ctrl)
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    resets = ctrl.resets
+    ap.reset_counter = 1
+    fly(d, ap, clock, 0.3, pos=(2.0, 0.0, 1.0))               # the estimate jumped 2 m with a reset
+    assert d.mission.estimator_resets == 1 and ctrl.resets == resets + 1
+    assert d.last_ref.pos_m == pytest.approx((2.0, 0.0, 1.0), abs=1e-6)   # the hover point moved with it
+    assert d.phase == Phase.FLY                               # no envelope hand-back for a reset
+
+
+def test_timeouts_follow_the_autopilot_clock_at_a_speedup():
+    """A SITL at 5x: 50 ms of autopilot time per 10 ms of wall. The 0.2 s stale-state limit is
+    autopilot time: 40 ms of wall without states, not 200."""
+    d, ap, clock = make({"trajectory": {"duration_s": 60.0}})
+    ap.heartbeat()
+    for _ in range(300):                                     # 3 s wall = 15 s autopilot
+        clock.advance(0.01)
+        ap.t_ms += 50
+        if ap.t_ms % 1000 == 0:
+            ap.heartbeat()
+            ap.status()
+        ap.odometry(ap.t_ms, (0.0, 0.0, 1.0))
+        d.tick(clock())
+    assert d.phase == Phase.FLY and d.clock_rate == pytest.approx(5.0, rel=0.01)
+    for _ in range(6):                                       # 60 ms of wall = 0.3 s of autopilot time
+        clock.advance(0.01)
+        d.tick(clock())
+    assert d.phase == Phase.STALE

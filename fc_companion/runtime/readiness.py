@@ -131,7 +131,9 @@ class Readiness:
                            else "waiting for a fresh ODOMETRY")
         if params_missing:
             out.append("waiting for parameters " + ", ".join(params_missing))
-        if v.sensors_ok is False:
+        if v.sensors_ok is None:
+            out.append("waiting for SYS_STATUS: sensor health not known yet")
+        elif v.sensors_ok is False:
             out.append("waiting for healthy sensors: " + (", ".join(v.unhealthy_sensors) or "unhealthy") + " not healthy")
         if v.estimator_ok is False:
             flags = v.estimator_flags
