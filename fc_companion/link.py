@@ -265,6 +265,8 @@ class MavLink:
                 if self.accept_ids is not None and msgid is not None and msgid not in self.accept_ids:
                     # a message nobody here reads (PX4's onboard link streams ~30 kinds): not parsed
                     self.skipped += 1
+                    cls = mavlink2.mavlink_map.get(msgid)
+                    self.received[cls.msgname if cls is not None else f"UNKNOWN_{msgid}"] += 1
                     if self.tlog is not None:
                         self._tlog(data)
                     continue
