@@ -60,19 +60,32 @@ links:                          # PX4 SITL instance 0 (replaced by --link on the
   - {role: api, remote_host: 127.0.0.1, remote_port: 14540, bind_host: 127.0.0.1, bind_port: 14580}
   - {role: gcs, remote_host: 127.0.0.1, remote_port: 14550, bind_host: 127.0.0.1, bind_port: 18570}
 
-streams_api:                    # Hz; SET_MESSAGE_INTERVAL param2 = 0 restores these
+streams_api:                    # Hz of sim time; SET_MESSAGE_INTERVAL param2 = 0 restores these
+  # PX4's onboard-mode defaults (its 14540 API link: mavlink_main.cpp MAVLINK_MODE_ONBOARD, measured on
+  # PX4 SIH, docs/sitl.md); in lockstep the period is that of the state stream (ODOMETRY or
+  # ATTITUDE_QUATERNION) the client asks for with SET_MESSAGE_INTERVAL, else ODOMETRY's
   HEARTBEAT: 1
-  SYS_STATUS: 1
-  SYSTEM_TIME: 0.5
-  EXTENDED_SYS_STATE: 1
+  SYS_STATUS: 5
+  SYSTEM_TIME: 1
+  EXTENDED_SYS_STATE: 5
   HOME_POSITION: 0.5
-  GLOBAL_POSITION_INT: 1
-  ODOMETRY: 100                 # also the default lockstep period (10 ms)
-  ATTITUDE: 0
-  ATTITUDE_QUATERNION: 0
-  LOCAL_POSITION_NED: 0
-  ATTITUDE_TARGET: 0
-  HIGHRES_IMU: 0
+  GLOBAL_POSITION_INT: 50
+  ODOMETRY: 30
+  ATTITUDE: 100
+  ATTITUDE_QUATERNION: 50
+  LOCAL_POSITION_NED: 30
+  ATTITUDE_TARGET: 10
+  HIGHRES_IMU: 50
+  ESTIMATOR_STATUS: 1
+  VFR_HUD: 10
+  ALTITUDE: 10
+  TIMESYNC: 10
+  PING: 1
+  SCALED_PRESSURE: 1
+  GPS_RAW_INT: 8
+  SERVO_OUTPUT_RAW: 10
+  POSITION_TARGET_LOCAL_NED: 10
+  DISTANCE_SENSOR: 10
 streams_gcs:
   HEARTBEAT: 1
   SYS_STATUS: 1

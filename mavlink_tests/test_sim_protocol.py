@@ -2,11 +2,13 @@
 stream rates, offboard gating and loss failsafe, missions, timesync."""
 from __future__ import annotations
 
+import struct
 import time
 
 import pytest
 
-from mavlink_tests.harness import M, px4_mode, start_sim
+from fc_common.params import decode_param_value, encode_param_value
+from mavlink_tests.harness import M, _pid, px4_mode, start_sim
 from sim.autopilot import PARAM_SPECS
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
@@ -24,11 +26,22 @@ def test_heartbeat_identity_and_mode_decoding(procs, tmp_path):
     assert hb.system_status == M.MAV_STATE_STANDBY
     beats = sim.gcs.collect(3.3, ("HEARTBEAT",))
     assert 3 <= len(beats) <= 4                                      # 1 Hz
+    # PX4-like start-up: arming only once SYS_STATUS reports the pre-arm check healthy
+    assert sim.api.recv_match("SYS_STATUS", 10, cond=lambda m: m.onboard_control_sensors_health
+                              & M.MAV_SYS_STATUS_PREARM_CHECK) is not None
     assert sim.api.arm().result == M.MAV_RESULT_ACCEPTED
     hb = sim.api.recv_match("HEARTBEAT", 3, cond=lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
     assert hb is not None and hb.system_status == M.MAV_STATE_ACTIVE
     es = sim.api.recv_match("EXTENDED_SYS_STATE", 3)
     assert es.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+
+
+def _param_set_int(c, name: str, value: int) -> float | None:
+    """PARAM_SET of an INT32 parameter as PX4 wants it (bytewise); the value echoed, decoded."""
+    c.send(M.MAVLink_param_set_message(1, 1, name.encode(), encode_param_value(value, M.MAV_PARAM_TYPE_INT32, True),
+                                       M.MAV_PARAM_TYPE_INT32))
+    m = c.recv_match("PARAM_VALUE", 5, cond=lambda m: _pid(m) == name)
+    return None if m is None else decode_param_value(m.param_value, m.param_type, True)
 
 
 def test_autopilot_version_via_512_and_520(procs, tmp_path):
@@ -61,13 +74,22 @@ def test_parameter_list_set_and_read_back(procs, tmp_path):
     for n in ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "MPC_THR_HOVER", "MIS_TAKEOFF_ALT", "MC_ROLL_P", "MC_ROLLRATE_P",
               "MC_PITCHRATE_I", "MC_YAWRATE_D", "SIM_TQ_MAX_R", "SIM_WIND_N"):
         assert n in names
-    assert all(m.param_type == M.MAV_PARAM_TYPE_REAL32 for m in got.values())
+    # as PX4 sends them: integers INT32 (bytewise in the float field), the rest REAL32
+    ints = {n for n, spec in PARAM_SPECS.items() if spec[2]}
+    assert {"COM_OBL_RC_ACT", "MAV_SYS_ID"} <= ints
+    assert all(m.param_type == (M.MAV_PARAM_TYPE_INT32 if m.param_id in ints else M.MAV_PARAM_TYPE_REAL32)
+               for m in got.values())
+    sysid = next(m for m in got.values() if m.param_id == "MAV_SYS_ID")
+    assert struct.pack("<f", sysid.param_value) == b"\x01\x00\x00\x00"
     hover = next(m for m in got.values() if m.param_id == "MPC_THR_HOVER").param_value
     assert hover == pytest.approx(0.74 * 9.81 / (4 * 2.9842e-5 * 350 ** 2), rel=1e-6)
     assert c.param_set("COM_OF_LOSS_T", 0.5).param_value == pytest.approx(0.5)
     assert c.param_get("COM_OF_LOSS_T").param_value == pytest.approx(0.5)
     assert c.param_set("MPC_THR_HOVER", 0.9).param_value == pytest.approx(hover)        # read-only
-    assert c.param_set("COM_OBL_RC_ACT", 2.5).param_value == 5.0                        # integer enum
+    # an INT32 parameter written as REAL32 is refused, as PX4 does ("param types mismatch")
+    assert c.param_set("COM_OBL_RC_ACT", 2.0, timeout=2.0) is None
+    assert any(m.get_type() == "STATUSTEXT" and "types mismatch param: COM_OBL_RC_ACT" in m.text for m in c.history)
+    assert _param_set_int(c, "COM_OBL_RC_ACT", 2) == 2.0
     c.send(M.MAVLink_param_set_message(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32))
     st = c.recv_match("STATUSTEXT", 3, cond=lambda m: "NO_SUCH_PARAM" in m.text)
     assert st is not None
@@ -171,7 +193,7 @@ def test_offboard_refused_without_setpoints_then_failsafe_on_loss(procs, tmp_pat
     hb = c.recv_match("HEARTBEAT", 2.5)
     assert px4_mode(hb.custom_mode) == (4, 3) and hb.system_status == M.MAV_STATE_CRITICAL
     # LAND as the loss action (COM_OBL_RC_ACT = 4, PX4 enum)
-    assert c.param_set("COM_OBL_RC_ACT", 4).param_value == 4.0
+    assert _param_set_int(c, "COM_OBL_RC_ACT", 4) == 4.0
     _stream_setpoints(c, 0.3, hover)
     c.attitude_target(thrust=hover)
     assert c.set_mode(6).result == M.MAV_RESULT_ACCEPTED

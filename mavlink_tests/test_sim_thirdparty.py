@@ -30,6 +30,12 @@ def test_mavsdk_connects_reads_state_and_arms(procs, tmp_path):
         while time.monotonic() < deadline and not tel.health_all_ok():
             time.sleep(0.2)
         assert tel.health_all_ok()
+        # as on PX4: arm once the vehicle says it is armable (SYS_STATUS pre-arm bit; the sim, like PX4
+        # SIH, refuses arming during its first seconds)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and not tel.health().is_armable:
+            time.sleep(0.2)
+        assert tel.health().is_armable
         assert tel.flight_mode() == FlightMode.HOLD
         assert tel.armed() is False
         pos = tel.position()

@@ -216,6 +216,11 @@ class FirmwareConfig:
     takeoff: TakeoffConfig = param(default_factory=TakeoffConfig)
     land: LandConfig = param(default_factory=LandConfig)
     crash: CrashConfig = param(default_factory=CrashConfig)
+    arming_ready_s: float = param(4.0, lo=0.0, hi=600.0, unit="s",
+                                  doc="PX4-like start-up: for this long after a ground boot (or a reboot) arming "
+                                      "is refused (TEMPORARILY_REJECTED, 'Arming denied: Resolve system health "
+                                      "failures first') and SYS_STATUS's pre-arm check is unhealthy; PX4 SIH "
+                                      "measured 3.9-4.3 s (docs/sitl.md). 0: ready at once; airborne starts are ready")
 
 
 @dataclass(frozen=True)
@@ -654,8 +659,10 @@ def observe(x: np.ndarray, P: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- parameters
-# name: (config path or None, unit, read_only, integer, doc). Values are kept in Autopilot.params.
+# name: (unit, read_only, integer, doc). Values are kept in Autopilot.params. Integer parameters are
+# INT32 on the wire, encoded bytewise like PX4's (the server), the others REAL32.
 PARAM_SPECS: dict[str, tuple[str, bool, bool, str]] = {
+    "MAV_SYS_ID": ("1", True, True, "MAVLink system id (read-only here: system_id of the config)"),
     "COM_OF_LOSS_T": ("s", False, False, "offboard loss timeout"),
     "COM_OBL_RC_ACT": ("enum", False, True, "offboard loss action (PX4 enum, 0..7)"),
     "COM_DISARM_LAND": ("s", False, False, "auto-disarm after landing (<= 0: never)"),
@@ -730,6 +737,7 @@ class Commander:
         self.landed_since_us: int | None = 0 if not airborne else None
         self.took_off = airborne
         self.engage_count = 0
+        self.ready_at_us = 0            # arming refused before this (PX4's start-up health checks)
         self._events: list[tuple[int, str]] = []
         self.on_mode_change = None      # callable(old, new, now_us)
         self.on_arm_change = None       # callable(armed, now_us)
@@ -747,6 +755,10 @@ class Commander:
         if self.last_setpoint_us is None:
             return False
         return now_us - self.last_setpoint_us <= self.params["COM_OF_LOSS_T"] * 1e6
+
+    def ready(self, now_us: int) -> bool:
+        """PX4's pre-arm health: the start-up checks have passed and nothing crashed or terminated."""
+        return now_us >= self.ready_at_us and not (self.crashed or self.terminated)
 
     @property
     def system_status(self) -> int:
@@ -821,6 +833,10 @@ class Commander:
             if self.crashed or self.terminated:
                 return Result(MAV_RESULT_DENIED, "Arming denied: crash/termination, reboot required", SEV_ERROR)
             if not force:
+                if now_us < self.ready_at_us:
+                    # PX4 SIH during its first seconds (estimator not yet converged): measured answer
+                    return Result(MAV_RESULT_TEMPORARILY_REJECTED, "Arming denied: Resolve system health failures first",
+                                  SEV_CRITICAL)
                 if not self.landed:
                     return Result(MAV_RESULT_DENIED, "Arming denied: not landed (in air, disarmed)", SEV_WARNING)
                 if self.mode in (MODE_LAND, MODE_RTL):
@@ -953,7 +969,8 @@ class Autopilot:
 
     def __init__(self, plant_cfg: PlantConfig, fw: FirmwareConfig | None = None,
                  dist: DisturbanceConfig | None = None, start: StartConfig | None = None,
-                 scenario: ScenarioConfig | None = None):
+                 scenario: ScenarioConfig | None = None, system_id: int = 1):
+        self.system_id = int(system_id)
         self.fw = fw if fw is not None else FirmwareConfig()
         self.start = start if start is not None else StartConfig()
         self.scenario = scenario if scenario is not None else ScenarioConfig()
@@ -1003,6 +1020,7 @@ class Autopilot:
                                    airborne=airborne)
         self.commander.on_mode_change = self._on_mode_change
         self.commander.on_arm_change = self._on_arm_change
+        self.commander.ready_at_us = 0 if airborne else int(round(self.fw.arming_ready_s * 1e6))
         if airborne:
             self.cs[CS_AIR_STEPS] = 1e6
         else:
@@ -1030,6 +1048,7 @@ class Autopilot:
         fw = self.fw
         a, r, p = fw.attitude, fw.rate, fw.position
         params = {
+            "MAV_SYS_ID": float(self.system_id),
             "COM_OF_LOSS_T": fw.offboard.loss_timeout_s, "COM_OBL_RC_ACT": float(fw.offboard.loss_action),
             "COM_DISARM_LAND": fw.land.disarm_after_s, "COM_DISARM_PRFLT": fw.land.preflight_disarm_s,
             "MPC_THR_HOVER": self.hover_thrust, "MIS_TAKEOFF_ALT": fw.takeoff.altitude_m,
@@ -1335,14 +1354,30 @@ class Autopilot:
         """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: back to the boot state (keeps parameters and time)."""
         params = self.params
         k = self.k
-        self.__init__(self.plant_cfg, self.fw, self.dist_cfg, self.start, self.scenario)
+        self.__init__(self.plant_cfg, self.fw, self.dist_cfg, self.start, self.scenario, self.system_id)
         self.params.update({n: v for n, v in params.items() if not PARAM_SPECS.get(n, ("", True))[1]})
         self._apply_params()
         self.k = k
+        if not self.start.airborne:             # the start-up checks run again after a reboot
+            self.commander.ready_at_us = self.now_us + int(round(self.fw.arming_ready_s * 1e6))
         if self.scenario.time_origin == "boot":
             self.scenario_k0 = k
 
     # -- outputs
+    @property
+    def prearm_ok(self) -> bool:
+        return self.commander.ready(self.now_us)
+
+    @property
+    def estimator_flags(self) -> int:
+        """ESTIMATOR_STATUS flags as PX4 SIH reports them (measured): 229 (attitude, vertical velocity
+        and position, constant-position mode) during the start-up checks, 1023 (every "good" flag)
+        when ready and disarmed, 895 (the same without constant-position mode) when armed."""
+        c = self.commander
+        if self.now_us < c.ready_at_us:
+            return 229
+        return 895 if c.armed else 1023
+
     def pop_events(self) -> list[tuple[int, str]]:
         return self.commander.pop_events()
 

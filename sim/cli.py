@@ -1,6 +1,6 @@
 """``fc-sim``: the bundled quadrotor SITL (MAVLink 2 over UDP, PX4-like).
 
-    fc-sim [--config PATH] [--link ROLE=HOST:PORT[,bind=HOST:PORT][,max_rate=HZ]]... [--lockstep]
+    fc-sim [--config PATH] [--link LINK]... [--lockstep]
            [--speedup X] [--duration S] [--log-dir DIR] [--seed N] [--signing-key FILE]
            [--set KEY=VALUE]... [--log-level LEVEL] [--describe]
 
@@ -25,11 +25,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fc-sim", description="Quadrotor SITL speaking MAVLink 2 over UDP like a PX4 SITL.",
                                  epilog="Links: --link api=127.0.0.1:14540 --link gcs=127.0.0.1:14550,bind=127.0.0.1:18570 "
                                         "(the sim sends from its bound socket to HOST:PORT and to every peer that "
-                                        "writes to it; bind defaults to 127.0.0.1 on a free port). Given links replace "
-                                        "the config's links.")
+                                        "writes to it; bind defaults to 127.0.0.1 on a free port); pymavlink URLs: "
+                                        "--link udpout:127.0.0.1:14540 (the same: send there), --link "
+                                        "udpin:127.0.0.1:14560 (bind there, reply to whoever writes); a URL alone "
+                                        "is the api link, gcs=URL a ground-station link. Given links replace the "
+                                        "config's links.")
     ap.add_argument("--config", help="YAML config (default: built-in defaults = configs/sim.yaml)")
-    ap.add_argument("--link", action="append", default=[], metavar="ROLE=HOST:PORT[,bind=HOST:PORT]",
-                    help="a UDP link (repeatable); ROLE api or gcs")
+    ap.add_argument("--link", action="append", default=[],
+                    metavar="ROLE=HOST:PORT[,bind=HOST:PORT] | [ROLE=]udpout:HOST:PORT | [ROLE=]udpin:HOST:PORT",
+                    help="a UDP link (repeatable); ROLE api (default for a URL) or gcs")
     ap.add_argument("--lockstep", action="store_true", help="deterministic lockstep with the API link's client")
     ap.add_argument("--speedup", type=float, default=1.0, help="real-time factor (real-time mode), default 1")
     ap.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds of sim time")

@@ -14,20 +14,23 @@ from sim.disturbances import DisturbanceConfig
 from sim.plant import PlantConfig
 
 __all__ = ["SimConfig", "LinkConfig", "StreamRates", "LockstepConfig", "LogConfig", "HomeConfig",
-           "SigningConfig", "load_config", "parse_link", "ConfigError", "STREAM_MESSAGES"]
+           "SigningConfig", "load_config", "parse_link", "ConfigError", "STREAM_MESSAGES", "PX4_ONBOARD_RATES_HZ"]
 
 # Stream names (MAVLink message names) → message id; what SET_MESSAGE_INTERVAL can turn on.
 STREAM_MESSAGES = {
     "HEARTBEAT": 0, "SYS_STATUS": 1, "SYSTEM_TIME": 2, "ATTITUDE": 30, "ATTITUDE_QUATERNION": 31,
     "LOCAL_POSITION_NED": 32, "GLOBAL_POSITION_INT": 33, "ATTITUDE_TARGET": 83, "HIGHRES_IMU": 105,
     "HOME_POSITION": 242, "EXTENDED_SYS_STATE": 245, "ODOMETRY": 331,
+    "ESTIMATOR_STATUS": 230, "VFR_HUD": 74, "ALTITUDE": 141, "TIMESYNC": 111, "PING": 4,
+    "SCALED_PRESSURE": 29, "GPS_RAW_INT": 24, "SERVO_OUTPUT_RAW": 36, "POSITION_TARGET_LOCAL_NED": 85,
+    "DISTANCE_SENSOR": 132,
 }
 
 
 @dataclass(frozen=True)
 class StreamRates:
-    """Default rate of each stream on a link, Hz (0 = off). SET_MESSAGE_INTERVAL with param2 = 0
-    restores these."""
+    """Default rate of each stream on a link, Hz of sim time (0 = off). SET_MESSAGE_INTERVAL with
+    param2 = 0 restores these."""
 
     HEARTBEAT: float = param(1.0, lo=0.0, hi=10.0, unit="Hz")
     SYS_STATUS: float = param(1.0, lo=0.0, hi=50.0, unit="Hz")
@@ -41,26 +44,57 @@ class StreamRates:
     HOME_POSITION: float = param(0.5, lo=0.0, hi=10.0, unit="Hz")
     EXTENDED_SYS_STATE: float = param(1.0, lo=0.0, hi=50.0, unit="Hz")
     ODOMETRY: float = param(0.0, lo=0.0, hi=250.0, unit="Hz")
+    ESTIMATOR_STATUS: float = param(0.0, lo=0.0, hi=50.0, unit="Hz")
+    VFR_HUD: float = param(0.0, lo=0.0, hi=250.0, unit="Hz")
+    ALTITUDE: float = param(0.0, lo=0.0, hi=250.0, unit="Hz")
+    TIMESYNC: float = param(0.0, lo=0.0, hi=50.0, unit="Hz", doc="TIMESYNC requests (tc1 = 0) to the peers")
+    PING: float = param(0.0, lo=0.0, hi=10.0, unit="Hz", doc="PING requests to the peers")
+    SCALED_PRESSURE: float = param(0.0, lo=0.0, hi=250.0, unit="Hz")
+    GPS_RAW_INT: float = param(0.0, lo=0.0, hi=50.0, unit="Hz")
+    SERVO_OUTPUT_RAW: float = param(0.0, lo=0.0, hi=250.0, unit="Hz")
+    POSITION_TARGET_LOCAL_NED: float = param(0.0, lo=0.0, hi=250.0, unit="Hz")
+    DISTANCE_SENSOR: float = param(0.0, lo=0.0, hi=250.0, unit="Hz")
+
+
+# PX4's onboard-mode defaults (the API link of PX4 SITL, ``mavlink start ... -m onboard``): the
+# rates of src/modules/mavlink/mavlink_main.cpp, configure_streams_to_default(), case
+# MAVLINK_MODE_ONBOARD (PX4-Autopilot main, the build in ../shared/sitl/), as measured per second of
+# PX4's clock on PX4 SIH's 14540 link (docs/sitl.md). GPS_RAW_INT is "unlimited" there (every GPS
+# sample: 8 Hz on SIH). Not modelled by the sim: BATTERY_STATUS (0.5 Hz), VIBRATION (0.5),
+# MISSION_CURRENT (1), GPS_GLOBAL_ORIGIN (on change), OPEN_DRONE_ID_LOCATION / _SYSTEM (1),
+# POSITION_TARGET_GLOBAL_INT (auto modes only).
+PX4_ONBOARD_RATES_HZ = {
+    "HEARTBEAT": 1.0, "SYS_STATUS": 5.0, "SYSTEM_TIME": 1.0, "ATTITUDE": 100.0, "ATTITUDE_QUATERNION": 50.0,
+    "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 50.0, "ATTITUDE_TARGET": 10.0, "HIGHRES_IMU": 50.0,
+    "HOME_POSITION": 0.5, "EXTENDED_SYS_STATE": 5.0, "ODOMETRY": 30.0, "ESTIMATOR_STATUS": 1.0, "VFR_HUD": 10.0,
+    "ALTITUDE": 10.0, "TIMESYNC": 10.0, "PING": 1.0, "SCALED_PRESSURE": 1.0, "GPS_RAW_INT": 8.0,
+    "SERVO_OUTPUT_RAW": 10.0, "POSITION_TARGET_LOCAL_NED": 10.0, "DISTANCE_SENSOR": 10.0,
+}
 
 
 def _api_streams() -> StreamRates:
-    # PX4's "onboard" link carries the state fast; ODOMETRY at 100 Hz is also the default lockstep period
-    return StreamRates(ATTITUDE=0.0, LOCAL_POSITION_NED=0.0, GLOBAL_POSITION_INT=1.0, ATTITUDE_TARGET=0.0,
-                       ODOMETRY=100.0)
+    # the API link streams like PX4's onboard link (MAVSDK and other onboard apps rely on it, they do
+    # not ask); in lockstep the period follows the state stream the client asks for (server)
+    return StreamRates(**PX4_ONBOARD_RATES_HZ)
 
 
 @dataclass(frozen=True)
 class LinkConfig:
     """One UDP link: the sim binds ``bind_host:bind_port`` (0 = any free port) and sends to
-    ``remote_host:remote_port`` and to every peer that has written to it."""
+    ``remote_host:remote_port`` (0: nobody until a peer writes: ``udpin``) and to every peer that has
+    written to it."""
 
     role: str = param(choices=("api", "gcs"), doc="api: the offboard/API link (lockstep echoes, fast state); gcs")
-    remote_port: int = param(lo=1, hi=65535)
+    remote_port: int = param(lo=0, hi=65535, doc="0: no initial peer (listen only, udpin)")
     remote_host: str = param("127.0.0.1")
     bind_host: str = param("127.0.0.1")
     bind_port: int = param(0, lo=0, hi=65535, doc="0: an ephemeral port")
     max_rate_hz: float = param(0.0, lo=0.0, hi=1000.0, unit="Hz",
                                doc="fastest stream allowed (0: 250 Hz on api, 50 Hz on gcs)")
+
+    def __post_init__(self) -> None:
+        if self.remote_port == 0 and self.bind_port == 0:
+            raise ValueError("a link needs a remote port (udpout) or a bind port (udpin)")
 
 
 def _default_links() -> tuple[LinkConfig, ...]:
@@ -134,19 +168,42 @@ def load_config(path) -> SimConfig:
 
 
 def parse_link(text: str) -> LinkConfig:
-    """``ROLE=HOST:PORT[,bind=HOST:PORT]`` → LinkConfig (``--link``). ROLE: api or gcs."""
+    """A ``--link`` value → LinkConfig. Forms (ROLE: api or gcs):
+
+    ``ROLE=HOST:PORT[,bind=HOST:PORT][,max_rate=HZ]``  send to HOST:PORT from a bound socket (as before)
+    ``udpout:HOST:PORT[,...]``                          the same, role api (a URL alone is the API link)
+    ``udpin:HOST:PORT[,...]``                           bind HOST:PORT, reply to whoever writes; role api
+    ``ROLE=udpout:HOST:PORT`` / ``ROLE=udpin:HOST:PORT``  a URL with an explicit role
+
+    The URL schemes are pymavlink's (``udpout``: we send first; ``udpin``: we listen)."""
     src = f"--link {text}"
-    role, sep, rest = text.partition("=")
-    if not sep:
-        raise ConfigError(src, "", "expected ROLE=HOST:PORT[,bind=HOST:PORT], e.g. api=127.0.0.1:14540")
+    role, rest = "api", text.strip()
+    head = rest.split(",", 1)[0]
+    if not head.startswith(("udpin:", "udpout:", "udp:")):
+        role, sep, rest = rest.partition("=")
+        if not sep:
+            raise ConfigError(src, "", "expected ROLE=HOST:PORT[,bind=HOST:PORT], udpout:HOST:PORT or "
+                                       "udpin:HOST:PORT, e.g. api=127.0.0.1:14540")
+        role = role.strip()
     parts = rest.split(",")
-    data = {"role": role.strip()}
+    data = {"role": role}
     try:
-        host, port = _hostport(parts[0])
-        data["remote_host"], data["remote_port"] = host, port
+        first = parts[0].strip()
+        scheme = "udpout"
+        for sch in ("udpin:", "udpout:", "udp:"):
+            if first.startswith(sch):
+                scheme, first = sch[:-1], first[len(sch):]
+                break
+        host, port = _hostport(first)
+        if scheme in ("udpin", "udp"):          # pymavlink's udp: is udpin
+            data["bind_host"], data["bind_port"], data["remote_port"] = host, port, 0
+        else:
+            data["remote_host"], data["remote_port"] = host, port
         for extra in parts[1:]:
             key, _, val = extra.partition("=")
             if key.strip() == "bind":
+                if scheme != "udpout":
+                    raise ConfigError(src, "bind", "only for udpout links (udpin binds its own address)")
                 data["bind_host"], data["bind_port"] = _hostport(val)
             elif key.strip() == "max_rate":
                 data["max_rate_hz"] = float(val)

@@ -35,12 +35,13 @@ from fc_common import frames
 from fc_common.fastmav import FastDecoder, FastPacker, single_frame_msgid
 from fc_common.fastmav import available as _fast_available
 from fc_common.mav import DatagramParser, mavlink2, new_mav, setup_signing
+from fc_common.params import MAV_PARAM_TYPE_REAL32, decode_param_value, encode_param_value, param_id_text
 
 from sim import autopilot as ap_mod
 from sim.autopilot import (CS_QSP, CS_RSP, CS_SF, CS_THRUST, KIND_ATT, KIND_IDLE, KIND_NAMES, KIND_OFF,
                            KIND_POS, KIND_RATE, KIND_TORQUE, OB_EULER, OB_POS, OB_Q, OB_RATE, OB_VBODY,
-                           OB_VEL, PARAM_SPECS, SP_KIND, SP_Q, SP_RATE, SP_THRUST, Autopilot, Result,
-                           encode_custom_mode, mode_name)
+                           OB_VEL, PARAM_SPECS, SP_KIND, SP_POS, SP_Q, SP_RATE, SP_THRUST, SP_VEL, SP_YAW,
+                           Autopilot, Result, encode_custom_mode, mode_name)
 from sim.config import STREAM_MESSAGES, LinkConfig, SimConfig
 
 __all__ = ["SimServer", "FastPacker", "Link", "VERSION", "CAPABILITIES"]
@@ -50,7 +51,8 @@ _log = logging.getLogger(__name__)
 M = mavlink2
 VERSION = (0, 1, 0)
 # Honest capability bits: only what the sim implements.
-CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
                 | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION)
 SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
@@ -58,23 +60,29 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | 
            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
            | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-           | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_PREARM_CHECK)
+           | M.MAV_SYS_STATUS_AHRS)
+# PX4 puts MAV_SYS_STATUS_PREARM_CHECK in onboard_control_sensors_health only (set while the vehicle
+# could arm in its current mode), never in present/enabled: src/modules/mavlink/streams/SYS_STATUS.hpp,
+# and measured on PX4 SIH (docs/sitl.md)
+PREARM = M.MAV_SYS_STATUS_PREARM_CHECK
 MSG_ID_BY_NAME = dict(STREAM_MESSAGES)
 NAME_BY_MSG_ID = {v: k for k, v in STREAM_MESSAGES.items()}
 ONE_SHOT = {148: "AUTOPILOT_VERSION", 244: "MESSAGE_INTERVAL"}
 STATE_MSGS = (331, 31, 32)
+POSE_MSGS = (331, 31, 32, 30, 33, 105, 74, 141, 24, 29, 132)      # built from the NED state
 EARTH_RADIUS_M = 6378137.0
 MAG_NED_GAUSS = (0.21, 0.014, 0.43)       # Zurich-like field (PX4 SITL home)
 FLOAT_NAN = float("nan")
 # REQUEST_DATA_STREAM (MAVProxy): stream group → messages (ArduPilot-like grouping)
 DATA_STREAMS = {
-    1: ("HIGHRES_IMU",),                                          # RAW_SENSORS
-    2: ("SYS_STATUS", "EXTENDED_SYS_STATE"),                      # EXTENDED_STATUS
-    4: ("ATTITUDE_TARGET",),                                      # RAW_CONTROLLER
+    1: ("HIGHRES_IMU", "SCALED_PRESSURE"),                        # RAW_SENSORS
+    2: ("SYS_STATUS", "EXTENDED_SYS_STATE", "GPS_RAW_INT"),       # EXTENDED_STATUS
+    3: ("SERVO_OUTPUT_RAW",),                                     # RC_CHANNELS
+    4: ("ATTITUDE_TARGET", "POSITION_TARGET_LOCAL_NED"),          # RAW_CONTROLLER
     6: ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"),             # POSITION
     10: ("ATTITUDE",),                                            # EXTRA1
-    11: ("ATTITUDE_QUATERNION",),                                 # EXTRA2
-    12: ("SYSTEM_TIME", "HOME_POSITION"),                         # EXTRA3
+    11: ("ATTITUDE_QUATERNION", "VFR_HUD"),                       # EXTRA2
+    12: ("SYSTEM_TIME", "HOME_POSITION", "DISTANCE_SENSOR", "ESTIMATOR_STATUS", "ALTITUDE"),   # EXTRA3
 }
 DATA_STREAMS[0] = tuple(n for v in DATA_STREAMS.values() for n in v)   # ALL
 
@@ -85,7 +93,8 @@ _FAST_RX = {82: FastDecoder(M.MAVLink_set_attitude_target_message),
 
 
 _FP = {name: FastPacker(getattr(M, f"MAVLink_{name.lower()}_message"))
-       for name in ("ODOMETRY", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ATTITUDE", "HIGHRES_IMU")}
+       for name in ("ODOMETRY", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ATTITUDE", "HIGHRES_IMU",
+                    "GLOBAL_POSITION_INT")}
 _COV_NAN = (FLOAT_NAN,) + (0.0,) * 20      # "unknown": NaN in the first element (MAVLink ODOMETRY spec)
 # ODOMETRY: time_usec, x, y, z, q[4], vx, vy, vz, rates[3] vary; covariances, frames, estimator constant
 _ODOM_TAIL = (*_COV_NAN, *_COV_NAN, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD, 0, M.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
@@ -372,7 +381,8 @@ class SimServer:
         self.speedup = float(speedup)
         self.duration_s = duration_s
         self.sysid, self.compid = cfg.system_id, cfg.component_id
-        self.ap = Autopilot(cfg.plant, cfg.firmware, cfg.disturbances, cfg.start, cfg.scenario)
+        self.ap = Autopilot(cfg.plant, cfg.firmware, cfg.disturbances, cfg.start, cfg.scenario,
+                            system_id=cfg.system_id)
         self.step_us = self.ap.step_us
         self.counters: Counter[str] = Counter()
         self.sent = 0
@@ -404,6 +414,8 @@ class SimServer:
         self.ls = {"periods": 0, "echoes": 0, "missed_steps": 0, "announces": 0, "wall_s": 0.0,
                    "sim_s": 0.0, "first_echo_wall": None}
         self._stamp_us = -1
+        self._state_req: int | None = None      # the state message the API client asked for (lockstep)
+        self._ping_seq = 0
         self._released = False
         self._ever_echoed = False
         self._wall0 = time.monotonic()
@@ -429,7 +441,8 @@ class SimServer:
         max_rate = lc.max_rate_hz or (250.0 if lc.role == "api" else 50.0)
         ln = Link(cfg=lc, index=index, sock=s, mav=mav, parser=DatagramParser(mav), max_rate_hz=max_rate,
                   signed=signed)
-        ln.peers.append((lc.remote_host, lc.remote_port))
+        if lc.remote_port > 0:                  # udpout; udpin links wait for a peer to write
+            ln.peers.append((lc.remote_host, lc.remote_port))
         rates = self.cfg.streams_api if lc.role == "api" else self.cfg.streams_gcs
         for name, msgid in STREAM_MESSAGES.items():
             hz = getattr(rates, name)
@@ -543,7 +556,7 @@ class SimServer:
         now_us = ap.now_us
         ms = (now_us // 1000) & 0xFFFFFFFF
         fast = not ln.signed and _fast_available
-        if msgid in (331, 31, 32, 30, 33, 105):
+        if msgid in POSE_MSGS:
             if st is None:
                 st = self._state()
             pos, vel, q, eul, rates, vbody = st
@@ -574,9 +587,11 @@ class SimServer:
         if msgid == 33:
             lat, lon, alt = self._global(pos)
             hdg = int(round(math.degrees(eul[2]) * 100.0)) % 36000
-            return self._pack(ln, M.MAVLink_global_position_int_message(
-                ms, lat, lon, int(round(alt * 1000)), int(round(-pos[2] * 1000)),
-                _cm(vel[0]), _cm(vel[1]), _cm(vel[2]), hdg))
+            vals = (ms, lat, lon, int(round(alt * 1000)), int(round(-pos[2] * 1000)), _cm(vel[0]), _cm(vel[1]),
+                    _cm(vel[2]), hdg)
+            if fast:
+                return _FP["GLOBAL_POSITION_INT"].pack(ln.mav, *vals)
+            return self._pack(ln, M.MAVLink_global_position_int_message(*vals))
         if msgid == 105:
             sf = frames.paper_to_ned(tuple(ap.cs[CS_SF:CS_SF + 3].tolist()))
             mag = _rotate_to_body(q, MAG_NED_GAUSS)
@@ -602,7 +617,94 @@ class SimServer:
             return self._pack(ln, self._attitude_target(ms))
         if msgid == 148:
             return self._pack(ln, self._autopilot_version())
+        if msgid in _EXTRA_BUILDERS:
+            return self._pack(ln, _EXTRA_BUILDERS[msgid](self, now_us, ms, st))
         return None
+
+    # -- the rest of PX4's onboard set (low rates: pymavlink packing is cheap enough)
+    def _msg_estimator_status(self, now_us, ms, st):
+        # the sim's estimate is the truth: innovation test ratios and accuracies 0
+        return M.MAVLink_estimator_status_message(now_us, self.ap.estimator_flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                                  0.0, 0.0)
+
+    def _msg_vfr_hud(self, now_us, ms, st):
+        pos, vel, q, eul, rates, vbody = st
+        gs = math.hypot(vel[0], vel[1])
+        hdg = int(round(math.degrees(eul[2]))) % 360
+        thr = int(round(100.0 * float(self.ap.cs[CS_THRUST]) / self.ap.max_thrust_n))
+        return M.MAVLink_vfr_hud_message(gs, gs, hdg, max(0, min(100, thr)), self.cfg.home.alt_m - pos[2], -vel[2])
+
+    def _msg_altitude(self, now_us, ms, st):
+        pos = st[0]
+        agl = self._height_agl(pos)
+        amsl = self.cfg.home.alt_m - pos[2]
+        return M.MAVLink_altitude_message(now_us, amsl, amsl, -pos[2], -pos[2], agl, agl)
+
+    def _msg_timesync(self, now_us, ms, st):
+        # a request (tc1 = 0) stamped with our clock in ns, as PX4 sends on its onboard link
+        return M.MAVLink_timesync_message(0, max(1, now_us * 1000))
+
+    def _msg_ping(self, now_us, ms, st):
+        self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
+        return M.MAVLink_ping_message(self.boot_unix_us + now_us, self._ping_seq, 0, 0)
+
+    def _msg_scaled_pressure(self, now_us, ms, st):
+        alt = self.cfg.home.alt_m - st[0][2]
+        p_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588
+        return M.MAVLink_scaled_pressure_message(ms, p_hpa, 0.0, 2500, 0)
+
+    def _msg_gps_raw_int(self, now_us, ms, st):
+        pos, vel = st[0], st[1]
+        lat, lon, alt = self._global(pos)
+        gs = math.hypot(vel[0], vel[1])
+        cog = int(round(math.degrees(math.atan2(vel[1], vel[0])) * 100.0)) % 36000 if gs > 0.05 else 0xFFFF
+        # an ideal receiver: 3D fix, eph/epv 0.5 m, accuracies from the same
+        return M.MAVLink_gps_raw_int_message(self.boot_unix_us + now_us, 3, lat, lon, int(round(alt * 1000)), 50, 50,
+                                             min(0xFFFE, _cm_abs(gs)), cog, 12, int(round(alt * 1000)), 500, 500, 100,
+                                             0, 0)
+
+    def _msg_servo_output_raw(self, now_us, ms, st):
+        # PWM 1000..2000 from each rotor's share of its maximum thrust (ω² / ω_max²); the paper plant
+        # has no rotors: its collective thrust share on all four
+        ap = self.ap
+        if ap.plant.model == "rigid_body":
+            w_max = ap.plant_cfg.rigid_body.motor_speed_max_rad_s
+            shares = [(w / w_max) ** 2 for w in ap.motor_speeds()]
+        else:
+            shares = [float(ap.cs[CS_THRUST]) / ap.max_thrust_n] * 4
+        armed = ap.commander.armed
+        pwm = [int(round(1000 + 1000 * min(1.0, max(0.0, x)))) if armed else 900 for x in shares[:4]]
+        return M.MAVLink_servo_output_raw_message(now_us & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+
+    def _msg_position_target_local_ned(self, now_us, ms, st):
+        ap = self.ap
+        nan = FLOAT_NAN
+        if ap.control_kind == KIND_POS:
+            spa = ap.spa
+            p = frames.paper_to_ned(tuple(spa[SP_POS:SP_POS + 3].tolist()))
+            v = frames.paper_to_ned(tuple(spa[SP_VEL:SP_VEL + 3].tolist()))
+            yaw = frames.euler_paper_to_ned(0.0, 0.0, float(spa[SP_YAW]))[2]
+            mask = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE \
+                | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+            return M.MAVLink_position_target_local_ned_message(ms, M.MAV_FRAME_LOCAL_NED, mask, p[0], p[1], p[2],
+                                                               v[0], v[1], v[2], nan, nan, nan, yaw, nan)
+        # no position setpoint (attitude, rates, torque, idle): every field ignored, NaN
+        return M.MAVLink_position_target_local_ned_message(ms, M.MAV_FRAME_LOCAL_NED, 0x0DFF, nan, nan, nan, nan,
+                                                           nan, nan, nan, nan, nan, nan, nan)
+
+    def _msg_distance_sensor(self, now_us, ms, st):
+        # a downward range finder over flat ground (SIH has one): slant range through the tilt
+        pos, q = st[0], st[2]
+        w, x, y, z = q
+        cos_tilt = max(0.1, 1.0 - 2.0 * (x * x + y * y))
+        d_cm = int(round(100.0 * self._height_agl(pos) / cos_tilt))
+        return M.MAVLink_distance_sensor_message(ms, 10, 4000, max(10, min(4000, d_cm)),
+                                                 M.MAV_DISTANCE_SENSOR_LASER, 0, M.MAV_SENSOR_ROTATION_PITCH_270, 0)
+
+    def _height_agl(self, pos_ned) -> float:
+        g = self.cfg.plant.ground
+        ground = g.height_m if g.enabled else 0.0
+        return max(0.0, -pos_ned[2] - ground)
 
     def _global(self, pos_ned):
         h = self.cfg.home
@@ -612,9 +714,9 @@ class SimServer:
 
     def _sys_status(self):
         c = self.ap.commander
-        health = SENSORS
+        health = SENSORS | (PREARM if self.ap.prearm_ok else 0)
         if c.crashed or c.terminated:
-            health &= ~(M.MAV_SYS_STATUS_PREARM_CHECK | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+            health &= ~M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
         # no battery model: voltage/current/remaining unknown (UINT16_MAX, -1, -1)
         return M.MAVLink_sys_status_message(SENSORS, SENSORS, health, 0, 0xFFFF, -1, -1, 0, 0, 0, 0, 0, 0)
 
@@ -672,7 +774,7 @@ class SimServer:
                     if s.next_us < nxt_min:
                         nxt_min = s.next_us
                     continue
-                if s.msgid in (331, 31, 32, 30, 33, 105) and st is None:
+                if st is None and s.msgid in POSE_MSGS:
                     st = self._state()
                 buf = self._build(ln, s.msgid, st)
                 if buf is not None:
@@ -708,18 +810,28 @@ class SimServer:
         s.interval_us = iv
         s.next_us = self.ap.now_us
         self._update_due(ln)
+        if ln is self.api and msgid in (331, 31):
+            # lockstep follows the state stream the client asked for (ODOMETRY or ATTITUDE_QUATERNION)
+            if interval_us > 0:
+                self._state_req = msgid
+            elif self._state_req == msgid:
+                self._state_req = None
         return M.MAV_RESULT_ACCEPTED, ""
 
     def lockstep_period_steps(self) -> int:
         if self.api is not None:
-            for msgid in (331, 31):
-                iv = self.api.streams[msgid].interval_us
-                if iv > 0:
-                    return max(1, int(round(iv / self.step_us)))
+            iv = self.api.streams[self._state_msgid()].interval_us
+            if iv > 0:
+                return max(1, int(round(iv / self.step_us)))
         return max(1, int(round(self.cfg.lockstep.default_period_s * 1e6 / self.step_us)))
 
     def _state_msgid(self) -> int:
+        """The lockstep state message: the one the API client asked for by SET_MESSAGE_INTERVAL, else
+        ODOMETRY, else ATTITUDE_QUATERNION (whichever streams), else ODOMETRY."""
         if self.api is not None:
+            req = self._state_req
+            if req is not None and self.api.streams[req].interval_us > 0:
+                return req
             for msgid in (331, 31):
                 if self.api.streams[msgid].interval_us > 0:
                     return msgid
@@ -813,7 +925,7 @@ class SimServer:
 
     def _add_peer(self, ln: Link, addr) -> None:
         if len(ln.peers) >= self.MAX_PEERS:
-            ln.peers.pop(1)
+            ln.peers.pop(1 if ln.cfg.remote_port > 0 else 0)     # the configured remote stays
         ln.peers.append(addr)
         _log.info("link %s: new peer %s:%d", ln.role, *addr)
 
@@ -1061,11 +1173,19 @@ class SimServer:
                 self.counters["request_data_stream.refused"] += 1
 
     # -- parameters
+    @staticmethod
+    def param_type(name: str) -> int:
+        """MAV_PARAM_TYPE of a parameter: INT32 for PARAM_SPECS' integers (PX4's enums), else REAL32."""
+        return M.MAV_PARAM_TYPE_INT32 if PARAM_SPECS[name][2] else MAV_PARAM_TYPE_REAL32
+
     def _param_value(self, ln: Link, name: str, addr=None) -> None:
+        """PARAM_VALUE as PX4 sends it: an INT32's bytes in the float field (bytewise encoding, e.g.
+        MAV_SYS_ID 1 travels as 01 00 00 00), REAL32 as the float (measured on PX4 SIH, docs/sitl.md)."""
         idx = self.param_names.index(name)
-        val = float(self.ap.params[name])
-        self._emit(ln, M.MAVLink_param_value_message(name.encode("ascii"), val, M.MAV_PARAM_TYPE_REAL32,
-                                                     len(self.param_names), idx), addr)
+        ptype = self.param_type(name)
+        val = encode_param_value(float(self.ap.params[name]), ptype, bytewise=True)
+        self._emit(ln, M.MAVLink_param_value_message(name.encode("ascii"), val, ptype, len(self.param_names), idx),
+                   addr)
 
     def _param_request_list(self, ln: Link, m) -> None:
         if not self._for_us(m.target_system, m.target_component):
@@ -1075,10 +1195,7 @@ class SimServer:
 
     @staticmethod
     def _param_id(m) -> str:
-        pid = m.param_id
-        if isinstance(pid, bytes):
-            pid = pid.decode("ascii", "replace")
-        return pid.split("\x00", 1)[0].strip()
+        return param_id_text(m.param_id).strip()
 
     def _param_request_read(self, ln: Link, m) -> None:
         if not self._for_us(m.target_system, m.target_component):
@@ -1099,10 +1216,17 @@ class SimServer:
             self.counters["param.not_for_us"] += 1
             return
         name = self._param_id(m)
-        changed, text = self.ap.set_param(name, float(m.param_value))
         if name not in PARAM_SPECS:
             self.counters["param.unknown"] += 1
-            return self.statustext(ap_mod.SEV_WARNING, text, key="param.unknown")
+            return self.statustext(ap_mod.SEV_WARNING, f"[pm] unknown param: {name}", key="param.unknown")
+        ptype = self.param_type(name)
+        if m.param_type != ptype:
+            # PX4 (mavlink_parameters.cpp, PARAM_SET): only (INT32, INT32) or (FLOAT, REAL32) are set;
+            # a mismatch is reported and nothing is set or echoed
+            self.counters["param.type_mismatch"] += 1
+            return self.statustext(ap_mod.SEV_WARNING, f"[pm] param types mismatch param: {name}",
+                                   key="param.type_mismatch." + name)
+        changed, text = self.ap.set_param(name, decode_param_value(float(m.param_value), ptype, bytewise=True))
         if not changed:
             self.counters["param.refused"] += 1
             self.statustext(ap_mod.SEV_WARNING, text, key="param.refused." + name)
@@ -1359,3 +1483,17 @@ def _rotate_to_body(q_ned, v_ned):
 
 assert (CS_THRUST, CS_QSP, CS_RSP, ap_mod.CS_TORQUE, KIND_ATT, KIND_POS, KIND_RATE) == (22, 15, 19, 23, 2, 5, 3)
 _ = (os, KIND_IDLE, KIND_OFF, KIND_TORQUE, SP_KIND, SP_THRUST, _Stop)
+
+
+def _cm_abs(v_m_s: float) -> int:
+    return max(0, int(round(abs(v_m_s) * 100.0)))
+
+
+# message id → SimServer builder (server, now_us, time_boot_ms, NED state or None) for the streams
+# packed by pymavlink (their rates are low: 10 Hz or less in PX4's onboard set)
+_EXTRA_BUILDERS = {
+    230: SimServer._msg_estimator_status, 74: SimServer._msg_vfr_hud, 141: SimServer._msg_altitude,
+    111: SimServer._msg_timesync, 4: SimServer._msg_ping, 29: SimServer._msg_scaled_pressure,
+    24: SimServer._msg_gps_raw_int, 36: SimServer._msg_servo_output_raw,
+    85: SimServer._msg_position_target_local_ned, 132: SimServer._msg_distance_sensor,
+}

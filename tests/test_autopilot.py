@@ -160,6 +160,7 @@ def test_land_touchdown_and_disarm_in_sim_time():
 
 def test_takeoff_to_mis_takeoff_alt_then_hold():
     ap = rigid()
+    run(ap, ap.fw.arming_ready_s)                  # past the PX4-like start-up checks
     assert ap.set_param("MIS_TAKEOFF_ALT", 1.5) == (True, "")
     assert ap.request_takeoff().ok
     assert ap.request_arm(True).ok
