@@ -1,6 +1,8 @@
 """Fixtures of the end-to-end tests: a process group torn down after every test (every process a test
 starts is killed and reaped, even on failure) and a one-time numba warm-up, so that no test pays
-the first compilation of the sim's kernels inside its time bound."""
+the first compilation of the sim's kernels inside its time bound; the real-autopilot SITL fixtures
+(``px4_dir``, ``ardupilot_dir``: the builds or a skip with the reason; ``sitl``: a factory of SITL
+runs, each in its own namespace and run folder, all stopped after the test)."""
 from __future__ import annotations
 
 import subprocess
@@ -25,3 +27,98 @@ def procs(tmp_path, numba_warm):
         yield group
     finally:
         group.stop_all()
+
+
+# ---------------------------------------------------------------- real autopilot SITLs (mavlink_tests/sitl.py)
+@pytest.fixture(scope="session")
+def sitl_namespaces():
+    """Skip (with the reason) where private network namespaces cannot be made."""
+    from mavlink_tests.sitl import namespaces_available
+    ok, why = namespaces_available()
+    if not ok:
+        pytest.skip(f"SITL needs private network namespaces: {why}")
+    return True
+
+
+@pytest.fixture(scope="session")
+def px4_dir(sitl_namespaces):
+    """PX4_SITL_DIR (bin/px4, etc/) or a skip saying why (a failure under CI: conftest.py at the root)."""
+    from mavlink_tests.sitl import find_px4
+    d, why = find_px4()
+    if d is None:
+        pytest.skip(f"PX4 SITL not available: {why}")
+    return d
+
+
+@pytest.fixture(scope="session")
+def ardupilot_dir(sitl_namespaces):
+    """ARDUPILOT_SITL_DIR (bin/arducopter, copter.parm) or a skip saying why."""
+    from mavlink_tests.sitl import find_ardupilot
+    d, why = find_ardupilot()
+    if d is None:
+        pytest.skip(f"ArduPilot SITL not available: {why}")
+    return d
+
+
+class SitlFactory:
+    """``sitl.px4(**kw)`` / ``sitl.ardupilot(**kw)``: a started autopilot in its own namespace and run
+    folder under the test's tmp_path (``<tmp>/<name>``; records stay there after the test). Every
+    run, its watchers and its namespace are stopped at teardown, even when the test fails; the
+    autopilot's last output lines are attached to a failing test's report."""
+
+    def __init__(self, request, tmp_path):
+        from mavlink_tests.harness import ProcessGroup
+        self.request = request
+        self.tmp_path = tmp_path
+        self.group = ProcessGroup(tmp_path / "sitl-procs")
+        self.runs: list = []
+
+    def _dir(self, name: str):
+        d = self.tmp_path / name
+        if d.exists():
+            raise FileExistsError(f"{d}: one run per name")
+        return d
+
+    def px4(self, name: str = "px4", **kw):
+        from mavlink_tests.sitl import Px4Sitl
+        run = Px4Sitl(self.group, self._dir(name), self.request.getfixturevalue("px4_dir"), **kw)
+        self.runs.append(run)
+        return run.start()
+
+    def ardupilot(self, name: str = "ardupilot", **kw):
+        from mavlink_tests.sitl import ArduPilotSitl
+        run = ArduPilotSitl(self.group, self._dir(name), self.request.getfixturevalue("ardupilot_dir"), **kw)
+        self.runs.append(run)
+        return run.start()
+
+    def close(self) -> list[str]:
+        problems = []
+        for run in reversed(self.runs):
+            try:
+                run.stop()
+            except Exception as exc:  # noqa: BLE001 - teardown must reach every run
+                problems.append(f"{run.kind}: {exc}")
+        self.group.stop_all()
+        return problems
+
+
+@pytest.fixture
+def sitl(request, tmp_path):
+    f = SitlFactory(request, tmp_path)
+    try:
+        yield f
+    finally:
+        failed = getattr(request.node, "rep_call", None)
+        if failed is not None and failed.failed:
+            for run in f.runs:
+                request.node.add_report_section("call", f"{run.kind} output (last lines)", run.log_tail(40))
+        problems = f.close()
+        assert not problems, problems
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    if rep.when == "call":
+        item.rep_call = rep
