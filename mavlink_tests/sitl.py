@@ -60,7 +60,7 @@ ARDUPILOT_API_PORT = 14551     # --serial1 udpclient:127.0.0.1:14551
 __all__ = ["ENV_PX4", "ENV_ARDUPILOT", "find_px4", "find_ardupilot", "Namespace", "NamespaceError", "Px4Sitl",
            "ArduPilotSitl", "GcsWatcher", "PtyPair", "open_pty_pair", "achieved_ratio", "PX4_API_PORT",
            "PX4_GCS_PORT", "ARDUPILOT_GCS_PORT", "ARDUPILOT_API_PORT", "px4_custom_mode", "px4_mode_name",
-           "param_value_decoded", "ClockSamples"]
+           "param_value_decoded", "ClockSamples", "StreamProbe", "namespaces_available", "mode_name"]
 
 
 # ---------------------------------------------------------------- finding the builds
@@ -913,22 +913,54 @@ def open_pty_pair(baud: int | None = None) -> PtyPair:
 PREARM_BIT = 0x10000000        # MAV_SYS_STATUS_PREARM_CHECK
 
 
-class _Api:
-    """A UDP MAVLink endpoint inside a namespace with a receive loop that keeps per-type counts,
-    autopilot-clock samples and a log of interesting messages (used by the probes)."""
+class StreamProbe:
+    """A MAVLink client endpoint on a UDP port (like pymavlink's ``udpin``: it listens, the autopilot
+    sends to it, it replies to the sender), inside a namespace (``ns``) or not; the same code for a
+    real SITL and for fc-sim. Counts every frame by the message id in its header (also ids pymavlink
+    does not know), spans of the autopilot's clock per message (rates per autopilot second: robust to
+    a loaded machine and to speed-ups), clock samples, and a log of the message types in
+    ``interesting``. Every datagram is split into frames and parsed on its own."""
 
-    def __init__(self, ns: Namespace, port: int, sysid: int = 245, compid: int = 191, interesting=()):
-        from mavlink_tests.harness import MavClient
-        self.c = ns.call(MavClient, port, "127.0.0.1", sysid, compid)
+    def __init__(self, port: int, ns: Namespace | None = None, sysid: int = 245, compid: int = 191,
+                 interesting=(), target_sysid: int = 1):
+        from fc_common.mav import DatagramParser, new_mav
+        self.sock = (ns.call(_udp_bound, port) if ns is not None else _udp_bound(port))
+        self.port = self.sock.getsockname()[1]
+        self.mav = new_mav(sysid, compid)
+        self.parser = DatagramParser(new_mav(sysid, compid))
+        self.target = target_sysid
+        self.peer = None
         self.interesting = set(interesting)
         self.first_wall: dict[str, float] = {}
         self.first_boot_ms: dict[str, int] = {}
         self.counts: dict[str, int] = {}
         self.boot_span: dict[str, list] = {}
+        self.raw_counts: dict[int, int] = {}
+        self.raw_span: dict[int, list] = {}
         self.log: list = []
         self.clock = ClockSamples()
         self.last_boot_ms: int | None = None
         self.t0 = time.monotonic()
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # -- receive
+    def _recv(self, timeout: float) -> list:
+        self.sock.settimeout(max(1e-4, timeout))
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except (socket.timeout, BlockingIOError, ConnectionRefusedError):
+            return []
+        self.peer = addr
+        for sysid, msgid in _frame_ids(data):
+            if sysid == self.target:
+                self.raw_counts[msgid] = self.raw_counts.get(msgid, 0) + 1
+                if self.last_boot_ms is not None:
+                    sp = self.raw_span.setdefault(msgid, [self.last_boot_ms, self.last_boot_ms, 0])
+                    sp[1] = self.last_boot_ms
+                    sp[2] += 1
+        return self.parser.parse(data)
 
     def pump(self, seconds: float, on=None) -> None:
         deadline = time.monotonic() + seconds
@@ -936,11 +968,11 @@ class _Api:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return
-            for m in self.c._recv_once(min(remaining, 0.05)):
+            for m in self._recv(min(remaining, 0.05)):
                 self._see(m, on)
 
     def _see(self, m, on) -> None:
-        if m.get_srcSystem() != 1:
+        if m.get_srcSystem() != self.target:
             return
         now = time.monotonic()
         tp = m.get_type()
@@ -961,6 +993,7 @@ class _Api:
             on(m)
 
     def wait(self, tp: str, timeout: float, cond=None):
+        """Pump until a message of type ``tp`` (satisfying ``cond``) arrives; it, or None."""
         box = []
 
         def on(m):
@@ -971,22 +1004,69 @@ class _Api:
             self.pump(min(0.05, deadline - time.monotonic()), on)
         return box[0] if box else None
 
+    # -- send
     def send(self, msg) -> None:
-        self.c.send(msg)
+        if self.peer is None:
+            raise RuntimeError("no peer yet: wait for a message first")
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        self.sock.sendto(buf, self.peer)
 
     def command(self, command: int, *params: float, timeout: float = 3.0):
         from fc_common.mav import mavlink2 as M
         p = list(params) + [0.0] * (7 - len(params))
-        self.send(M.MAVLink_command_long_message(1, 1, command, 0, *p))
+        self.send(M.MAVLink_command_long_message(self.target, 1, command, 0, *p))
         return self.wait("COMMAND_ACK", timeout, cond=lambda m: m.command == command)
 
+    def param_get(self, name: str, timeout: float = 3.0):
+        """(param_type, raw 4 bytes, decoded value) of PARAM_VALUE for ``name``, or None."""
+        from fc_common.mav import mavlink2 as M
+        self.send(M.MAVLink_param_request_read_message(self.target, 1, name.encode(), -1))
+        m = self.wait("PARAM_VALUE", timeout, cond=lambda m: param_value_decoded(m)[0] == name)
+        if m is None:
+            return None
+        _, val, raw = param_value_decoded(m)
+        return m.param_type, raw, val
+
+    # -- figures
+    def reset_rates(self) -> None:
+        self.boot_span.clear()
+        self.raw_span.clear()
+
     def rates_per_boot_s(self, min_count: int = 3) -> dict[str, float]:
-        """Messages per second of the autopilot's clock, per type (first to last sighting)."""
-        out = {}
-        for tp, (b0, b1, n) in self.boot_span.items():
-            if n >= min_count and b1 > b0:
-                out[tp] = (n - 1) / ((b1 - b0) / 1000.0)
-        return out
+        """Messages per second of the autopilot's clock, per type name (first to last sighting)."""
+        return _span_rates(self.boot_span, min_count)
+
+    def raw_rates_per_boot_s(self, min_count: int = 3) -> dict[int, float]:
+        """The same per message id (from the frame headers: also ids pymavlink does not know)."""
+        return _span_rates(self.raw_span, min_count)
+
+
+_Api = StreamProbe          # the probes' name for it
+
+
+def _span_rates(spans: dict, min_count: int) -> dict:
+    out = {}
+    for k, (b0, b1, n) in spans.items():
+        if n >= min_count and b1 > b0:
+            out[k] = (n - 1) / ((b1 - b0) / 1000.0)
+    return out
+
+
+def _frame_ids(data: bytes):
+    """(sysid, msgid) of every MAVLink frame in a datagram, from the headers alone (no CRC check)."""
+    i, n = 0, len(data)
+    while i + 8 <= n:
+        if data[i] == 0xFD and i + 12 <= n:
+            ln = data[i + 1]
+            signed = data[i + 2] & 1
+            yield data[i + 5], data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+            i += ln + 12 + (13 if signed else 0)
+        elif data[i] == 0xFE:
+            yield data[i + 3], data[i + 5]
+            i += data[i + 1] + 8
+        else:
+            return
 
 
 def _msg_dict(m) -> dict:
@@ -1018,7 +1098,7 @@ def _probe_px4_boot(args) -> dict:
         t_start = time.monotonic()
         sitl.start()
         gcs = sitl.watcher(heartbeat_hz=1.0)
-        api = _Api(sitl.ns, PX4_API_PORT, interesting={"SYS_STATUS", "COMMAND_ACK", "STATUSTEXT", "ESTIMATOR_STATUS",
+        api = StreamProbe(PX4_API_PORT, sitl.ns, interesting={"SYS_STATUS", "COMMAND_ACK", "STATUSTEXT", "ESTIMATOR_STATUS",
                                                         "TIMESYNC", "EXTENDED_SYS_STATE", "HEARTBEAT", "PING"})
         api.t0 = t_start
         hb = api.wait("HEARTBEAT", 30)
@@ -1100,7 +1180,7 @@ def _probe_px4_boot(args) -> dict:
     return out
 
 
-def _px4_wait_ready(api: "_Api", timeout: float) -> int | None:
+def _px4_wait_ready(api: "StreamProbe", timeout: float) -> int | None:
     """Pump until SYS_STATUS reports the pre-arm check healthy; the time_boot_ms then (or None)."""
     m = api.wait("SYS_STATUS", timeout, cond=lambda m: bool(m.onboard_control_sensors_health & PREARM_BIT))
     return None if m is None else api.last_boot_ms
@@ -1134,7 +1214,7 @@ def _probe_px4_offboard(args) -> dict:
         t0 = time.monotonic()
         sitl.start()
         gcs = sitl.watcher(heartbeat_hz=1.0, fast_heartbeat_hz=20.0)
-        api = _Api(sitl.ns, PX4_API_PORT, interesting={"COMMAND_ACK", "STATUSTEXT", "EXTENDED_SYS_STATE"})
+        api = StreamProbe(PX4_API_PORT, sitl.ns, interesting={"COMMAND_ACK", "STATUSTEXT", "EXTENDED_SYS_STATE"})
         api.t0 = t0
         api.wait("HEARTBEAT", 30)
         out["ready_boot_ms"] = _px4_wait_ready(api, args.timeout)
@@ -1230,7 +1310,7 @@ def _probe_clock(args) -> dict:
         t0 = time.monotonic()
         cpu0 = _children_cpu()
         sitl.start()
-        api = _Api(sitl.ns, sitl.api_port)
+        api = StreamProbe(sitl.api_port, sitl.ns)
         hb = api.wait("HEARTBEAT", 30)
         out["first_heartbeat_wall_s"] = round(time.monotonic() - t0, 3)
         if which != "px4":
@@ -1291,7 +1371,7 @@ def _probe_ardupilot(args) -> dict:
         t0 = time.monotonic()
         sitl.start()
         gcs = sitl.watcher(heartbeat_hz=1.0, sysid=255, clock_hz=5.0)
-        api = _Api(sitl.ns, sitl.api_port, sysid=sysid, compid=191,
+        api = StreamProbe(sitl.api_port, sitl.ns, sysid=sysid, compid=191,
                    interesting={"COMMAND_ACK", "STATUSTEXT", "SYS_STATUS", "GPS_GLOBAL_ORIGIN", "EKF_STATUS_REPORT",
                                 "HOME_POSITION", "EXTENDED_SYS_STATE"})
         api.t0 = t0

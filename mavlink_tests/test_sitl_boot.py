@@ -1,0 +1,71 @@
+"""The SITL harness against the real autopilots: PX4 SIH (twice at once: one namespace each, the same
+ports and /tmp files inside) and ArduPilot Copter boot from cold, a ground-station watcher on each
+GCS port sees the autopilot's heartbeat and clock, a GCS mode switch is acknowledged and shown, and
+stopping leaves no process and no namespace behind while the autopilots' own records stay readable
+outside. Speeds: PX4 PX4_SIM_SPEED_FACTOR 2, ArduPilot --speedup 5 (both hold with both cores busy)."""
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from mavlink_tests.sitl import Px4Sitl
+
+pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.timeout(240)]
+
+
+def _wait_clock(w, boot_ms: int, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if w.last_boot_ms is not None and w.last_boot_ms >= boot_ms:
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_px4_twice_and_ardupilot_boot_cold_in_parallel_and_stop_cleanly(sitl, record_property):
+    a = sitl.px4("px4-a", speed_factor=2)
+    b = sitl.px4("px4-b", speed_factor=2)
+    ap = sitl.ardupilot("ardupilot", speedup=5)
+    watchers = {"px4-a": a.watcher(), "px4-b": b.watcher(), "ardupilot": ap.watcher()}
+    expect = {"px4-a": (12, "AUTO.LOITER"), "px4-b": (12, "AUTO.LOITER"), "ardupilot": (3, "STABILIZE")}
+    runs = {"px4-a": a, "px4-b": b, "ardupilot": ap}
+    for name, w in watchers.items():
+        ev = w.wait_heartbeat(90)
+        assert ev is not None, (name, runs[name].log_tail())
+        autopilot, mode = expect[name]
+        assert (ev.data["autopilot"], ev.data["type"], ev.data["mode"], ev.data["armed"]) == (autopilot, 2, mode, False)
+        # the autopilot's own clock (time_boot_ms) reaches the watcher and advances
+        assert _wait_clock(w, 3000, 60), (name, w.last_boot_ms)
+    # three namespaces, each holding its autopilot; PX4's fixed /tmp files are private to each
+    inos = {r.ns.netns_ino for r in runs.values()}
+    assert len(inos) == 3 and all(len(r.ns.members()) >= 2 for r in runs.values())
+    inside = [os.listdir(f"/proc/{r.proc.pid}/root/tmp") for r in (a, b)]     # each PX4's own /tmp
+    assert all({"px4-sock-0", "px4_lock-0"} <= set(names) for names in inside), inside
+    assert not os.path.exists("/tmp/px4_lock-0")
+    # a GCS mode switch, as the daemon tests need it: ArduPilot to GUIDED (4), acknowledged and shown
+    wap = watchers["ardupilot"]
+    ack = wap.set_mode(4)
+    assert ack is not None and ack.data["result"] == 0, wap.events[-5:]
+    assert wap.wait_event(lambda e: e.kind == "heartbeat" and e.data["mode"] == "GUIDED", 30) is not None
+    record_property("first_heartbeat_boot_ms", {n: w.heartbeats()[0].boot_ms for n, w in watchers.items()})
+    for r in runs.values():
+        r.stop()
+    assert all(r.ns.gone() for r in runs.values())
+    assert not any(r.proc.alive() for r in runs.values())
+    # the autopilots' own records, outside the namespaces
+    for r in (a, b):
+        assert "px4 starting" in r.stdout_text() and "Exiting" in r.stdout_text(), r.log_tail()
+        ulogs = r.ulogs()
+        assert ulogs and ulogs[0].stat().st_size > 1000, ulogs
+        assert (r.work / "parameters.bson").exists()
+    assert "Starting sketch 'ArduCopter'" in ap.stdout_text(), ap.log_tail()
+    assert (ap.work / "eeprom.bin").exists()
+
+
+def test_px4_run_folder_must_be_fresh(tmp_path, px4_dir):
+    from mavlink_tests.harness import ProcessGroup
+    (tmp_path / "px4").mkdir()
+    with pytest.raises(FileExistsError):
+        Px4Sitl(ProcessGroup(tmp_path / "p"), tmp_path, px4_dir)
