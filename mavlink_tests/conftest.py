@@ -72,6 +72,7 @@ class SitlFactory:
         self.tmp_path = tmp_path
         self.group = ProcessGroup(tmp_path / "sitl-procs")
         self.runs: list = []
+        self.ptys: list = []
 
     def _dir(self, name: str):
         d = self.tmp_path / name
@@ -91,6 +92,22 @@ class SitlFactory:
         self.runs.append(run)
         return run.start()
 
+    def ardupilot_over_pty(self, baud: int, name: str = "ardupilot", throttle: bool = True, **kw):
+        """ArduPilot with ``--serial0 uart:/dev/pts/N:BAUD`` on one end of a bridged pty pair (no UDP
+        MAVLink port); ``run.client_device`` is the other end in pymavlink's ``DEVICE,BAUD`` form, for
+        the daemon (``--connect /dev/pts/M,BAUD``). ``throttle``: the bridge moves at most baud/10
+        bytes/s each way (a pty alone ignores the baud rate); ``run.pty`` has the byte counts."""
+        from mavlink_tests.sitl import open_pty_pair
+        pair = open_pty_pair(baud if throttle else None)
+        self.ptys.append(pair)
+        kw.setdefault("serial1", None)
+        run = self.ardupilot(name, serial0=f"uart:{pair.autopilot_path}:{baud}", **kw)
+        run.pty = pair
+        run.client_device = f"{pair.client_path},{baud}"
+        return run
+
+    ptys: list
+
     def close(self) -> list[str]:
         problems = []
         for run in reversed(self.runs):
@@ -99,6 +116,8 @@ class SitlFactory:
             except Exception as exc:  # noqa: BLE001 - teardown must reach every run
                 problems.append(f"{run.kind}: {exc}")
         self.group.stop_all()
+        for pair in self.ptys:
+            pair.close()
         return problems
 
 
