@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from mavlink_tests.timing import BareLoop
 from mavlink_tests.flight import REPO, csv_rows, fly, tlog_messages
 
 pytestmark = pytest.mark.e2e
@@ -19,7 +20,10 @@ def in_process():
     """The same scenario flown in one process (no MAVLink): the independent reference."""
     from fc_companion.repro import load_scenario, run_flight, summarize
     sc = load_scenario()
-    return summarize(sc, run_flight(sc, "mpfismc_bl"))
+    rec = run_flight(sc, "mpfismc_bl")
+    out = summarize(sc, rec)
+    out["max_abs_pos_error_after_5s"] = np.abs(rec.error[rec.t > 5.0][:, :3]).max(axis=0)
+    return out
 
 
 @pytest.mark.timeout(180)
@@ -34,20 +38,29 @@ def test_paper_scenario_over_udp(procs, tmp_path, in_process, mode, record_prope
     ise = fl["window_0_40"]["ise_paper"]
     ref = in_process["ise_paper"]
     record_property("ise_paper_0_40", json.dumps(ise))
-    if mode == "torque":
-        # the paper's own law over MAVLink on the paper plant: the in-process result within 10 % (the
-        # UDP flight's first command comes one tick after the engage state, the in-process one at t=0)
-        for c in STATES:
-            assert ise[c] == pytest.approx(ref[c], rel=0.10), c
-    else:
-        # attitude / rates: the autopilot's inner loops fly the angles; position tracking stays within
-        # 2x of the in-process figure and 0.15 m after the initial offset
-        for c in ("x", "z"):
-            assert ise[c] < 2.0 * ref[c] + 5.0, (c, ise[c], ref[c])
-        assert ise["y"] < 4.0 * ref["y"] + 5.0
+    # Bounds, with the reasoning (lockstep is deterministic: a flight repeats to ~1e-8, so a bound's
+    # margin covers the modelling differences named here, not run-to-run noise):
     rows = [r for r in csv_rows(f.daemon_dir / "flight.csv") if r["thrust_n"] != ""]
     err = np.array([[float(r[f"e_{c}"]) for c in ("x", "y", "z")] for r in rows if float(r["t_s"]) > 5.0])
-    assert np.abs(err).max() < 0.15
+    max_err = np.abs(err).max(axis=0)
+    ref_max = in_process["max_abs_pos_error_after_5s"]
+    if mode == "torque":
+        # the paper's own law over MAVLink on the paper plant, i.e. the in-process flight except the
+        # first command one tick (10 ms) after the engage state instead of at t = 0, and float32 fields
+        # on the wire: measured within 7.2 % (y, the channel the initial roll excites; x, z, angles
+        # ≤ 3 %) -> 10 % per channel; the position error after the transient within 5 % (0.2 %)
+        for c in STATES:
+            assert ise[c] == pytest.approx(ref[c], rel=0.10), c
+        assert max_err == pytest.approx(ref_max, rel=0.05), (max_err, ref_max)
+    else:
+        # attitude / rates: the autopilot's inner loops (attitude P 25/s → rate PID 100/s) fly the angles
+        # the law asks for, with their lag; measured against the in-process ISE: x 0.81-0.99x, z 0.96-1.13x,
+        # y 2.0-3.0x (two daemon versions, both modes) -> x, z within 1.25x, y within 3.3x; the position
+        # error after the transient up to 2.55x the in-process one (attitude, x) -> 3x per axis
+        for c in ("x", "z"):
+            assert ise[c] < 1.25 * ref[c], (c, ise[c], ref[c])
+        assert ise["y"] < 3.3 * ref["y"], (ise["y"], ref["y"])
+        assert (max_err < 3.0 * ref_max).all(), (max_err, ref_max)
     # the sim saw our setpoints and flew its lockstep: no refusals of our traffic
     sim = f.sim
     assert sim["lockstep_stats"]["echoes"] > 5000
@@ -76,36 +89,54 @@ def test_ground_lifecycle_rigid_body(procs, tmp_path):
     assert truth[-1]["armed"] in ("0", "False") and int(truth[-1]["landed_state"]) == 1
 
 
+def _real_time_flight(procs, tmp_path, mode: str, rate_hz: float, seconds: float, name: str):
+    """A hover of ``seconds`` in real time at ``rate_hz``, with a bare timer loop at the same rate
+    running beside it for the whole flight (mavlink_tests/timing.py): what the machine allowed a
+    loop of that rate meanwhile."""
+    traj = tmp_path / "hover.yaml"
+    traj.write_text(f"kind: hover\nduration_s: {seconds}\nhover: {{pos_m: [0.0, 0.5, 0.5]}}\n")
+    with BareLoop(rate_hz) as bare:
+        f = fly(procs, tmp_path, mode=mode, lockstep=False, timeout_s=seconds + 60, name=name,
+                daemon_extra=["--trajectory", str(traj), "--rate", f"{rate_hz:g}"])
+    assert f.daemon_rc == 0, f.daemon_proc.stderr_text()[-3000:]
+    assert f.daemon["reason"] == "mission flown; landed"
+    fl = f.daemon["flight"]
+    assert fl["t_end_s"] >= seconds - 0.1             # the trajectory flown to its end
+    # Not asserted in absolute terms (timing is `fc-companion bench`'s): the fraction of control ticks
+    # the loop ran, against the bare loop's fraction of deadlines met in the same run. Margin 0.75: the
+    # daemon needs 0.3-0.4 ms of CPU per tick where the bare loop needs none, so on a starved machine
+    # it can lose more ticks than the bare loop (measured: idle 0.99-1.0 against 0.999; two busy loops
+    # on both cores 0.997-1.0 against 0.98-0.99; the issue's loaded run, fixed-rate loop, 0.93); a loop
+    # that cannot hold the rate fails.
+    ticks_fraction = fl["ticks"] / (fl["t_end_s"] * rate_hz)
+    figures = {"ticks": fl["ticks"], "ticks_fraction": round(ticks_fraction, 4), "bare_loop": bare.result,
+               "bare_fraction": round(bare.fraction, 4), "loop": f.daemon["loop"]}
+    print(f"\nreal time {rate_hz:g} Hz, {seconds:g} s:", json.dumps(figures))
+    assert ticks_fraction >= 0.75 * bare.fraction, figures
+    assert fl["ticks"] <= seconds * rate_hz + 2        # never more ticks than the rate allows
+    return f, figures
+
+
+@pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_real_time_100hz_20s_lateness_reported(procs, tmp_path, record_property):
-    traj = tmp_path / "hover.yaml"
-    traj.write_text("kind: hover\nduration_s: 20.0\nhover: {pos_m: [0.0, 0.5, 0.5]}\n")
-    f = fly(procs, tmp_path, mode="torque", lockstep=False, daemon_extra=["--trajectory", str(traj), "--rate", "100"],
-            timeout_s=80, name="rt100")
-    assert f.daemon_rc == 0, f.daemon_proc.stderr_text()[-3000:]
+    f, figures = _real_time_flight(procs, tmp_path, "torque", 100.0, 20.0, "rt100")
     loop = f.daemon["loop"]
     record_property("loop_timing", json.dumps(loop))
-    print("\nreal-time 100 Hz, 20 s:", json.dumps({k: loop[k] for k in ("lateness_us", "bare_timer_lateness_us",
-                                                                         "compute_us", "state_to_setpoint_us")}))
-    fl = f.daemon["flight"]
-    assert 1950 <= fl["ticks"] <= 2010
-    assert loop["overruns"] <= 0.02 * loop["ticks"]
-    assert loop["lateness_us"]["median"] < 1000.0
-    assert loop["bare_timer_lateness_us"]["count"] >= 90
-    # every control tick is in the CSV, the tlog reads to its end
+    assert loop["bare_timer_lateness_us"]["count"] >= 90     # the daemon's own bare-timer calibration ran
+    # every control tick is in the CSV, every setpoint sent is in the tlog and reached the sim
     rows = csv_rows(f.daemon_dir / "flight.csv")
     assert len([r for r in rows if r["phase"] in ("fly", "stale")]) == loop["lateness_us"]["count"]
     msgs = tlog_messages(f.daemon_dir / "flight.tlog")
-    assert sum(1 for m in msgs if m.get_type() == "SET_ACTUATOR_CONTROL_TARGET") >= 1900
+    n_sp = sum(1 for m in msgs if m.get_type() == "SET_ACTUATOR_CONTROL_TARGET" and m.get_srcComponent() == 191)
+    assert n_sp == f.daemon["counters"]["sent"]["SET_ACTUATOR_CONTROL_TARGET"] >= f.daemon["flight"]["ticks"]
+    refused = {k: v for k, v in f.sim["refusals"].items() if k.startswith("set_actuator_control_target.") and v}
+    assert not refused, refused
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(90)
 def test_real_time_250hz_holds(procs, tmp_path):
-    traj = tmp_path / "hover.yaml"
-    traj.write_text("kind: hover\nduration_s: 5.0\nhover: {pos_m: [0.0, 0.5, 0.5]}\n")
-    f = fly(procs, tmp_path, mode="attitude", lockstep=False, daemon_extra=["--trajectory", str(traj), "--rate", "250"],
-            timeout_s=60, name="rt250")
-    assert f.daemon_rc == 0, f.daemon_proc.stderr_text()[-3000:]
-    loop = f.daemon["loop"]
-    assert f.daemon["flight"]["ticks"] >= 0.97 * 5.0 * 250
-    assert loop["overruns"] <= 0.05 * loop["ticks"]
+    f, figures = _real_time_flight(procs, tmp_path, "attitude", 250.0, 5.0, "rt250")
+    rows = csv_rows(f.daemon_dir / "flight.csv")
+    assert len([r for r in rows if r["phase"] == "fly" and r["thrust_n"] != ""]) == f.daemon["flight"]["ticks"]

@@ -93,7 +93,9 @@ def test_loss_and_delay_mission_completes_tracking_bounded(procs, tmp_path, reco
     ages = np.array([f.t_s - f.msg.time_boot_ms / 1000.0 for f in daemon_frames(frames, "SET_ATTITUDE_TARGET")
                      if f.msg.time_boot_ms > 0])
     age_ms = {"median": float(np.median(ages) * 1e3), "p95": float(np.percentile(ages, 95) * 1e3)}
-    assert 85.0 <= age_ms["median"] <= 140.0, age_ms
+    # about the two injected delays (their sum's median is 100 ms): the emulator really delayed both
+    # ways. No upper bound: what a loaded machine adds on top is timing, reported below, not behaviour
+    assert age_ms["median"] >= 85.0, age_ms
     # jitter reorders: the daemon refused the late samples instead of going back in time
     assert s["counters"]["vehicle"].get("stale_sample", 0) > 0
     rec = check_records(m.daemon_dir, s)

@@ -1,7 +1,10 @@
 """The sim under load, in real time: it serves the daemon (ODOMETRY at 100 Hz on the API link,
 setpoints back) and two more clients on its gcs link that ask for every stream at the link's cap
-(50 Hz, 12 streams: 600 messages/s to each). Reported: the daemon's tick lateness and state →
-setpoint latency, and every stream rate as measured by the clients and by the daemon."""
+(50 Hz each). Asserted: the mission is flown; every stream reaches both clients at the interval
+asked for, checked on the sim's own stamps (whole multiples of the interval apart: nothing off the
+rate, whatever the load) or, for unstamped messages, by count beside the stamped ones of the same
+window; little lost on the loopback. Reported (not asserted: `fc-companion bench` reports timing):
+the rates as the clients' clocks saw them, the daemon's tick lateness and state age."""
 from __future__ import annotations
 
 import json
@@ -13,6 +16,7 @@ import pytest
 
 from mavlink_tests.faults import check_records, start_mission, walk_tlog
 from mavlink_tests.harness import M, MavClient, free_udp_ports
+from mavlink_tests.timing import message_stamp_us, stream_on_grid
 from sim.config import STREAM_MESSAGES
 
 pytestmark = pytest.mark.e2e
@@ -55,30 +59,41 @@ def test_sim_with_two_full_rate_ground_stations_daemon_on_time(procs, tmp_path, 
     m.stop_sim()
     s = m.daemon_summary()
     assert rc == 0 and s["reason"] == "mission flown; landed", m.daemon_log()[-3000:]
-    rates = {}
+    rates, grids = {}, {}
     for key, msgs in got.items():
         counts = {name: 0 for name in STREAM_MESSAGES}
+        stamps: dict[str, list[int]] = {name: [] for name in STREAM_MESSAGES}
         for msg in msgs:
-            if msg.get_type() in counts and msg.get_srcComponent() == 1:
-                counts[msg.get_type()] += 1
+            n = msg.get_type()
+            if n in counts and msg.get_srcComponent() == 1:
+                counts[n] += 1
+                t = message_stamp_us(msg)
+                if t is not None:
+                    stamps[n].append(t)
         rates[key] = {n: round(v / WINDOW_S, 1) for n, v in counts.items()}
-    # the daemon's ODOMETRY (asked at its control rate, 100 Hz), from its tlog's arrival stamps
+        grids[key] = {n: stream_on_grid(st, int(1e6 / GCS_HZ)) for n, st in stamps.items() if len(st) >= 10}
+    # the daemon's ODOMETRY (asked at its control rate, 100 Hz), from its tlog
     check_records(m.daemon_dir, s)
-    stamps = np.array([ts for ts, f in walk_tlog(m.daemon_dir / "flight.tlog")
-                       if f[0] == 0xFD and f[5] == 1 and f[6] == 1 and int.from_bytes(f[7:10], "little") == 331]) * 1e-6
-    mid = stamps[(stamps > stamps[0] + 1.0) & (stamps < stamps[-1] - 1.0)]
-    odometry_hz = (len(mid) - 1) / (mid[-1] - mid[0])
+    odo = [int.from_bytes(f[10:18], "little") for ts, f in walk_tlog(m.daemon_dir / "flight.tlog")
+           if f[0] == 0xFD and f[5] == 1 and f[6] == 1 and int.from_bytes(f[7:10], "little") == 331]
+    odo = odo[len(odo) // 10:-len(odo) // 10]          # the flight, not its start or end
+    odo_grid = stream_on_grid(odo, 10_000)
     loop = s["loop"]
-    figures = {"gcs_rates_hz": rates, "daemon_odometry_hz": round(odometry_hz, 1),
-               "lateness_us": loop["lateness_us"], "state_to_setpoint_us": loop["state_to_setpoint_us"],
-               "compute_us": loop["compute_us"], "bare_timer_lateness_us": loop["bare_timer_lateness_us"],
-               "overruns": loop["overruns"], "ticks": loop["ticks"]}
-    record_property("load", json.dumps(figures))
-    print("\nload (daemon + 2 ground stations at 50 Hz x 12 streams):", json.dumps(figures))
-    for key, r in rates.items():
-        bad = {n: v for n, v in r.items() if abs(v - GCS_HZ) > 0.1 * GCS_HZ}
+    figures = {"gcs_rates_hz_receiver_clock": rates, "daemon_odometry": {k: v for k, v in odo_grid.items()},
+               "lateness_us": loop.get("lateness_us"), "state_age_at_send_us": loop.get("state_age_at_send_us"),
+               "overruns": loop.get("overruns"), "ticks": loop.get("ticks")}
+    record_property("load", json.dumps(figures, default=str))
+    print("\nload (daemon + 2 ground stations at 50 Hz, every stream):", json.dumps(figures, default=str))
+    for key in got:
+        g = grids[key]
+        # stamped streams: on the 20 ms grid of the sim's clock (to a plant step), at most 5 % lost by a loaded receiver
+        # (a stall of ~0.3 s fills the socket buffer; measured: 0 lost idle and with two busy loops)
+        assert len(g) >= 8, (key, sorted(g))
+        bad = {n: v for n, v in g.items() if v["off_grid"] or v["loss"] > 0.05}
         assert not bad, (key, bad)
-    assert abs(odometry_hz - 100.0) <= 10.0, odometry_hz
-    assert s["flight"]["ticks"] >= 0.97 * 10.0 * 100
-    assert loop["overruns"] <= 0.02 * loop["ticks"], loop
-    assert loop["lateness_us"]["median"] < 1000.0 and loop["state_to_setpoint_us"]["median"] < 1000.0, loop
+        # unstamped streams (HEARTBEAT, SYS_STATUS, ...): the same interval, so the same count in the
+        # window as the stamped ones (each stream has its own phase: +-1, plus what a receiver lost)
+        ref = max(v["n"] + v["missing"] for v in g.values())
+        for n, c in ((n, int(r * WINDOW_S)) for n, r in rates[key].items() if n not in g):
+            assert 0.95 * ref - 1 <= c <= ref + 1, (key, n, c, ref)
+    assert not odo_grid["off_grid"] and odo_grid["loss"] <= 0.05, odo_grid

@@ -57,19 +57,20 @@ def test_hover_at_hover_thrust_holds_altitude_10s(procs, tmp_path):
     sim = start_sim(procs, tmp_path / "log", lockstep=True, sets=AIR)
     c = sim.api
     hover = _hover(c)
-    t0 = time.monotonic()
     seen = fly_lockstep(c, 11.0, lambda t, m: ("att", (1.0, 0.0, 0.0, 0.0), hover), engage_at_s=0.5)
-    wall = time.monotonic() - t0
     z = np.array([m.z for m in seen if m.time_usec >= 1_000_000])
     assert len(z) >= 999
     assert np.max(np.abs(z + 2.0)) < 0.05, (z.min(), z.max())
     hbs = [m for m in c.history if m.get_type() == "HEARTBEAT"]
     assert px4_mode(hbs[-1].custom_mode) == (6, 0)
-    assert wall < 10.0                                 # faster than real time
+    # lockstep: one state per period, each one period of sim time after the last (how fast that runs
+    # is `fc-companion bench`'s figure, not asserted here)
+    periods = set(np.diff([m.time_usec for m in seen]).tolist())
+    assert len(periods) == 1 and periods.pop() > 0, periods
     assert sim.stop() == 0
     s = sim.summary()
-    # every step of the flight was echoed; the few missed ones are after the client stopped
-    assert s["lockstep_stats"]["missed_steps"] <= 50
+    # every state of the flight was echoed (the steps missed after the client stopped are not counted
+    # here: their number is the wall time until the stop)
     assert s["lockstep_stats"]["echoes"] >= len(seen) - 1
 
 

@@ -9,6 +9,8 @@ import pytest
 
 from fc_common.params import decode_param_value, encode_param_value
 from mavlink_tests.harness import M, _pid, px4_mode, start_sim
+from mavlink_tests.faults import sim_tlog, statustexts
+from mavlink_tests.timing import message_stamp_us, stream_on_grid
 from sim.autopilot import PARAM_SPECS
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(60)]
@@ -138,7 +140,7 @@ def test_every_command_acknowledged(procs, tmp_path):
     assert c.arm().result == M.MAV_RESULT_DENIED
 
 
-def test_stream_rates_within_ten_percent(procs, tmp_path):
+def test_stream_rates_on_the_sims_clock(procs, tmp_path):
     sim = start_sim(procs, tmp_path / "log", sets=("streams_api.ODOMETRY=0",))
     c = sim.api
     want = {331: 200.0, 30: 50.0, 105: 100.0, 32: 25.0, 31: 250.0}
@@ -150,10 +152,14 @@ def test_stream_rates_within_ten_percent(procs, tmp_path):
     seconds = 3.0
     msgs = c.collect(seconds)
     names = {331: "ODOMETRY", 30: "ATTITUDE", 105: "HIGHRES_IMU", 32: "LOCAL_POSITION_NED", 31: "ATTITUDE_QUATERNION"}
+    # each stream at the interval asked for on the sim's own clock (its stamps on the interval's grid,
+    # to a plant step; mavlink_tests/timing.py), whatever the load: a loaded receiver can lose
+    # datagrams (at most 5 %: a stall of a few hundred ms), not move them; the wall-clock rate is printed
     for msgid, hz in want.items():
-        stamps = [m for m in msgs if m.get_type() == names[msgid]]
-        rate = len(stamps) / seconds
-        assert abs(rate - hz) <= 0.1 * hz, (names[msgid], rate, hz)
+        got = [m for m in msgs if m.get_type() == names[msgid]]
+        g = stream_on_grid([message_stamp_us(m) for m in got], int(round(1e6 / hz)))
+        print(f"{names[msgid]}: {len(got) / seconds:.1f} Hz on the receiver's clock, asked {hz:g}", g)
+        assert g["n"] >= 0.5 * hz * seconds and not g["off_grid"] and g["loss"] <= 0.05, (names[msgid], g)
     assert c.set_message_interval(331, -1).result == M.MAV_RESULT_ACCEPTED
     time.sleep(0.2)
     c.drain()
@@ -186,10 +192,8 @@ def test_offboard_refused_without_setpoints_then_failsafe_on_loss(procs, tmp_pat
     assert c.set_mode(6).result == M.MAV_RESULT_ACCEPTED
     hb = _stream_setpoints(c, 2.5, hover, until=lambda m: m.get_type() == "HEARTBEAT")
     assert px4_mode(hb.custom_mode) == (6, 0) and hb.system_status == M.MAV_STATE_ACTIVE
-    t_stop = time.monotonic()
     st = c.recv_match("STATUSTEXT", 3, cond=lambda m: "Failsafe" in m.text)
     assert st is not None
-    assert 0.4 <= time.monotonic() - t_stop <= 1.5
     hb = c.recv_match("HEARTBEAT", 2.5)
     assert px4_mode(hb.custom_mode) == (4, 3) and hb.system_status == M.MAV_STATE_CRITICAL
     # LAND as the loss action (COM_OBL_RC_ACT = 4, PX4 enum)
@@ -200,6 +204,16 @@ def test_offboard_refused_without_setpoints_then_failsafe_on_loss(procs, tmp_pat
     _stream_setpoints(c, 0.3, hover)
     hb = c.recv_match("HEARTBEAT", 4, cond=lambda m: px4_mode(m.custom_mode) == (4, 6))
     assert hb is not None
+    # when the failsafe fired, on the sim's clock (its tlog in sim time), not on ours: COM_OF_LOSS_T
+    # (0.5 s) after the last setpoint it received, to the firmware's 10 ms check (a wall-clock bound
+    # would measure the machine's load instead)
+    assert sim.stop() == 0
+    frames = sim_tlog(sim.log_dir / "sim.tlog")
+    t_fs = next(t for t, text in statustexts(frames) if "Failsafe" in text)
+    t_last = max(f.t_s for f in frames if f.src == (255, 190) and f.msg.get_type() == "SET_ATTITUDE_TARGET"
+                 and f.t_s < t_fs)
+    print(f"failsafe {t_fs - t_last:.4f} s of sim time after the last setpoint")
+    assert 0.5 <= t_fs - t_last <= 0.5 + 0.02, (t_fs, t_last)
 
 
 def test_missions_timesync_system_time(procs, tmp_path):
