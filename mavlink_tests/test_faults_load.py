@@ -11,7 +11,6 @@ import json
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from mavlink_tests.faults import check_records, start_mission, walk_tlog
