@@ -1364,6 +1364,9 @@ class SimServer:
                     if now - last_announce >= announce_iv:
                         last_announce = now
                         self.ls["announces"] += 1
+                        # the client may choose its state stream (and so the period) before its first echo
+                        state_id = self._state_msgid()
+                        n = self.lockstep_period_steps()
                         for ln in self.links:
                             self._send(ln, self._build(ln, 0))
                         if self.api is not None:
