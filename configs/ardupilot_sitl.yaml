@@ -1,0 +1,70 @@
+# fc-companion run on ArduPilot Copter SITL (../shared/sitl/: master 90700977c5, Copter 4.7.0-dev,
+# `--model +`) in GUIDED_NOGPS. The SITL mission of the tests and `fc-companion bench --sitl`: ground
+# start → GUIDED_NOGPS → arm → idle through the spool-up → a smooth climb flown by the controller to
+# 2 m → hover 25 s (5 s settling + the 20 s measured) → the 4 m square at 1 m/s (velocity stepping at
+# the corners) → LAND → disarm.
+# Airframe: ArduPilot's SITL frame model (libraries/SITL/SIM_Frame.h default_model: mass 3.0 kg,
+# diagonal 0.35 m, hoverThrOut 0.39); hover thrust read from MOT_THST_HOVER.
+profile_name: ardupilot
+link:
+  connect: udpin:127.0.0.1:14551       # --serial1 udpclient:127.0.0.1:14551 (the API link of the harness)
+  source_system: 245                   # our own sysid: ArduPilot's GCS failsafe counts this one's heartbeats
+  source_component: 191
+  target_system: 0
+  target_component: 1
+  state_source: attitude_position      # ArduPilot sends ATTITUDE_QUATERNION + LOCAL_POSITION_NED
+  heartbeat_timeout_s: 3.0
+loop:
+  rate_hz: 50
+  clock: autopilot
+output:
+  mode: attitude
+  hover_thrust: 0.36
+  hover_thrust_param: MOT_THST_HOVER
+profile:
+  autopilot: ardupilot
+  guided_mode: 20                      # GUIDED_NOGPS
+  position_mode: 4                     # GUIDED (output.mode position: ArduPilot's own position controller)
+  hold_mode: 2                         # ALT_HOLD
+  land_mode: 9                         # LAND
+  allow_thrust_option: true
+  allowed_outputs: [attitude, rates, position]
+mission:
+  on_ground: takeoff
+  takeoff_by: controller               # in GUIDED_NOGPS the climb is ours
+  takeoff_alt_m: 2.0
+  takeoff_speed_m_s: 1.0
+  climb_delay_s: 3.0                   # thrust has no effect for ~2.5 s after arming (spool-up)
+  start_from: engaged
+  pre_stream_s: 0.5
+  engage_timeout_s: 5.0
+  on_complete: land
+  land_timeout_s: 90.0
+failsafe:
+  action: land
+  after_link_loss: hold
+  on_signal: land
+envelope:
+  max_position_error_m: 3.0
+  max_distance_m: 20.0
+  max_altitude_m: 10.0
+  action: land
+trajectory:
+  kind: waypoints
+  duration_s: 41.0                     # 25 s hover + 16 s square
+  waypoints:
+    timing: constant_speed
+    speed_m_s: 1.0
+    points:                            # paper frame: x north, y WEST, z up (east 4 m = y -4)
+      - {pos_m: [0.0, 0.0, 2.0], dwell_s: 25.0}
+      - {pos_m: [4.0, 0.0, 2.0]}
+      - {pos_m: [4.0, -4.0, 2.0]}
+      - {pos_m: [0.0, -4.0, 2.0]}
+      - {pos_m: [0.0, 0.0, 2.0]}
+controller:
+  kind: mpfismc_bl
+  mass_kg: 3.0
+  inertia_kg_m2: [0.06, 0.06, 0.1]
+  limits:
+    thrust_max_n: 70.0
+    tilt_max_rad: 0.5
