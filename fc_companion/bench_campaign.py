@@ -1,11 +1,12 @@
 """``fc-companion bench --campaign``: what a campaign costs beyond its flights (a benchmark, not a test).
 
 N paper flights (default 200, 50 s each, MPFISMC-BL; configs/paper.yaml with its gusts), measured side
-by side in one process:
+by side in one process, in rounds of 20 flights per mode (rotated order: load drift hits every mode):
 
 * a plain loop: :func:`campaign.runner.execute` on each task in this process (the flights alone);
 * the local engine (process pool) at 1 worker and at 2 workers, results stored in a scratch store
-  as a campaign does; Ray at 1 and 2 CPUs when the [ray] extra is installed.
+  as a campaign does; Ray (one local instance, 2 CPUs; "1 worker": tasks that take both CPUs) when
+  the [ray] extra is installed.
 
 Figures: throughput (flights/s, simulated s per wall s); per-run overhead of each engine at 1 worker
 against the plain loop, (T_engine − T_loop)/T_loop, with the engine's start-up reported apart (targets
@@ -42,29 +43,35 @@ def _tasks(n: int, tmp: Path):
     return plan(load_spec(spec), str(spec))
 
 
-def _through_engine(engine, tasks, store_dir: Path) -> dict:
-    from .campaign.store import Store
-    store = Store(store_dir)
+def _through_engine(engine, tasks, store) -> tuple[float, list[dict]]:
     rows = []
     t0 = time.perf_counter()
-    try:
-        for _t, row in engine.run(tasks):
-            store.add(row, engine.name)
-            rows.append(row)
-    finally:
-        wall = time.perf_counter() - t0
-        store.close()
-    return {"wall_s": wall, "rows": rows}
+    for _t, row in engine.run(tasks):
+        store.add(row, engine.name)
+        rows.append(row)
+    return time.perf_counter() - t0, rows
 
 
-def _summary(res: dict, startup_s: float) -> dict:
-    rows = res["rows"]
+def _summary(wall_s: float, rows: list[dict], startup_s: float) -> dict:
     sim = sum(r["sim_s"] for r in rows)
-    return {"wall_s": res["wall_s"], "startup_s": startup_s, "flights": len(rows),
-            "flights_per_s": len(rows) / res["wall_s"], "sim_s_per_wall_s": sim / res["wall_s"],
-            "not_ok": sum(r["status"] != "ok" for r in rows),
+    run_s = sum(r["wall_s"] for r in rows)
+    return {"wall_s": wall_s, "startup_s": startup_s, "flights": len(rows),
+            "flights_per_s": len(rows) / wall_s, "sim_s_per_wall_s": sim / wall_s,
+            "run_wall_s_sum": run_s, "not_ok": sum(r["status"] != "ok" for r in rows),
             "peak_rss_mb_per_worker": max((r["peak_rss_mb"] for r in rows), default=float("nan")),
             "workers_seen": len({r["worker"] for r in rows})}
+
+
+def _pss_uss_mb(pid: int) -> tuple[float, float]:
+    """Proportional and unique set size of a process (Linux /proc/PID/smaps_rollup), MB; NaN if gone."""
+    try:
+        kb = {}
+        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines()[1:]:
+            k, _, v = line.partition(":")
+            kb[k.strip()] = float(v.split()[0])
+        return kb["Pss"] / 1024.0, (kb["Private_Clean"] + kb["Private_Dirty"]) / 1024.0
+    except (OSError, KeyError, ValueError, IndexError):
+        return float("nan"), float("nan")
 
 
 def _store_rate(tmp: Path, row: dict, n: int = 2000) -> float:
@@ -78,51 +85,72 @@ def _store_rate(tmp: Path, row: dict, n: int = 2000) -> float:
     return n / dt
 
 
-def run_campaign_bench(n_flights: int = 200, ray: bool = True) -> dict:
+def run_campaign_bench(n_flights: int = 200, ray: bool = True, block: int = 20) -> dict:
+    """The modes are measured side by side: ``n_flights / block`` rounds, each flying ``block`` flights
+    in every mode (in a rotated order), so that a change of the machine's load during the minutes the
+    bench takes falls on every mode alike. Engines stay up between rounds (start-up measured once)."""
     from .campaign import engines
     from .campaign.runner import execute, warm
+    from .campaign.store import Store
     load_before = os.getloadavg()
-    out: dict = {"flights": n_flights, "cpus": os.cpu_count(), "loadavg_before": load_before}
+    out: dict = {"flights": n_flights, "block": block, "cpus": os.cpu_count(), "loadavg_before": load_before}
+    if ray:
+        try:
+            import ray as _ray  # noqa: F401
+        except ImportError:
+            out["ray_skipped"] = "the [ray] extra is not installed"
+            ray = False
     with tempfile.TemporaryDirectory(prefix="fc-bench-campaign-") as d:
         tmp = Path(d)
         tasks = _tasks(n_flights, tmp)
         warm()
-        # 1. plain loop: the flights alone
-        t0 = time.perf_counter()
-        rows = [execute(t) for t in tasks]
-        plain = {"wall_s": time.perf_counter() - t0, "rows": rows}
-        out["plain"] = _summary(plain, 0.0)
-        log.info("plain loop: %d flights in %.1f s", n_flights, plain["wall_s"])
-        # 2. local engine at 1 and 2 workers
-        for w in (1, 2):
-            eng = engines.LocalEngine(w)
-            st = eng.start()
-            try:
-                res = _through_engine(eng, tasks, tmp / f"local{w}")
-            finally:
-                eng.close()
-            out[f"local_{w}"] = _summary(res, st)
-            log.info("local engine, %d worker(s): %.1f s (+ %.2f s start-up)", w, res["wall_s"], st)
-        # 3. Ray at 1 and 2 CPUs
+        eng = {"local_1": engines.LocalEngine(1), "local_2": engines.LocalEngine(2)}
         if ray:
-            try:
-                import ray as _ray  # noqa: F401
-            except ImportError:
-                out["ray_skipped"] = "the [ray] extra is not installed"
-                ray = False
-        if ray:
-            for w in (1, 2):
-                eng = engines.RayEngine(w)
-                st = eng.start()
-                try:
-                    res = _through_engine(eng, tasks, tmp / f"ray{w}")
-                finally:
-                    eng.close()
-                out[f"ray_{w}"] = _summary(res, st)
-                log.info("ray, %d CPU(s): %.1f s (+ %.2f s start-up)", w, res["wall_s"], st)
-        out["store_rows_per_s"] = _store_rate(tmp, rows[0])
-        identical = all(a["metrics"] == b["metrics"] for a, b in zip(rows, rows[1:]))
-        out["flights_identical"] = identical
+            # one Ray instance with 2 CPUs; "1 worker" = tasks that each need both CPUs (one at a time)
+            eng["ray_1"] = engines.RayEngine(2, cpus_per_task=2, window=2)
+            eng["ray_2"] = engines.RayEngine(2)
+        startup = {}
+        for k in eng:
+            startup[k] = eng[k].start()          # ray_1 starts Ray; ray_2 then only warms its workers
+        stores = {k: Store(tmp / k) for k in eng}
+        modes = ["plain"] + list(eng)
+        wall = {m: 0.0 for m in modes}
+        rows: dict[str, list] = {m: [] for m in modes}
+        mem = {m: {"pss": 0.0, "uss": 0.0} for m in modes}
+        try:
+            for r, a in enumerate(range(0, n_flights, block)):
+                chunk = tasks[a:a + block]
+                order = modes[r % len(modes):] + modes[:r % len(modes)]
+                for m in order:
+                    if m == "plain":
+                        t0 = time.perf_counter()
+                        got = [execute(t) for t in chunk]
+                        wall[m] += time.perf_counter() - t0
+                    else:
+                        w, got = _through_engine(eng[m], chunk, stores[m])
+                        wall[m] += w
+                        # the workers' memory after the block (sampled from here: no cost inside the runs)
+                        for pid in {int(g["worker"].rsplit(":", 1)[1]) for g in got if g["worker"]}:
+                            pss, uss = _pss_uss_mb(pid)
+                            if pss == pss:
+                                mem[m]["pss"] = max(mem[m]["pss"], pss)
+                                mem[m]["uss"] = max(mem[m]["uss"], uss)
+                    rows[m].extend(got)
+                log.info("round %d/%d: %d flights in each of %s (load avg %.2f)", r + 1,
+                         -(-n_flights // block), len(chunk), ", ".join(order), os.getloadavg()[0])
+        finally:
+            for k, e in eng.items():
+                e.close()
+            for s in stores.values():
+                s.close()
+        for m in modes:
+            out[m] = _summary(wall[m], rows[m], startup.get(m, 0.0))
+            out[m]["pss_mb_per_worker"] = mem[m]["pss"] or float("nan")
+            out[m]["uss_mb_per_worker"] = mem[m]["uss"] or float("nan")
+        out["store_rows_per_s"] = _store_rate(tmp, rows["plain"][0])
+        ref = [r["metrics"] for r in rows["plain"]]
+        out["flights_identical"] = all(m == ref[0] for m in ref) and all(
+            [r["metrics"] for r in rows[k]] == ref for k in eng)
     out["loadavg_after"] = os.getloadavg()
     out["figures"] = figures_json(campaign_figures(out))
     return out
@@ -140,9 +168,12 @@ def campaign_figures(res: dict) -> list[Figure]:
                                None, "%", "<=", target, note=res.get("ray_skipped", "")))
             continue
         over = 100.0 * (one["wall_s"] - p["wall_s"]) / p["wall_s"]
+        inpass = 100.0 * (one["wall_s"] - one["run_wall_s_sum"]) / one["run_wall_s_sum"]
         figs.append(Figure(f"campaign.{eng}.overhead_pct", f"{eng}: per-run overhead at 1 worker vs the plain loop",
                            over, "%", "<=", target,
-                           note=f"{1000 * (one['wall_s'] - p['wall_s']) / res['flights']:+.1f} ms per run"))
+                           note=f"{1000 * (one['wall_s'] - p['wall_s']) / res['flights']:+.1f} ms per run; "
+                                f"wall beyond the runs' own time in the workers: {inpass:+.1f} %",
+                           extra={"beyond_runs_pct": inpass}))
         figs.append(Figure(f"campaign.{eng}.startup_s", f"{eng}: engine start-up (apart from the runs)",
                            one["startup_s"], "s", note=f"2 workers: {two['startup_s']:.2f} s" if two else ""))
         if two:
@@ -156,8 +187,12 @@ def campaign_figures(res: dict) -> list[Figure]:
                                two["flights_per_s"], "flights/s",
                                note=f"{two['sim_s_per_wall_s']:.0f} sim s per wall s"))
         mem = max(one["peak_rss_mb_per_worker"], two["peak_rss_mb_per_worker"] if two else 0.0)
+        pss = max(one.get("pss_mb_per_worker", float("nan")), (two or {}).get("pss_mb_per_worker", float("nan")))
+        uss = max(one.get("uss_mb_per_worker", float("nan")), (two or {}).get("uss_mb_per_worker", float("nan")))
         figs.append(Figure(f"campaign.{eng}.peak_rss_mb", f"{eng}: peak resident memory per worker", mem, "MB",
-                           "<=", 250.0, note="ru_maxrss in the worker (shared pages counted)"))
+                           "<=", 250.0, note=f"ru_maxrss in the worker, shared pages counted in full; "
+                                             f"PSS {pss:.0f} MB, USS {uss:.0f} MB (sampled after each block)",
+                           extra={"pss_mb": pss, "uss_mb": uss}))
     figs.append(Figure("campaign.store_rows_per_s", "results store: rows the driver can write per s",
                        res["store_rows_per_s"], "rows/s", note="SQLite WAL, one transaction per row"))
     # projections

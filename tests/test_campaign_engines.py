@@ -15,7 +15,7 @@ import pytest
 
 from fc_companion import cli
 from fc_companion.campaign.driver import run_campaign
-from fc_companion.campaign.report import analyse, make_report
+from fc_companion.campaign.report import analyse
 from fc_companion.campaign.store import RESULT_COLUMNS, Store
 
 REPO = Path(__file__).resolve().parent.parent

@@ -128,10 +128,12 @@ class LocalEngine:
 class RayEngine:
     name = "ray"
 
-    def __init__(self, workers: int | None = None, address: str | None = None, window: int | None = None):
+    def __init__(self, workers: int | None = None, address: str | None = None, window: int | None = None,
+                 cpus_per_task: int = 1):
         self.workers = workers
         self.address = address
         self.window = window
+        self.cpus_per_task = cpus_per_task      # > 1: fewer runs at once on the same cluster (bench)
         self.startup_s = 0.0
         self._started_here = False
 
@@ -152,7 +154,7 @@ class RayEngine:
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.workers = self.workers or cpus
         self.window = self.window or 2 * min(self.workers, cpus)
-        self._remote = ray.remote(num_cpus=1, max_retries=2)(execute)
+        self._remote = ray.remote(num_cpus=self.cpus_per_task, max_retries=2)(execute)
         # one warm-up task per worker (imports, numba kernels, fuzzy table) before the clock of the runs starts
         ray.get([ray.remote(num_cpus=1)(warm).remote() for _ in range(min(self.workers, cpus))])
         self.startup_s = time.perf_counter() - t0
