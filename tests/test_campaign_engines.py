@@ -94,6 +94,7 @@ def test_worker_count_does_not_change_a_bit(local_twenty, tmp_path):
 
 
 @pytest.mark.ray
+@pytest.mark.slow                # long: not in make test-fast
 def test_ray_engine_gives_the_local_tables(local_twenty, tmp_path):
     pytest.importorskip("ray", reason="the [ray] extra is not installed (pip install 'fc-companion[ray]')")
     spec, out_local = local_twenty
@@ -138,6 +139,7 @@ def assert_complete(out, planned):
     assert statuses == {"ok"}, statuses
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_sigkill_of_the_driver_loses_no_finished_run(tmp_path):
     spec = write(tmp_path, SLOW)
     out = tmp_path / "out"
@@ -165,6 +167,7 @@ def test_sigkill_of_the_driver_loses_no_finished_run(tmp_path):
     assert_complete(out, 40)
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_sigkill_of_a_worker_reruns_its_runs(tmp_path):
     spec = write(tmp_path, SLOW)
     out = tmp_path / "out"
@@ -187,6 +190,7 @@ def test_sigkill_of_a_worker_reruns_its_runs(tmp_path):
     assert (stats["already_done"], stats["flown"]) == (40, 0)
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_failing_runs_are_rows_with_their_status(tmp_path, capsys):
     spec = write(tmp_path, """
     name: failing

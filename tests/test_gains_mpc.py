@@ -451,6 +451,7 @@ def closed_loop_inputs(n, seed):
     return out
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_closed_loop_sequence_accuracy_and_benchmark():
     """Benchmark (logged, not asserted: target median ≤ 60 µs on the 2-core VM) and accuracy along
     a warm-started closed-loop-like sequence (asserted: 1e-4 against the KKT enumeration)."""
@@ -530,6 +531,7 @@ def test_moving_equals_the_frozen_model_when_sigma_stays_saturated():
     assert [v for p in moving.plan for v in p] == pytest.approx(flat, abs=1e-6)
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_moving_plan_is_the_optimum_of_its_linearised_cost():
     """The QP's plan against a brute-force grid over (k[0], k[1]) of the linearised cost built here
     from the module's s̄ and G (the QP's assembly, the bounds and OSQP are what is checked)."""

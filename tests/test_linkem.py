@@ -191,7 +191,8 @@ def test_explicit_reordering_holds_back_and_is_overtaken():
     held = [i for i, now, rel in res if rel[0][0] > now]
     assert len(held) == m.counters.reordered
     assert within(len(held), n * p, math.sqrt(n * p * (1 - p)))
-    assert all(rel[0][0] - now == pytest.approx(0.010) for i, now, rel in res if i in set(held))
+    held_set = set(held)
+    assert all(rel[0][0] - now == pytest.approx(0.010) for i, now, rel in res if i in held_set)
     # 10 ms hold, 1 ms spacing: every held datagram is overtaken by the next unheld one (except
     # perhaps in the last 10 ms, when nothing arrives any more), and only held ones are
     early = {i for i in held if i < n - 10}
