@@ -171,3 +171,16 @@ def test_resume_refuses_a_changed_spec_and_an_occupied_out(tmp_path, caplog):
     spec.write_text(BASE.replace("seeds: 3", "seeds: 1"))
     assert cli.main(["campaign", str(spec), "--out", str(out), "--resume", "--no-plots"]) == 0
     assert "0 to fly" in caplog.text
+
+
+def test_resume_names_the_key_of_an_edited_scenario_file(tmp_path, caplog):
+    from fc_companion.paths import bundled_config
+    scen = tmp_path / "my_paper.yaml"
+    scen.write_text(bundled_config("paper.yaml").read_text() + "fly_away_m: 50.0\n")
+    spec = write(tmp_path, BASE.replace("scenarios: [paper]", "scenarios: [my_paper.yaml]").replace("seeds: 3", "seeds: 1")
+                 .replace("controllers: [mpfismc_bl, pid_cascade]", "controllers: [pid_cascade]"))
+    out = tmp_path / "out"
+    assert cli.main(["campaign", str(spec), "--out", str(out), "--no-plots"]) == 0
+    scen.write_text(scen.read_text().replace("fly_away_m: 50.0", "fly_away_m: 60.0"))
+    assert cli.main(["campaign", str(spec), "--out", str(out), "--resume", "--no-plots"]) == 2
+    assert f"{spec}: scenarios[0].fly_away_m: the resolved scenario config changed" in caplog.text

@@ -9,7 +9,7 @@ from pathlib import Path
 from fc_common.schema import ConfigError
 
 from .engines import make_engine
-from .plan import plan, scenario_fingerprints
+from .plan import fingerprint, plan, scenario_documents
 from .spec import diff_documents, load_spec, spec_document
 from .store import Store
 
@@ -28,7 +28,7 @@ def _lookup(doc, dotted: str):
     return cur
 
 
-def check_resume(store: Store, spec_path: str, doc: dict, fingerprints: dict) -> None:
+def check_resume(store: Store, spec_path: str, doc: dict, fingerprints: dict, scenario_docs: dict) -> None:
     """--resume against a changed spec (or an edited scenario file) is an error naming the key."""
     old = store.get_meta("spec")
     if old is None:
@@ -41,10 +41,15 @@ def check_resume(store: Store, spec_path: str, doc: dict, fingerprints: dict) ->
                           f"(was {_lookup(old, k)!r}, now {_lookup(doc, k)!r}){more}: --resume needs the same spec "
                           "(use another --out for a new campaign)")
     old_fp = store.get_meta("scenario_fingerprints") or {}
+    old_docs = store.get_meta("scenario_configs") or {}
     for k, v in fingerprints.items():
         if old_fp.get(k) not in (None, v):
-            raise ConfigError(spec_path, k, f"the resolved scenario config changed since the campaign in {store.dir} "
-                              "was started (its file was edited): --resume needs the same configs")
+            where = diff_documents(old_docs.get(k, {}), scenario_docs.get(k, {}), k) if old_docs else []
+            key = where[0] if where else k
+            raise ConfigError(spec_path, key, f"the resolved scenario config changed since the campaign in {store.dir} "
+                              "was started (its file, or a default in the code, changed"
+                              + (f"; also: {', '.join(where[1:4])}" if len(where) > 1 else "")
+                              + "): --resume needs the same configs")
 
 
 class Progress:
@@ -86,14 +91,15 @@ def run_campaign(spec_path: str, engine: str = "local", workers: int | None = No
     spec = load_spec(spec_path)
     out_dir = Path(out) if out else Path("out") / "campaigns" / spec.name
     doc = spec_document(spec)
-    fingerprints = scenario_fingerprints(spec, spec_path)
+    scenario_docs = scenario_documents(spec, spec_path)
+    fingerprints = {k: fingerprint(v) for k, v in scenario_docs.items()}
     store = Store(out_dir)
     try:
         if store.get_meta("spec") is not None:
             if not resume:
                 raise ConfigError("--out", str(out_dir), f"holds a campaign already ({store.count()} runs): "
                                   "--resume to continue it, or another --out")
-            check_resume(store, spec_path, doc, fingerprints)
+            check_resume(store, spec_path, doc, fingerprints, scenario_docs)
         tasks = plan(spec, spec_path, udp_dir=str((out_dir / "udp").resolve()))
         keys = {t.run_key for t in tasks}
         done = store.done_keys()
@@ -104,6 +110,7 @@ def run_campaign(spec_path: str, engine: str = "local", workers: int | None = No
         store.set_meta("spec", doc)
         store.set_meta("spec_path", str(spec_path))
         store.set_meta("scenario_fingerprints", fingerprints)
+        store.set_meta("scenario_configs", scenario_docs)
         store.set_meta("plan_size", len(tasks))
         store.set_meta("plan_keys", sorted(keys))
         if store.get_meta("created_at") is None:

@@ -250,7 +250,12 @@ def plan(spec: CampaignSpec, source: str, udp_dir: str = "") -> list[RunTask]:
     return tasks
 
 
-def scenario_fingerprints(spec: CampaignSpec, source: str) -> dict[str, str]:
-    """Hash of each resolved scenario config (a scenario file edited since the start is a change)."""
-    return {f"scenarios[{i}]": hashlib.sha256(_canonical(dataclasses.asdict(sc)).encode()).hexdigest()
+def scenario_documents(spec: CampaignSpec, source: str) -> dict[str, dict]:
+    """Each resolved scenario config as plain data (a scenario file, or a default in the code, changed
+    since the start of a campaign is a change --resume names)."""
+    return {f"scenarios[{i}]": json.loads(_canonical(dataclasses.asdict(sc)))
             for i, (_, sc) in enumerate(resolve_scenarios(spec, source))}
+
+
+def fingerprint(doc) -> str:
+    return hashlib.sha256(_canonical(doc).encode()).hexdigest()
