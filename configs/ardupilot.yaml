@@ -6,7 +6,7 @@
 profile_name: ardupilot
 link:
   connect: udpin:0.0.0.0:14550
-  source_system: 1
+  source_system: 245                   # our own sysid: the GCS failsafe counts its heartbeats (set_params)
   source_component: 191
   target_system: 0
   target_component: 1
@@ -23,6 +23,12 @@ profile:
   hold_mode: 2                        # ALT_HOLD
   land_mode: 9                        # LAND
   allow_thrust_option: true
+  # the autopilot hands back on its own when the companion dies: its GCS failsafe counts our
+  # heartbeats (MAV_GCS_SYSID = our sysid; SYSID_MYGCS before ArduPilot 4.7) and LANDs (FS_GCS_ENABLE
+  # 5) FS_GCS_TIMEOUT (5 s) after the last one. Set and read back at start, put back at the end.
+  set_params:
+    - {name: MAV_GCS_SYSID, value: 245, alt_names: [SYSID_MYGCS]}
+    - {name: FS_GCS_ENABLE, value: 5}
   allowed_outputs: [attitude, rates]
 mission:
   on_ground: takeoff

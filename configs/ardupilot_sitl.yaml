@@ -28,6 +28,12 @@ profile:
   hold_mode: 2                         # ALT_HOLD
   land_mode: 9                         # LAND
   allow_thrust_option: true
+  # the autopilot hands back on its own when the companion dies: its GCS failsafe counts our
+  # heartbeats (MAV_GCS_SYSID = our sysid; SYSID_MYGCS before ArduPilot 4.7) and LANDs (FS_GCS_ENABLE
+  # 5) FS_GCS_TIMEOUT (5 s) after the last one. Set and read back at start, put back at the end.
+  set_params:
+    - {name: MAV_GCS_SYSID, value: 245, alt_names: [SYSID_MYGCS]}
+    - {name: FS_GCS_ENABLE, value: 5}
   allowed_outputs: [attitude, rates, position]
 mission:
   on_ground: takeoff
@@ -41,6 +47,8 @@ mission:
   on_complete: land
   land_timeout_s: 90.0
 failsafe:
+  stale_state_s: 0.5                   # autopilot time: 100 ms of wall at a 5x SITL speed-up
+  stale_grace_s: 1.0
   action: land
   after_link_loss: hold
   on_signal: land

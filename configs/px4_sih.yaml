@@ -32,6 +32,8 @@ mission:
   on_complete: land
   land_timeout_s: 90.0
 failsafe:
+  stale_state_s: 0.5                   # autopilot time: 100 ms of wall at a 5x SITL speed-up
+  stale_grace_s: 1.0
   action: hold
   after_link_loss: hold
   on_signal: hold

@@ -282,11 +282,11 @@ def cmd_run(args) -> int:
         daemon.tick(time.monotonic())
         daemon.link.wait(0.01)
     if cfg.output.mode != "position":
-        daemon.build_controller()
-    if not cfg.loop.lockstep:
-        daemon.calibrate_timer(cfg.loop.calibrate_timer_s)
+        daemon.start_building()           # imports and the fuzzy table while the link is serviced
     try:
         code = daemon.run()
+        if not cfg.loop.lockstep:         # the bare timer loop, once the vehicle needs us no more
+            daemon.calibrate_timer(cfg.loop.calibrate_timer_s)
     finally:
         daemon.close()
         if daemon.progress and sys.stderr.isatty():
@@ -302,37 +302,6 @@ def cmd_run(args) -> int:
             log.error("--json %s: %s (the summary is in %s)", args.json, exc.strerror or exc,
                       Path(cfg.log_dir) / "summary.json" if cfg.log_dir else "nowhere else")
             return 2 if code == 0 else code
-    return code
-
-
-def cmd_identify(args) -> int:
-    """``fc-companion identify``: attitude doublets in flight, first order + delay fitted per axis,
-    a ``controller.inner_loop`` fragment written (fc_companion/identify.py)."""
-    from fc_common.schema import replace_path
-    from .identify import identify_config, run_identify
-    args.mode, args.trajectory, args.rate = None, None, getattr(args, "rate", None)
-    cfg = load_companion_config(args)
-    if not cfg.log_dir:
-        cfg = replace_path(cfg, "log_dir", "out/identify", "identify")
-    for key, value, flag in (("controller.excitation.amplitude_rad", args.amplitude, "--amplitude"),
-                             ("controller.excitation.step_s", args.step, "--step"),
-                             ("controller.excitation.repeats", args.repeats, "--repeats"),
-                             ("controller.excitation.axes", args.axes.split(",") if args.axes else None, "--axes"),
-                             ("controller.excitation.inner", args.controller, "--controller")):
-        if value is not None:
-            cfg = replace_path(cfg, key, value, flag)
-    cfg = identify_config(cfg)
-    out = Path(args.out) if args.out else Path(cfg.log_dir) / "inner_loop.yaml"
-    code, report = run_identify(cfg, out)
-    for axis, f in report.get("fits", {}).items():
-        print(f"{axis:6s} tau {f['tau_s']:.4f} s  delay {f['delay_s']:.4f} s  offset {f['offset']:+.4f} rad  "
-              f"rmse {f['rmse']:.2e} rad  r2 {f['r2']:.4f}  ({f['n']} samples)")
-    if "fragment" in report:
-        print(f"wrote {report['fragment']}")
-    else:
-        print(f"identify failed: {report.get('error', 'flight exit ' + str(report.get('flight_exit')))}")
-    if args.json:
-        _write_json(args.json, report)
     return code
 
 
@@ -457,23 +426,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--describe", action="store_true", help="print every config key with type, range, default; exit")
     p.add_argument("--quiet", action="store_true", help="no progress line while flying")
     p.set_defaults(func=cmd_run)
-
-    p = sub.add_parser("identify", help="measure the autopilot's attitude loop in flight (first order + delay "
-                                        "per axis) and write a controller.inner_loop fragment")
-    p.add_argument("--config", help="YAML (default: the profile's configs/companion.yaml, px4.yaml, ardupilot.yaml)")
-    p.add_argument("--connect", help="MAVLink URL, e.g. udpin:127.0.0.1:14540")
-    p.add_argument("--profile", choices=("sim", "px4", "ardupilot"))
-    p.add_argument("--lockstep", action="store_true", help="tick on each sim state, echo its stamp")
-    p.add_argument("--log-dir", help="the flight's records (default out/identify)")
-    p.add_argument("--out", help="the fragment (default LOG_DIR/inner_loop.yaml)")
-    p.add_argument("--json", help="write the fits as JSON to PATH")
-    p.add_argument("--signing-key", help="file with the 32-byte MAVLink 2 signing key")
-    p.add_argument("--controller", help="the controller holding position meanwhile (default mpfismc_bl)")
-    p.add_argument("--amplitude", type=float, help="doublet size, rad (default 0.06, at most 0.2)")
-    p.add_argument("--step", type=float, help="duration of each half of a doublet, s (default 0.8)")
-    p.add_argument("--repeats", type=int, help="doublets per axis (default 2)")
-    p.add_argument("--axes", help="comma-separated: roll,pitch[,yaw] (default roll,pitch)")
-    p.set_defaults(func=cmd_identify)
 
     p = sub.add_parser("identify", help="measure the autopilot's attitude loop in flight (first order + delay "
                                         "per axis) and write a controller.inner_loop fragment")

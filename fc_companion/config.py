@@ -131,6 +131,11 @@ class MpcConfig:
     mu_effort: float = param(0.01, lo=0.0, hi=1e6,
                              doc="weight on Σ_{j<N_p} k[j]² (variant 'effort' only; > 0 there)")
     substeps: int = param(10, lo=1, hi=1000, doc="variant 'moving': integration steps per T_s of the prediction")
+    gain_hold: str = param("step", choices=("step", "ramp"),
+                           doc="step: each update's k[0] applied at once (faithful); ramp: reached linearly over T_s")
+    disturbance_feedforward: Channels = param(default_factory=lambda: Channels.of(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+                                              doc="per channel, the fraction of the estimate d̂ subtracted in the laws "
+                                                  "(0: the paper's laws)")
     disturbance_smoothing: float = param(1.0, lo=0.0, hi=1.0, lo_open=True,
                                          doc="weight of the newest d̂ sample (1 = no smoothing)")
     osqp: OsqpConfig = param(default_factory=OsqpConfig)
@@ -212,6 +217,9 @@ class DesignConfig:
                                 doc="upper bound of the tilt limit (issue 10: ≤ 0.5 rad and ≤ the autopilot's own)")
     extra_delay_s: float = param(0.0, lo=0.0, hi=2.0, unit="s",
                                  doc="delay added to the model's (e.g. a known link delay)")
+    applied_for: str = param("", choices=("", "attitude", "rates"),
+                             doc="set by the design itself, not by hand: the output mode the outer loop was "
+                                 "designed for ('' = not designed)")
 
 
 @dataclass(frozen=True)
@@ -247,6 +255,16 @@ class PlusConfig:
     beta_scale: float = param(1.0, lo=0.05, hi=20.0)
     mpc_variant: str = param("moving", choices=("faithful", "effort", "moving"))
     mu_effort: float = param(0.002, lo=0.0, hi=1e6, doc="weight on Σk² of the MPC (effort and moving variants)")
+    gain_hold: str = param("ramp", choices=("step", "ramp"), doc="how the MPC's new gains are applied")
+    mu_k: float = param(0.1, lo=0.0, hi=1e6, lo_open=True, doc="the MPC's weight on Δk² (eq. 29)")
+    dhat_feedforward: Channels = param(default_factory=lambda: Channels.of(0.0, 0.0, 0.0, 1.0, 1.0, 1.0),
+                                       doc="per channel, the fraction of the MPC's disturbance estimate fed forward "
+                                           "(rotational channels: torque acts at once; x, y, z off: their acceleration "
+                                           "passes through the attitude loop, whose lag the estimate would feed back, "
+                                           "and z's stepped estimate costs thrust effort)")
+    predict: bool = param(True, doc="attitude mode with an inner-loop model (design applied): fly on the predicted "
+                                    "state with the model residual fed forward (control/prediction.py)")
+    bias_tau_s: float = param(0.1, lo=0.005, hi=10.0, unit="s", doc="low-pass of the predictor's residual")
 
 
 @dataclass(frozen=True)
@@ -426,6 +444,8 @@ class VehicleParam:
 
     name: str = param(doc="parameter name, e.g. FS_GCS_ENABLE")
     value: float = param(lo=-1e9, hi=1e9, doc="value to set")
+    alt_names: tuple[str, ...] = param((), doc="older names of the same parameter (the first the autopilot has "
+                                              "is set), e.g. SYSID_MYGCS for MAV_GCS_SYSID")
 
 
 @dataclass(frozen=True)
@@ -462,6 +482,10 @@ class CompanionConfig:
     log_dir: str = param("", doc="flight CSV and tlog go here; empty = no records")
 
     def __post_init__(self) -> None:
+        for p in self.profile.set_params:
+            if {p.name, *p.alt_names} & {"MAV_GCS_SYSID", "SYSID_MYGCS"} and int(p.value) != self.link.source_system:
+                raise ValueError(f"profile.set_params {p.name} = {p.value:g} must equal link.source_system "
+                                 f"({self.link.source_system}): the GCS failsafe must count our heartbeats")
         if self.output.mode not in self.profile.allowed_outputs:
             raise ValueError(f"output.mode {self.output.mode!r} is not accepted by this autopilot profile "
                              f"(allowed: {', '.join(self.profile.allowed_outputs)})")

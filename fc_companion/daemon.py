@@ -103,6 +103,8 @@ class Daemon:
         self.progress = progress
         self.predictor = None
         self.designed_controller = None
+        self._builder = None
+        self.build_error: Exception | None = None
         self._t0 = self.mono
         self._hb_next = -math.inf
         self._ts_next = -math.inf
@@ -190,6 +192,27 @@ class Daemon:
                      designed.limits.tilt_max_rad, designed.mpc.sample_time_s)
         self.designed_controller = designed
         return designed
+
+    def start_building(self) -> None:
+        """Build the controller on a thread (numpy, osqp and the fuzzy table take a second or more
+        on a busy machine): the loop keeps servicing the link meanwhile — a link left unread for
+        seconds overflows its socket buffer, the newest datagrams (heartbeats) are the ones lost, and
+        on a SITL's fast clock that reads as a lost autopilot. PREPARE waits for it."""
+        import threading
+
+        def build():
+            try:
+                self.build_controller()
+            except Exception as exc:  # noqa: BLE001 - reported by PREPARE, not lost on a thread
+                self.build_error = exc
+                log.exception("building the controller failed")
+
+        self._builder = threading.Thread(target=build, name="controller-builder", daemon=True)
+        self._builder.start()
+
+    def controller_ready(self) -> bool:
+        b = self._builder
+        return b is None or not b.is_alive()
 
     def open_records(self, log_dir: str | Path) -> None:
         d = Path(log_dir)

@@ -251,6 +251,29 @@ def test_outage_blocks_both_directions_then_resumes(tmp_path):
         assert c["received"] == i and c["sent"] == len(seen) == i - c["dropped_outage"] == i - len(lost)
 
 
+def test_outage_on_signal_starts_when_asked(tmp_path):
+    """--outage-on-signal: SIGUSR1 blocks both directions for the given time from that moment."""
+    b, a = udp(), udp()
+    with linkem(tmp_path, "--a", "udpin:127.0.0.1:0", "--b", f"udpout:127.0.0.1:{b.getsockname()[1]}",
+                "--outage-on-signal", "0.5") as px:
+        got: list = []
+        signalled_at = None
+        for i in range(300):
+            a.sendto(seq(i), px.a_addr)
+            if i == 100:
+                px.proc.send_signal(signal.SIGUSR1)
+                signalled_at = i
+            time.sleep(0.005)
+            drain_now(b, got)
+        got += drain(b)
+        st = px.stop()
+    c = st["a_to_b"]
+    lost = sorted(set(range(300)) - {seq_of(x) for _, x, _ in got})
+    # one contiguous run, after the signal, and exactly what the proxy counted
+    assert lost and lost == list(range(lost[0], lost[-1] + 1)) and lost[0] >= signalled_at, lost[:10]
+    assert lost[-1] < 299 and c["dropped_outage"] == len(lost) and c["received"] == 300
+
+
 def test_delay_and_jitter_bounds(tmp_path):
     b, a = udp(), udp()
     with linkem(tmp_path, "--a", "udpin:127.0.0.1:0", "--b", f"udpout:127.0.0.1:{b.getsockname()[1]}",

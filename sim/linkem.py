@@ -260,6 +260,12 @@ class Impairment:
             return [(p, 1 << r.randrange(8)) for p in positions]
         return [(p, r.randrange(1, 256)) for p in positions]
 
+    def add_outage(self, start_s: float, duration_s: float) -> None:
+        """An outage from ``start_s`` (proxy clock) for ``duration_s``, beside the scheduled ones
+        (``--outage-on-signal``: a test starts one at the moment it chooses)."""
+        self._outages = tuple(sorted(self._outages + ((start_s, start_s + duration_s),)))
+        self.passthrough = False
+
     def in_outage(self, t: float) -> bool:
         for start, end in self._outages:
             if t < start:
@@ -438,6 +444,7 @@ class LinkProxy:
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
         self._stop = False
+        self._outage_request: float | None = None
         self._heap: list[tuple[float, int, int, int, bytes]] = []
         self._seq = 0
         self._arrivals = [0, 0]                      # per direction: arrival index
@@ -452,6 +459,14 @@ class LinkProxy:
                  b_url, _addr_text(self.b.local), cfg.seed)
 
     # -- control --------------------------------------------------------------------------------
+    def request_outage(self, duration_s: float) -> None:
+        """Start an outage of both directions now (safe from a signal handler: taken by the loop)."""
+        self._outage_request = duration_s
+        try:
+            self._wake_w.send(b"o")
+        except OSError:
+            pass
+
     def request_stop(self) -> None:
         self._stop = True
         try:
@@ -597,6 +612,12 @@ class LinkProxy:
                             wake.recv(64)
                         except OSError:
                             pass
+                if self._outage_request is not None:
+                    dur, self._outage_request = self._outage_request, None
+                    t = self.clock() - self.t0
+                    for m in self.models.values():
+                        m.add_outage(t, dur)
+                    log.info("outage of %.3g s from t = %.3f s (signal)", dur, t)
                 if self._heap:
                     self._send_due(self.clock() - self.t0)
         finally:
@@ -647,6 +668,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="period of the stats file rewrite (default 1 s)")
     ap.add_argument("--duration", type=float, metavar="S", help="exit 0 after S seconds")
     ap.add_argument("--log-level", default="info", choices=("debug", "info", "warning", "error"))
+    ap.add_argument("--outage-on-signal", type=float, metavar="S", dest="outage_on_signal",
+                    help="SIGUSR1 starts an outage of S seconds of both directions (a test's chosen moment)")
     g = ap.add_argument_group("per-direction impairments (--X both, --ab-X A to B, --ba-X B to A)")
     for key, allowed, doc, typ in _direction_keys():
         for prefix in ("", "ab-", "ba-"):
@@ -728,6 +751,12 @@ def main(argv: list[str] | None = None) -> int:
     old = {}
     for sig in (signal.SIGTERM, signal.SIGINT):
         old[sig] = signal.signal(sig, lambda signum, frame: proxy.request_stop())
+    if args.outage_on_signal is not None:
+        if not args.outage_on_signal > 0:
+            log.error("configuration error: --outage-on-signal must be > 0 s, got %g", args.outage_on_signal)
+            return 2
+        dur = args.outage_on_signal
+        old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, lambda signum, frame: proxy.request_outage(dur))
     try:
         proxy.run(args.duration)
     finally:

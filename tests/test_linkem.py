@@ -490,3 +490,15 @@ def test_parse_url_forms():
     for bad in ("127.0.0.1:5", "udpin:5", "udpin::5", "udpout:h:70000", "serial:/dev/ttyS0:57600"):
         with pytest.raises(ConfigError):
             parse_url(bad)
+
+
+def test_outage_added_at_run_time_drops_from_then_on():
+    # --outage-on-signal: an outage started at the moment a test chooses (SIGUSR1)
+    m = Impairment(direction())
+    assert m.passthrough
+    assert m.process(b"x", 0.5) == [(0.5, b"x")]
+    m.add_outage(1.0, 0.5)
+    assert not m.passthrough
+    got = {k / 10: bool(m.process(b"x", k / 10)) for k in range(5, 20)}
+    assert [t for t, ok in got.items() if not ok] == [1.0, 1.1, 1.2, 1.3, 1.4]
+    assert m.counters.dropped_outage == 5

@@ -96,6 +96,7 @@ class Mission:
         self.estimator_resets = 0
         self.timeline: list[tuple[float, str, bool, str]] = []   # (autopilot s, mode, armed, phase)
         self.handback_reason = ""
+        self.handback_action = "hold"
         self.phase_mt = self.phase_t
         self.arm_asked_t = 0.0
         self._arm_asked_wall = 0.0
@@ -240,8 +241,10 @@ class Mission:
         ``mission.param_timeout_s`` (then the configured values stand); background ones are read
         but never waited for (the autopilot's fence, the originals of values written later)."""
         o, pr, ms = self.cfg.output, self.cfg.profile, self.cfg.mission
-        required = [p.name for p in pr.set_params]
-        optional, background = [], []
+        required = [p.name for p in pr.set_params if not p.alt_names]
+        optional, background = [p.name for p in pr.set_params if p.alt_names], []
+        for p in pr.set_params:
+            optional += list(p.alt_names)
         if o.hover_thrust_param and o.mode != "position":
             optional.append(o.hover_thrust_param)
         if o.mode == "torque":
@@ -271,6 +274,11 @@ class Mission:
                 log.warning("parameters %s not received: using configured values", ", ".join(late))
                 d.params.give_up(late)
         missing = d.readiness.missing(now, self.state_fresh(), d.params.missing(), need_prearm=False)
+        if d.build_error is not None:
+            self.exit(EXIT_ABORTED, f"the controller could not be built: {d.build_error}", now)
+            return
+        if not d.controller_ready():
+            missing.append("waiting for the controller to be built (imports, fuzzy table)")
         missing = self._held(now, missing)
         if not missing and not self.prepared:
             if d.controller is None and cfg.output.mode != "position":
@@ -338,9 +346,14 @@ class Mission:
                 log.info("setting GUID_OPTIONS %d -> %d (thrust as thrust)", opts, opts | GUID_OPTIONS_THRUST)
                 d.params.set("GUID_OPTIONS", float(opts | GUID_OPTIONS_THRUST))
         for p in pr.set_params:
-            if params.get(p.name) != p.value:
-                log.info("setting %s %s -> %g", p.name, params.get(p.name), p.value)
-            d.params.set(p.name, p.value)
+            name = next((n for n in (p.name, *p.alt_names) if n in params), None)
+            if name is None:
+                self.exit(EXIT_ABORTED, f"the autopilot has no parameter {' or '.join((p.name, *p.alt_names))} "
+                                        f"(profile.set_params)", now)
+                return False
+            if params.get(name) != p.value:
+                log.info("setting %s %s -> %g", name, params.get(name), p.value)
+            d.params.set(name, p.value)
         return True
 
     def _decide_start(self, now: float) -> None:
@@ -619,6 +632,7 @@ class Mission:
     def hand_back(self, now: float, why: str, action: str) -> None:
         """Give the vehicle back to the autopilot (HOLD or LAND) with the reason."""
         self.handback_reason = why
+        self.handback_action = action
         log.error("%s: %s requested", why, action.upper())
         self.mode_cmd(action)
         self.failsafe_cause = "handback"
@@ -647,6 +661,12 @@ class Mission:
     def _ph_failsafe(self, now, events):
         left = not self.in_control_mode()
         if left and not self.mode_settled(now):
+            return
+        if not left and self.ack(M.MAV_CMD_DO_SET_MODE) == "timeout" and now - self.phase_t <= 10.0:
+            # the request was lost (the link is down): ask again until the link carries it
+            self.mode_cmd(self.handback_action if self.failsafe_cause == "handback" else self.cfg.failsafe.action)
+            return
+        if not left and now - self.phase_t <= 10.0 and self.d.commands.waiting(M.MAV_CMD_DO_SET_MODE):
             return
         if left and self.failsafe_cause == "stale" and self.cfg.failsafe.after_link_loss != "hold":
             # out of OFFBOARD after the state went stale: the autopilot's offboard-loss failsafe or our

@@ -1,0 +1,156 @@
+"""The daemon flying a real autopilot SITL (mavlink_tests/sitl.py): started together from a cold boot,
+both in the autopilot's namespace, a ground-station watcher on the GCS port, the records kept.
+
+    mission = start_mission(sitl, "px4", name, mode="attitude", speedup=5, sets=(...))
+    ... (inject faults: mission.daemon.signal(...), mission.watcher.set_mode(...))
+    done = mission.wait(timeout_s)          # the daemon's exit code, summary, CSV rows, mode timeline
+
+The SITL profiles (configs/px4_sih.yaml, configs/ardupilot_sitl.yaml) fly ground start → take-off →
+hover → the 4 m square → land → disarm. ``link_via`` puts fc-linkem between the autopilot and the
+daemon (its own arguments, e.g. an outage), inside the namespace too.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mavlink_tests.harness import REPO
+
+CONFIGS = {"px4": REPO / "configs" / "px4_sih.yaml", "ardupilot": REPO / "configs" / "ardupilot_sitl.yaml"}
+LINKEM_PORT = 14600            # inside the namespace: the daemon's side of fc-linkem
+
+
+@dataclass
+class Mission:
+    autopilot: str
+    run: object                  # Px4Sitl / ArduPilotSitl
+    daemon: object               # ManagedProcess
+    watcher: object              # GcsWatcher
+    log_dir: Path
+    t0: float
+    linkem: object | None = None
+    rc: int | None = None
+    summary: dict = field(default_factory=dict)
+    rows: list = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def wait(self, timeout_s: float) -> "Mission":
+        """Wait for the daemon to exit (killed after ``timeout_s``), then read its records."""
+        try:
+            self.rc = self.daemon.wait(timeout_s)
+        except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired: stop it and report
+            self.daemon.stop()
+            self.rc = self.daemon.returncode
+        self.wall_s = time.monotonic() - self.t0
+        self.read_records()
+        return self
+
+    def read_records(self) -> None:
+        from mavlink_tests.flight import csv_rows, read_summary
+        self.summary = read_summary(self.log_dir / "summary.json")
+        p = self.log_dir / "flight.csv"
+        self.rows = csv_rows(p) if p.exists() else []
+
+    def flying(self) -> bool:
+        p = self.log_dir / "flight.csv"
+        return p.exists() and p.stat().st_size > 2000
+
+    def wait_flying(self, timeout_s: float, main: bool = True) -> bool:
+        """Until the daemon's CSV shows the trajectory itself (``main``) flown for a moment."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and self.daemon.alive():
+            if self.flying():
+                if not main:
+                    return True
+                text = (self.log_dir / "flight.csv").read_text(errors="replace")
+                if text.count(",main\n") > 20:
+                    return True
+            time.sleep(0.2)
+        return False
+
+    def modes(self) -> list[tuple[int | None, str, bool]]:
+        """The autopilot's mode/armed changes seen by the ground station, on its own clock (ms)."""
+        return self.watcher.modes()
+
+    def explain(self) -> str:
+        """What a failing assertion shows: the daemon's stderr tail, the modes, the autopilot's log."""
+        err = self.daemon.stderr_text()
+        lines = [ln for ln in err.splitlines() if " DEBUG " not in ln][-40:]
+        return ("daemon rc %s: %s\n--- daemon\n%s\n--- modes %s\n--- %s\n%s" % (
+            self.rc, self.summary.get("reason"), "\n".join(lines), self.modes(), self.autopilot,
+            self.run.log_tail(30)))
+
+
+def daemon_command(autopilot: str, log_dir: Path, *, mode: str, port: int, sets=(), config: Path | None = None,
+                   extra=()) -> list[str]:
+    cmd = [sys.executable, "-m", "fc_companion.cli", "--log-level", "info", "run",
+           "--config", str(config or CONFIGS[autopilot]), "--connect", f"udpin:127.0.0.1:{port}",
+           "--mode", mode, "--log-dir", str(log_dir), "--json", str(log_dir / "run.json"), "--quiet"]
+    for s in sets:
+        cmd += ["--set", s]
+    return cmd + list(extra)
+
+
+def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", speedup: float = 5.0,
+                  sets=(), params: dict | None = None, config: Path | None = None, link_via: list[str] | None = None,
+                  watcher_kw: dict | None = None) -> Mission:
+    """The autopilot and the daemon started at the same moment (a cold boot, as on a vehicle)."""
+    if autopilot == "px4":
+        run = sitl.px4(name, speed_factor=speedup, params=params)
+    else:
+        run = sitl.ardupilot(name, speedup=speedup, params=params)
+    log_dir = run.run_dir / "daemon"
+    log_dir.mkdir(parents=True, exist_ok=True)
+    port = run.api_port
+    linkem = None
+    if link_via is not None:
+        linkem = run.spawn([sys.executable, "-m", "sim.linkem", "--a", f"udpin:127.0.0.1:{run.api_port}",
+                            "--b", f"udpout:127.0.0.1:{LINKEM_PORT}", "--stats", str(run.run_dir / "linkem.json"),
+                            *link_via], "fc-linkem", cwd=REPO)
+        port = LINKEM_PORT
+    daemon = run.spawn(daemon_command(autopilot, log_dir, mode=mode, port=port, sets=sets, config=config),
+                       "fc-companion", env={"PYTHONPATH": str(REPO)}, cwd=REPO)
+    kw = {"fast_heartbeat_hz": 10.0}
+    kw.update(watcher_kw or {})
+    w = run.watcher(**kw)
+    return Mission(autopilot, run, daemon, w, log_dir, time.monotonic(), linkem)
+
+
+def mode_sequence(modes, start_boot_ms: int | None = None) -> list[str]:
+    """Mode names in the order the autopilot showed them (consecutive repeats merged)."""
+    out: list[str] = []
+    for boot_ms, mode, _armed in modes:
+        if start_boot_ms is not None and boot_ms is not None and boot_ms < start_boot_ms:
+            continue
+        if not out or out[-1] != mode:
+            out.append(mode)
+    return out
+
+
+def figures(m: Mission) -> dict:
+    """Flight-quality figures of a SITL mission (fc_companion.flight_metrics) plus its timings."""
+    from fc_companion.flight_metrics import mission_figures
+    dwell = _dwell(m)
+    out = mission_figures(m.rows, dwell, tilt_max_rad=0.5) if m.rows else {}
+    modes = m.modes()
+    armed_at = next((b for b, _mode, armed in modes if armed), None)
+    out["armed_boot_s"] = None if armed_at is None else armed_at / 1000.0
+    out["wall_s"] = m.wall_s
+    out["clock_rate"] = m.summary.get("loop", {}).get("autopilot_clock_rate")
+    return out
+
+
+def _dwell(m: Mission) -> float:
+    try:
+        import yaml
+        cfg = yaml.safe_load(Path(CONFIGS[m.autopilot]).read_text())
+        return float(cfg["trajectory"]["waypoints"]["points"][0].get("dwell_s", 0.0))
+    except Exception:  # noqa: BLE001
+        return 0.0
+
+
+def dump(m: Mission, path: Path) -> None:
+    Path(path).write_text(json.dumps({"rc": m.rc, "summary": m.summary, "modes": m.modes()}, indent=1, default=str))
