@@ -235,3 +235,29 @@ def test_config_sections_validate():
         load_mapping(ControllerConfig, {"inner_loop": {"tau_s": [0.1, 0.1]}}, "t.yaml")
     with pytest.raises(ConfigError, match="design.rule"):
         load_mapping(ControllerConfig, {"design": {"rule": "magic"}}, "t.yaml")
+
+
+def test_the_plus_variant_on_an_inner_loop_keeps_the_design_and_flies_on_the_predicted_state():
+    from fc_companion.control.baselines import make_controller
+    from fc_companion.control.mpfismc import MPFISMC
+    from fc_companion.control.prediction import PredictedController
+    cfg = dataclasses.replace(DESIGN, inner_loop=MODELS["sim_px4"])
+    att = il.apply_design(cfg, "attitude", DT)
+    assert att.design.applied_for == "attitude"
+    c = make_controller(att, "mpfismc_bl_plus", DT)
+    assert isinstance(c, PredictedController) and c.name == "mpfismc_bl_plus"
+    assert c.inner.cfg.sliding.lam.x == att.sliding.lam.x and c.inner.cfg.sliding.beta.x == att.sliding.beta.x
+    assert c.horizon_s() == pytest.approx(MODELS["sim_px4"].delay_s[0])
+    c.set_link_delay(0.05)
+    assert c.horizon_s() == pytest.approx(0.05 + MODELS["sim_px4"].delay_s[0])
+    with pytest.raises(ValueError):
+        c.set_link_delay(-1.0)
+    from fc_companion.types import Reference, VehicleState
+    cmd = c.update(0.0, VehicleState(0.0, (0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3),
+                   Reference(0.0, (0.1, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3))
+    assert cmd.attitude_q is not None and math.isfinite(cmd.thrust_n)
+    # torque mode: no inner loop, the variant's own scales
+    tq = il.apply_design(cfg, "torque", DT)
+    c2 = make_controller(tq, "mpfismc_bl_plus", DT)
+    assert isinstance(c2, MPFISMC)
+    assert c2.cfg.sliding.lam.x == pytest.approx(cfg.sliding.lam.x * cfg.plus.pos_scale)

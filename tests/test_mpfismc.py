@@ -276,3 +276,58 @@ def test_the_flying_disturbance_estimate_recovers_a_known_disturbance_in_a_trans
         x, v = x + v * dt + 0.5 * a * dt * dt, v + a * dt
     assert len(errs) == 19
     assert max(errs) < 0.05
+
+
+# ---------------------------------------------------------------- the improved variant mpfismc_bl_plus
+def test_plus_variant_structure(cfg):
+    """Registered by name; its MPC predicts with σ moving, ramps its gains, feeds d̂ forward on the
+    rotational channels; its surfaces are the faithful ones scaled (controller.plus)."""
+    c = make_controller(cfg, "mpfismc_bl_plus", 0.01)
+    p = cfg.plus
+    assert c.name == "mpfismc_bl_plus" and c.cfg.mpc.variant == p.mpc_variant == "moving"
+    assert c.cfg.mpc.gain_hold == "ramp" and c.cfg.mpc.disturbance_feedforward.as_tuple() == (0, 0, 0, 1, 1, 1)
+    assert c.cfg.sliding.lam.x == pytest.approx(cfg.sliding.lam.x * p.pos_scale)
+    assert c.cfg.sliding.k_i.z == pytest.approx(cfg.sliding.k_i.z * p.pos_scale ** 2)
+    assert c.cfg.sliding.k_i.psi == pytest.approx(cfg.sliding.k_i.psi * p.att_scale ** 2)
+    assert c.cfg.sliding.beta.y == pytest.approx(cfg.sliding.beta.y * p.beta_scale)
+    assert c.cfg.fuzzy.lambda_large == pytest.approx(cfg.fuzzy.lambda_large * p.att_scale)
+    cmd = c.update(0.0, hover_state(0.0), REF)
+    assert math.isfinite(cmd.thrust_n)
+
+
+def test_gain_ramp_reaches_the_plan_linearly_over_one_sample(cfg, fuzzy):
+    ramp = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, gain_hold="ramp"))
+    c = MPFISMC(ramp, 0.01, fuzzy=fuzzy)
+    ks, targets = [], []
+    for i in range(40):
+        t = i * 0.01
+        cmd = c.update(t, hover_state(t, z=0.6, roll=0.2), REF)
+        ks.append(cmd.diag.k[2])
+        if cmd.diag.mpc_status == "solved":
+            targets.append((i, c._mpc.k[2]))
+    (i1, k1), (i2, k2) = targets[1], targets[2]
+    # after the update at tick i1 the applied gain moves by (k1 − k_before)/10 per tick, reaching k1 at i1 + 9
+    k0 = ks[i1 - 1]
+    for j in range(10):
+        assert ks[i1 + j] == pytest.approx(k0 + (k1 - k0) * min(1.0, (j + 1) / 10.0), abs=1e-9)
+
+
+def test_rotational_disturbance_estimate_is_fed_forward(cfg, fuzzy):
+    """φ̈ = u_φ + d with d = 1 rad/s² (the paper's A_p): with d̂ fed forward the estimate converges to d
+    and the switching term is left with nothing to carry (s_φ → 0); without it, σ must carry d
+    (|s_φ| ≈ β·d/k)."""
+    def run(weights):
+        c2 = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, disturbance_feedforward=cfg.mpc.gamma.of(*weights)))
+        c = MPFISMC(c2, 0.01, fuzzy=fuzzy)
+        phi, dphi, d, dt = 0.0, 0.0, 1.0, 0.01
+        for i in range(800):
+            t = i * dt
+            cmd = c.update(t, VehicleState(t, (0.0, 0.0, 1.0), (0.0,) * 3, (phi, 0.0, 0.0), (dphi, 0.0, 0.0)), REF)
+            a = cmd.ang_acc_rad_s2[0] + d
+            phi, dphi = phi + dphi * dt + 0.5 * a * dt * dt, dphi + a * dt
+        return c, cmd
+    c, cmd = run((0, 0, 0, 1, 1, 1))
+    assert c._dff[3] == pytest.approx(1.0, abs=0.02)
+    assert abs(cmd.diag.s[3]) < 0.01
+    c0, cmd0 = run((0, 0, 0, 0, 0, 0))
+    assert c0._dff[3] == 0.0 and abs(cmd0.diag.s[3]) > 5 * abs(cmd.diag.s[3])

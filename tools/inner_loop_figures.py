@@ -69,6 +69,26 @@ def sim_figures(sim_yaml: str | Path, control_period_s: float = 0.01):
                                   source=f"bundled sim parameters of {Path(sim_yaml).name} (linear cascade fit)")
 
 
+def designed_companion(companion_yaml: str, d, model) -> str:
+    """A run configuration: ``companion_yaml`` with its controller section replaced by the designed
+    values written out (what ``apply_design`` would give the daemon at start)."""
+    import yaml
+    data = yaml.safe_load(companion_yaml)
+    ch = ("x", "y", "z", "phi", "theta", "psi")
+
+    def chans(c):
+        return {k: float(v) for k, v in zip(ch, c.as_tuple())}
+    ctrl = dict(data.get("controller") or {})
+    ctrl["sliding"] = {"lam": chans(d.sliding.lam), "k_i": chans(d.sliding.k_i), "beta": chans(d.sliding.beta)}
+    ctrl["mpc"] = {"k_max": chans(d.mpc.k_max), "sample_time_s": d.mpc.sample_time_s, "horizon": d.mpc.horizon}
+    ctrl["limits"] = {"tilt_max_rad": d.limits.tilt_max_rad}
+    ctrl["command_filter"] = {"omega_rad_s": d.command_filter.omega_rad_s, "slew_rad_s": d.command_filter.slew_rad_s}
+    ctrl["rate_loop_bandwidth_rad_s"] = list(d.rate_loop_bandwidth_rad_s)
+    data["controller"] = ctrl
+    return (f"# designed by tools/inner_loop_figures.py (rule separation) for: {model.source}\n"
+            + yaml.safe_dump(data, sort_keys=False))
+
+
 def fragment(model) -> str:
     return ("inner_loop:\n"
             f"  enabled: true\n"
@@ -90,6 +110,9 @@ def main(argv=None) -> int:
     p = sub.add_parser("design")
     p.add_argument("sim_config")
     p.add_argument("--mode", default="attitude")
+    p.add_argument("--write", help="also write a run configuration: --companion's YAML with the designed controller")
+    p.add_argument("--companion", default=str(ROOT / "configs" / "companion.yaml"))
+    p.add_argument("--rate", type=float, default=100.0, help="control rate of the run, Hz")
     args = ap.parse_args(argv)
     if args.cmd == "px4":
         fig = px4_figures(read_px4_params(args.params))
@@ -121,8 +144,11 @@ def main(argv=None) -> int:
     from fc_companion.config import ControllerConfig, DesignConfig
     model = sim_figures(args.sim_config)
     base = dataclasses.replace(ControllerConfig(), design=DesignConfig(rule="separation"))
-    d = il.design_outer_loop(model, base, output_mode=args.mode)
-    lag = il.effective_lag(model, base, 0.01)
+    d = il.design_outer_loop(model, base, output_mode=args.mode, control_period_s=1.0 / args.rate)
+    lag = il.effective_lag(model, base, 1.0 / args.rate)
+    if args.write:
+        Path(args.write).write_text(designed_companion(Path(args.companion).read_text(), d, model))
+        print(f"wrote {args.write}")
     print(fragment(model))
     print(f"T_eff tilt {lag.tilt_s:.4f} s, thrust {lag.thrust_s:.4f} s")
     for ch in ("x", "z"):

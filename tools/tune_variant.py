@@ -28,9 +28,9 @@ sys.path.insert(0, str(ROOT))
 from fc_companion.repro import load_scenario, run_flight, summarize  # noqa: E402
 
 STATES = ("x", "y", "z", "phi", "theta", "psi")
-GRID = {"pos_scale": (1.0, 1.5, 2.0, 3.0), "att_scale": (1.0, 2.0, 3.0, 4.0), "beta_scale": (1.0, 1.5, 2.5, 4.0),
-        "mu_effort": (0.0, 0.0005, 0.002, 0.01)}
-QUICK = {"pos_scale": (1.0, 2.0), "att_scale": (1.0, 3.0), "beta_scale": (1.0, 2.5), "mu_effort": (0.002,)}
+GRID = {"pos_scale": (2.0, 2.5, 3.0), "att_scale": (4.0, 6.0, 8.0), "beta_scale": (1.5, 2.5, 4.0, 6.0),
+        "mu_effort": (0.0, 0.0005), "mu_k": (0.1, 1.0, 10.0)}
+QUICK = {"pos_scale": (1.0, 2.0), "att_scale": (1.0, 3.0), "beta_scale": (1.0, 2.5), "mu_effort": (0.002,), "mu_k": (0.1,)}
 
 
 def total(r):

@@ -42,19 +42,27 @@ def plus_config(cfg: ControllerConfig) -> ControllerConfig:
       att_scale; k_I by the square: the surfaces' damping kept), boundary layers β × beta_scale —
       §4's values replaced by the tuning procedure's (tools/tune_variant.py)."""
     p = cfg.plus
-    lam, ki, beta = list(cfg.sliding.lam.as_tuple()), list(cfg.sliding.k_i.as_tuple()), cfg.sliding.beta.as_tuple()
-    for i in range(3):
-        lam[i] *= p.pos_scale
-        ki[i] *= p.pos_scale ** 2
-    for i in range(3, 6):
-        lam[i] *= p.att_scale
-        ki[i] *= p.att_scale ** 2
-    sliding = dataclasses.replace(cfg.sliding, lam=Channels.of(*lam), k_i=Channels.of(*ki),
-                                  beta=Channels.of(*(b * p.beta_scale for b in beta)))
+    lam, ki, beta = list(cfg.sliding.lam.as_tuple()), list(cfg.sliding.k_i.as_tuple()), list(cfg.sliding.beta.as_tuple())
     fz = cfg.fuzzy
-    fuzzy = dataclasses.replace(fz, lambda_small=fz.lambda_small * p.att_scale, lambda_large=fz.lambda_large * p.att_scale,
-                                output_halfwidth=fz.output_halfwidth * p.att_scale)
-    mpc = dataclasses.replace(cfg.mpc, variant=p.mpc_variant, mu_effort=p.mu_effort if p.mu_effort > 0 else cfg.mpc.mu_effort)
+    if cfg.design.applied_for:
+        # on an autopilot's inner loop the design rule has chosen the translational surfaces and
+        # layers, and the rotational laws are the autopilot's (attitude) or sit on its rate loop
+        # (rates): the scales tuned for the paper's own torque law do not apply
+        fuzzy = fz
+    else:
+        for i in range(3):
+            lam[i] *= p.pos_scale
+            ki[i] *= p.pos_scale ** 2
+        for i in range(3, 6):
+            lam[i] *= p.att_scale
+            ki[i] *= p.att_scale ** 2
+        beta = [b * p.beta_scale for b in beta]
+        fuzzy = dataclasses.replace(fz, lambda_small=fz.lambda_small * p.att_scale,
+                                    lambda_large=fz.lambda_large * p.att_scale,
+                                    output_halfwidth=fz.output_halfwidth * p.att_scale)
+    sliding = dataclasses.replace(cfg.sliding, lam=Channels.of(*lam), k_i=Channels.of(*ki), beta=Channels.of(*beta))
+    mpc = dataclasses.replace(cfg.mpc, variant=p.mpc_variant, mu_effort=p.mu_effort, gain_hold=p.gain_hold,
+                              disturbance_feedforward=p.dhat_feedforward, mu_k=p.mu_k)
     return dataclasses.replace(cfg, sliding=sliding, fuzzy=fuzzy, mpc=mpc)
 
 
@@ -174,7 +182,15 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
         eff = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, variant="effort"))
         return MPFISMC(eff, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name)
     if name == "mpfismc_bl_plus":
-        return MPFISMC(plus_config(cfg), control_period_s, fuzzy=None, mpc=mpc, name=name)
+        c = MPFISMC(plus_config(cfg), control_period_s, fuzzy=None, mpc=mpc, name=name)
+        if cfg.design.applied_for == "attitude" and cfg.inner_loop.enabled and cfg.plus.predict:
+            # on an autopilot's inner loop: fly on the state predicted over the commands in flight,
+            # the model's residual fed forward (control/prediction.py; README fidelity 14)
+            from .prediction import PredictedController
+            c = PredictedController(c, cfg.inner_loop, cfg.mass_kg, cfg.gravity_m_s2,
+                                    link_delay_s=cfg.design.extra_delay_s, bias_tau_s=cfg.plus.bias_tau_s)
+            c.name = name
+        return c
     if name == "ismc_bl_kmin":
         return ismc_bl(cfg, "min", control_period_s)
     if name == "ismc_bl_kmax":

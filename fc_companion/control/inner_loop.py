@@ -439,7 +439,8 @@ def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_
         mpc=dataclasses.replace(mpc, k_max=Channels.of(*kmax[:3], *mpc.k_max.as_tuple()[3:]),
                                 sample_time_s=ts, horizon=n_p),
         limits=dataclasses.replace(lim, tilt_max_rad=tilt),
-        command_filter=dataclasses.replace(cf, slew_rad_s=slew, omega_rad_s=omega_f))
+        command_filter=dataclasses.replace(cf, slew_rad_s=slew, omega_rad_s=omega_f),
+        design=dataclasses.replace(d, applied_for=output_mode))
     if output_mode == "rates" and all(t > 0.0 for t in model.rate_tau_s):
         new = dataclasses.replace(new, rate_loop_bandwidth_rad_s=tuple(1.0 / t for t in model.rate_tau_s))
     return new

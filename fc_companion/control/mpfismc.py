@@ -78,6 +78,10 @@ class MPFISMC:
                 mpc = SwitchingGainMpc(cfg.mpc, beta=sl.beta.as_tuple())
             self._mpc = mpc
             self._ts = cfg.mpc.sample_time_s
+        self._gain_ramp = cfg.mpc.enabled and cfg.mpc.gain_hold == "ramp"
+        ff = cfg.mpc.disturbance_feedforward.as_tuple()
+        self._dhat_ff = ff if cfg.mpc.enabled and any(w != 0.0 for w in ff) else None
+        self._kmax_ff = cfg.mpc.k_max.as_tuple()
         self._fuzzy = None
         if cfg.fuzzy.enabled:
             if fuzzy is None:
@@ -105,6 +109,8 @@ class MPFISMC:
         self._s_mpc = (0.0,) * 6
         self._ksig = [0.0] * 6
         self._sig_held: tuple | None = None     # σ applied since the last sample (zero-order hold)
+        self._ramp: tuple | None = None          # (t0, k_from, k_to): gain ramp after an MPC update
+        self._dff = [0.0] * 6                    # d̂ fed forward (mpfismc_bl_plus), in force since the last MPC update
         self.last_d_hat: tuple = (0.0,) * 6      # d̂ given to the MPC at its last update
 
     def set_rate_loop_bandwidth(self, omega_rad_s: tuple[float, float, float]) -> None:
@@ -188,9 +194,10 @@ class MPFISMC:
 
         # 2. laws for x, y, z (eq. 23–25), then thrust / attitude inversion (eq. 9–13, corrected)
         acc = ref.acc_m_s2
-        ux = acc[0] - lam[0] * dex - ki[0] * ex - k[0] * sig_t[0]
-        uy = acc[1] - lam[1] * dey - ki[1] * ey - k[1] * sig_t[1]
-        uz = acc[2] - lam[2] * dez - ki[2] * ez - k[2] * sig_t[2]
+        dff = self._dff
+        ux = acc[0] - lam[0] * dex - ki[0] * ex - k[0] * sig_t[0] - dff[0]
+        uy = acc[1] - lam[1] * dey - ki[1] * ey - k[1] * sig_t[1] - dff[1]
+        uz = acc[2] - lam[2] * dez - ki[2] * ez - k[2] * sig_t[2] - dff[2]
         thrust_n, raw_phi, raw_theta, thrust_sat, tilt_sat = invert_thrust(
             ux, uy, uz, psi, self._m, self._g, self._thrust_min, self._thrust_max, self._tilt_max)
         if first:
@@ -225,9 +232,9 @@ class MPFISMC:
 
         # 4. rotational laws (eq. 26–28), τ = J·u (eq. 8, B = I)
         lpsi = lam[5]
-        uphi = ddphid - lphi * dephi - ki[3] * ephi - k[3] * sgphi
-        uth = ddthd - lth * deth - ki[4] * eth - k[4] * sgth
-        upsi = ref.yaw_acc_rad_s2 - lpsi * depsi - ki[5] * epsi - k[5] * sgpsi
+        uphi = ddphid - lphi * dephi - ki[3] * ephi - k[3] * sgphi - dff[3]
+        uth = ddthd - lth * deth - ki[4] * eth - k[4] * sgth - dff[4]
+        upsi = ref.yaw_acc_rad_s2 - lpsi * depsi - ki[5] * epsi - k[5] * sgpsi - dff[5]
         u0, u1, u2 = self._umax
         sat_phi = uphi > u0 or uphi < -u0
         if sat_phi:
@@ -297,6 +304,16 @@ class MPFISMC:
         sig = (sat(sphi / beta[3]), sat(sth / beta[4]), sat(spsi / beta[5]))
         return (sphi, sth, spsi), sig, (ephi, eth, epsi), (dephi, deth, depsi), (lphi, lth)
 
+    def _ramp_step(self, t: float) -> None:
+        r = self._ramp
+        if r is None:
+            return
+        t0, k0, k1 = r
+        a = min(1.0, (t - t0 + self.dt_nominal) / self._ts)
+        self._k = tuple(a0 + a * (a1 - a0) for a0, a1 in zip(k0, k1))
+        if a >= 1.0:
+            self._ramp = None
+
     def _mpc_tick(self, t: float, dt: float, s: tuple, sig: tuple) -> None:
         """Accumulate ∫kσ dt over the interval that just ended; every T_s estimate d̂ with
         ``gains_mpc.estimate_disturbance`` (ṡ = d − kσ ⇒ d̂ = Δs/T + mean(kσ)) and let the MPC
@@ -308,14 +325,16 @@ class MPFISMC:
         choice: estimate_disturbance's mean(kσ) is by definition the switching term actually
         applied, and using the end-of-interval σ biases d̂ by k·Δσ whenever s moves, i.e. in every
         transient. It applies to the faithful variant and to every other one."""
-        ksig, k, held = self._ksig, self._k, self._sig_held
+        ksig, k, held, dff = self._ksig, self._k, self._sig_held, self._dff
         if dt > 0.0 and held is not None:
-            ksig[0] += k[0] * held[0] * dt
-            ksig[1] += k[1] * held[1] * dt
-            ksig[2] += k[2] * held[2] * dt
-            ksig[3] += k[3] * held[3] * dt
-            ksig[4] += k[4] * held[4] * dt
-            ksig[5] += k[5] * held[5] * dt
+            # the compensation applied over the interval: kσ, and d̂ when it is fed forward (then
+            # ṡ = d − kσ − d̂_ff, and Δs/T + mean(kσ + d̂_ff) still estimates the whole d)
+            ksig[0] += (k[0] * held[0] + dff[0]) * dt
+            ksig[1] += (k[1] * held[1] + dff[1]) * dt
+            ksig[2] += (k[2] * held[2] + dff[2]) * dt
+            ksig[3] += (k[3] * held[3] + dff[3]) * dt
+            ksig[4] += (k[4] * held[4] + dff[4]) * dt
+            ksig[5] += (k[5] * held[5] + dff[5]) * dt
         self._sig_held = sig
         t_mpc = self._t_mpc
         if t_mpc is None:
@@ -326,12 +345,25 @@ class MPFISMC:
             d_hat = tuple(estimate_disturbance(s[i], s0[i], ksig[i] / span, span) for i in range(6))
         else:
             self._mpc_status = "held"
+            self._ramp_step(t)
             return
         k_new, status = self._mpc.update(s, sig, d_hat)
-        self._k = tuple(k_new)
+        if self._gain_ramp:
+            # deviation (mpfismc_bl_plus, README fidelity 14): the plan's k[0] is reached by a ramp over
+            # T_s instead of a step, so that a gain change does not step u by Δk·σ (eq. 23–28)
+            self._ramp = (t, self._k, tuple(k_new))
+            self._ramp_step(t)
+        else:
+            self._k = tuple(k_new)
         self._mpc_status = status
         self._t_mpc = t
         self._s_mpc = s
         self.last_d_hat = d_hat
+        if self._dhat_ff is not None and t_mpc is not None:
+            # deviation (mpfismc_bl_plus, README fidelity 14): the MPC's disturbance estimate fed
+            # forward in the laws (eq. 23–28 − w·d̂), a disturbance observer; clipped to ±k_max
+            for i in range(6):
+                lim = self._kmax_ff[i]
+                dff[i] = self._dhat_ff[i] * min(max(d_hat[i], -lim), lim)
         for i in range(6):
             ksig[i] = 0.0

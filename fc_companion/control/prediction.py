@@ -147,3 +147,52 @@ class StatePredictor:
     @property
     def bias_m_s2(self) -> tuple[float, float, float]:
         return tuple(self._bias)
+
+
+class PredictedController:
+    """Any controller flown on the predicted state (latency compensation, issue 10 item 3): each tick
+    the state is predicted over ``horizon`` = link delay + the inner loop's delay (max of roll and
+    pitch) with the commands in flight, the reference is taken ``horizon`` ahead (Taylor from the
+    reference's velocity and acceleration), the predictor's learnt acceleration bias b is fed
+    forward (the reference acceleration minus b: a disturbance observer on the model's residual),
+    and the command is recorded as in flight. Controller interface; pure."""
+
+    def __init__(self, inner, model: InnerLoopConfig, mass_kg: float, gravity_m_s2: float = 9.81, *,
+                 link_delay_s: float = 0.0, bias_feedforward: bool = True, bias_tau_s: float = 1.0):
+        self.inner = inner
+        self.model = model
+        self.predictor = StatePredictor(model, mass_kg, gravity_m_s2, bias_tau_s=bias_tau_s)
+        self.link_delay_s = link_delay_s
+        self.bias_feedforward = bias_feedforward
+        self.name = f"predicted({getattr(inner, 'name', 'controller')})"
+
+    @property
+    def mpc_failures(self) -> int:
+        return getattr(self.inner, "mpc_failures", 0)
+
+    def set_link_delay(self, link_delay_s: float) -> None:
+        """The daemon's estimate of the round trip (TIMESYNC) from a sample's stamp to the setpoint
+        taking effect at the autopilot."""
+        if not (math.isfinite(link_delay_s) and 0.0 <= link_delay_s <= 2.0):
+            raise ValueError(f"link delay must be in [0, 2] s, got {link_delay_s!r}")
+        self.link_delay_s = link_delay_s
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self.predictor.reset()
+
+    def horizon_s(self) -> float:
+        return self.link_delay_s + max(self.model.delay_s[0], self.model.delay_s[1])
+
+    def update(self, t: float, state: VehicleState, ref):
+        from ..types import Reference
+        h = self.horizon_s()
+        pred = self.predictor.predict(state, h, self.link_delay_s)
+        p, v, a = ref.pos_m, ref.vel_m_s, ref.acc_m_s2
+        b = self.predictor.bias_m_s2 if self.bias_feedforward else (0.0, 0.0, 0.0)
+        ahead = Reference(ref.t_s + h, tuple(p[i] + v[i] * h + 0.5 * a[i] * h * h for i in range(3)),
+                          tuple(v[i] + a[i] * h for i in range(3)), tuple(a[i] - b[i] for i in range(3)),
+                          ref.yaw_rad + ref.yaw_rate_rad_s * h, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
+        cmd = self.inner.update(t + h, pred, ahead)
+        self.predictor.record(state.t_s, cmd)
+        return cmd
