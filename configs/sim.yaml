@@ -62,8 +62,9 @@ links:                          # PX4 SITL instance 0 (replaced by --link on the
 
 streams_api:                    # Hz of sim time; SET_MESSAGE_INTERVAL param2 = 0 restores these
   # PX4's onboard-mode defaults (its 14540 API link: mavlink_main.cpp MAVLINK_MODE_ONBOARD, measured on
-  # PX4 SIH, docs/sitl.md); in lockstep the period is that of the state stream (ODOMETRY or
-  # ATTITUDE_QUATERNION) the client asks for with SET_MESSAGE_INTERVAL, else ODOMETRY's
+  # PX4 SIH, docs/sitl.md); in lockstep ODOMETRY is the lockstep state every
+  # lockstep.default_period_s until the client asks for a state stream (ODOMETRY or
+  # ATTITUDE_QUATERNION) with SET_MESSAGE_INTERVAL, then the period follows that stream
   HEARTBEAT: 1
   SYS_STATUS: 5
   SYSTEM_TIME: 1

@@ -117,7 +117,7 @@ def run_lockstep_bench(duration_s: float = 60.0, period_ms: int = 10, model: str
     cmd = [sys.executable, "-m", "sim.cli", "--lockstep", "--duration", str(duration_s), "--log-dir", tmp,
            "--link", f"api=127.0.0.1:{api}", "--link", f"gcs=127.0.0.1:{gcs}", "--log-level", "warning",
            "--set", f"plant.model={model}", "--set", "start.airborne=true", "--set", "start.pos_m=[0,0,2]",
-           "--set", f"streams_api.ODOMETRY={1000.0 / period_ms}"]
+           "--set", f"lockstep.default_period_s={period_ms / 1000.0}"]
     if not truth:
         cmd += ["--set", "log.truth_rate_hz=1", "--set", "log.tlog=false"]
     t0 = time.perf_counter()

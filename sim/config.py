@@ -74,7 +74,8 @@ PX4_ONBOARD_RATES_HZ = {
 
 def _api_streams() -> StreamRates:
     # the API link streams like PX4's onboard link (MAVSDK and other onboard apps rely on it, they do
-    # not ask); in lockstep the period follows the state stream the client asks for (server)
+    # not ask); in lockstep ODOMETRY is the lockstep state every lockstep.default_period_s until the
+    # client asks for a state stream, then the period follows that stream (server)
     return StreamRates(**PX4_ONBOARD_RATES_HZ)
 
 
@@ -108,7 +109,8 @@ class LockstepConfig:
     timeout_s: float = param(0.25, lo=0.001, hi=60.0, unit="s",
                              doc="wall time to wait for the echo of a state before advancing anyway")
     default_period_s: float = param(0.01, lo=0.001, hi=1.0, unit="s",
-                                    doc="period when the API link has requested neither ODOMETRY nor ATTITUDE_QUATERNION")
+                                    doc="period (and ODOMETRY's interval on the API link) until the client asks for "
+                                        "ODOMETRY or ATTITUDE_QUATERNION with SET_MESSAGE_INTERVAL")
     spin_us: float = param(300.0, lo=0.0, hi=100000.0, unit="µs",
                            doc="busy-poll the API socket this long before blocking (wake-up latency; 0: off)")
     announce_hz: float = param(10.0, lo=0.5, hi=100.0, unit="Hz",

@@ -447,6 +447,10 @@ class SimServer:
         for name, msgid in STREAM_MESSAGES.items():
             hz = getattr(rates, name)
             iv = int(round(1e6 / hz)) if hz > 0 else 0
+            if self.lockstep and lc.role == "api" and msgid == 331:
+                # lockstep: ODOMETRY is the lockstep state, every lockstep.default_period_s until the
+                # client asks for a state stream (streams_api.ODOMETRY is the real-time default)
+                iv = int(round(self.cfg.lockstep.default_period_s * 1e6))
             if self.lockstep and msgid in STATE_MSGS and iv:
                 iv = self._round_interval(iv)
             ln.defaults[msgid] = iv
