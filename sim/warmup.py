@@ -26,8 +26,19 @@ import time
 
 os.environ.setdefault("MAVLINK20", "1")
 
-# what a full compilation took on the 2-core development VM (18 s idle; longer with other load)
-ESTIMATE_S = 20
+# what a full compilation took on the 2-core development VM: 18 s idle, 80 s at a load average of 7.6
+IDLE_ESTIMATE_S = 20.0
+
+
+def estimate_s() -> int:
+    """The compile time to announce: the idle figure scaled by the machine's load (compilation is
+    one CPU-bound process: with more runnable processes than CPUs it gets its share)."""
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = 0.0
+    share = max(1.0, (load + 1.0) / (os.cpu_count() or 1))
+    return int(5 * round(IDLE_ESTIMATE_S * share / 5))
 
 _log = logging.getLogger(__name__)
 
@@ -91,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def say():
         if not a.quiet:
-            sys.stderr.write(f"compiling simulator kernels, once: ~{ESTIMATE_S} s\n")
+            sys.stderr.write(f"compiling simulator kernels, once: ~{estimate_s()} s\n")
             sys.stderr.flush()
 
     res = warm(say)
