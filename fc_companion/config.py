@@ -47,6 +47,10 @@ class SlidingConfig:
                               doc="switching gains when the MPC is off (fixed-gain ISMC-BL)")
     integral_limit: Channels = param(default_factory=lambda: Channels.of(2.0, 2.0, 2.0, 1.0, 1.0, 2.0),
                                      doc="clamp on |∫e dt| (m·s or rad·s), anti-windup backstop")
+    integral_start: str = param("zero", choices=("zero", "surface", "surface_translational"),
+                                doc="zero: ∫_0^t e (eq. 17–21); surface: the integral starts at the value that "
+                                    "makes s(0) = 0 (integral sliding mode without reaching phase), "
+                                    "surface_translational: so on x, y, z only")
 
     def __post_init__(self) -> None:
         for c in CHANNELS:
@@ -250,13 +254,17 @@ class PlusConfig:
     scenario). Scales: translational λ × pos_scale, k_I × pos_scale²; rotational λ (the fuzzy
     outputs λ_S, λ_L and λ_ψ) × att_scale, k_I × att_scale²; every β × beta_scale."""
 
-    pos_scale: float = param(1.0, lo=0.1, hi=20.0)
-    att_scale: float = param(1.0, lo=0.1, hi=20.0)
-    beta_scale: float = param(1.0, lo=0.05, hi=20.0)
+    # tools/tune_variant.py's choice (configs/tuning.yaml, 216-point grid; total ISE_paper 1.895 there,
+    # IADU(U) 12.66 ≤ the tuned PID's 12.79, IADU(τφ + τθ) 4.18 ≤ the faithful's 11.65)
+    pos_scale: float = param(2.5, lo=0.1, hi=20.0)
+    att_scale: float = param(4.0, lo=0.1, hi=20.0)
+    beta_scale: float = param(4.0, lo=0.05, hi=20.0)
     mpc_variant: str = param("moving", choices=("faithful", "effort", "moving"))
-    mu_effort: float = param(0.002, lo=0.0, hi=1e6, doc="weight on Σk² of the MPC (effort and moving variants)")
+    mu_effort: float = param(0.0, lo=0.0, hi=1e6, doc="weight on Σk² of the MPC (effort and moving variants)")
     gain_hold: str = param("ramp", choices=("step", "ramp"), doc="how the MPC's new gains are applied")
     mu_k: float = param(0.1, lo=0.0, hi=1e6, lo_open=True, doc="the MPC's weight on Δk² (eq. 29)")
+    integral_start: str = param("surface", choices=("zero", "surface", "surface_translational"),
+                                doc="sliding.integral_start of the variant")
     dhat_feedforward: Channels = param(default_factory=lambda: Channels.of(0.0, 0.0, 0.0, 1.0, 1.0, 1.0),
                                        doc="per channel, the fraction of the MPC's disturbance estimate fed forward "
                                            "(rotational channels: torque acts at once; x, y, z off: their acceleration "
@@ -271,7 +279,9 @@ class PlusConfig:
 class ControllerConfig:
     """Everything the MPFISMC-BL controller needs; the vehicle model is the controller's own."""
 
-    kind: str = param("mpfismc_bl", choices=("mpfismc_bl", "ismc_bl", "pid"), doc="controller law")
+    kind: str = param("mpfismc_bl", choices=("mpfismc_bl", "ismc_bl", "pid", "mpfismc_bl_plus", "excitation"),
+                      doc="controller law (mpfismc_bl_plus: the improved variant; excitation: identify's steps on "
+                          "excitation.inner)")
     mass_kg: float = param(0.74, lo=0.01, hi=100.0, unit="kg")
     gravity_m_s2: float = param(9.81, lo=1.0, hi=30.0, unit="m/s²")
     inertia_kg_m2: tuple[float, ...] = param((0.004, 0.004, 0.0084), lo=1e-6, hi=100.0, length=3,

@@ -60,7 +60,8 @@ def plus_config(cfg: ControllerConfig) -> ControllerConfig:
         fuzzy = dataclasses.replace(fz, lambda_small=fz.lambda_small * p.att_scale,
                                     lambda_large=fz.lambda_large * p.att_scale,
                                     output_halfwidth=fz.output_halfwidth * p.att_scale)
-    sliding = dataclasses.replace(cfg.sliding, lam=Channels.of(*lam), k_i=Channels.of(*ki), beta=Channels.of(*beta))
+    sliding = dataclasses.replace(cfg.sliding, lam=Channels.of(*lam), k_i=Channels.of(*ki), beta=Channels.of(*beta),
+                                  integral_start=p.integral_start)
     mpc = dataclasses.replace(cfg.mpc, variant=p.mpc_variant, mu_effort=p.mu_effort, gain_hold=p.gain_hold,
                               disturbance_feedforward=p.dhat_feedforward, mu_k=p.mu_k)
     return dataclasses.replace(cfg, sliding=sliding, fuzzy=fuzzy, mpc=mpc)

@@ -440,7 +440,7 @@ def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_
                                 sample_time_s=ts, horizon=n_p),
         limits=dataclasses.replace(lim, tilt_max_rad=tilt),
         command_filter=dataclasses.replace(cf, slew_rad_s=slew, omega_rad_s=omega_f),
-        design=dataclasses.replace(d, applied_for=output_mode))
+        design=dataclasses.replace(d, applied_for=output_mode, extra_delay_s=extra))
     if output_mode == "rates" and all(t > 0.0 for t in model.rate_tau_s):
         new = dataclasses.replace(new, rate_loop_bandwidth_rad_s=tuple(1.0 / t for t in model.rate_tau_s))
     return new

@@ -30,6 +30,14 @@ _isfinite = math.isfinite
 _sin, _cos = math.sin, math.cos
 
 
+def _start_integral(de: float, e: float, lam: float, ki: float, limit: float) -> float:
+    """The integral that makes s = ė + λe + k_I·I zero, clamped like the integral itself."""
+    if ki <= 0.0:
+        return 0.0
+    v = -(de + lam * e) / ki
+    return limit if v > limit else (-limit if v < -limit else v)
+
+
 def check_inputs(t: float, state: VehicleState, ref: Reference) -> None:
     """Raise ValueError if any input is non-finite (one sum: a NaN or an infinity anywhere makes it
     non-finite, and inf − inf is NaN)."""
@@ -79,6 +87,8 @@ class MPFISMC:
             self._mpc = mpc
             self._ts = cfg.mpc.sample_time_s
         self._gain_ramp = cfg.mpc.enabled and cfg.mpc.gain_hold == "ramp"
+        self._surface_start = sl.integral_start in ("surface", "surface_translational")
+        self._surface_start_rot = sl.integral_start == "surface"
         ff = cfg.mpc.disturbance_feedforward.as_tuple()
         self._dhat_ff = ff if cfg.mpc.enabled and any(w != 0.0 for w in ff) else None
         self._kmax_ff = cfg.mpc.k_max.as_tuple()
@@ -164,6 +174,13 @@ class MPFISMC:
             I[0] = integrate(I[0], ex, dt, fr[0], ilim[0])
             I[1] = integrate(I[1], ey, dt, fr[1], ilim[1])
             I[2] = integrate(I[2], ez, dt, fr[2], ilim[2])
+        elif first and self._surface_start:
+            # deviation (mpfismc_bl_plus, README fidelity 14): the integral starts where it puts the
+            # vehicle on its surface, s(0) = 0 (Utkin and Shi's integral sliding mode), instead of
+            # eq. 17–21's ∫_0^t e = 0: no reaching phase, no switching burst at the start
+            I[0] = _start_integral(dex, ex, lam[0], ki[0], ilim[0])
+            I[1] = _start_integral(dey, ey, lam[1], ki[1], ilim[1])
+            I[2] = _start_integral(dez, ez, lam[2], ki[2], ilim[2])
         sx = dex + lam[0] * ex + ki[0] * I[0]
         sy = dey + lam[1] * ey + ki[1] * I[1]
         sz = dez + lam[2] * ez + ki[2] * I[2]
@@ -298,6 +315,10 @@ class MPFISMC:
             I[3] = integrate(I[3], ephi, dt, fr[3], ilim[3])
             I[4] = integrate(I[4], eth, dt, fr[4], ilim[4])
             I[5] = integrate(I[5], epsi, dt, fr[5], ilim[5])
+        elif self._surface_start_rot and self._ts_prev is None:
+            I[3] = _start_integral(dephi, ephi, lphi, ki[3], ilim[3])
+            I[4] = _start_integral(deth, eth, lth, ki[4], ilim[4])
+            I[5] = _start_integral(depsi, epsi, lam[5], ki[5], ilim[5])
         sphi = dephi + lphi * ephi + ki[3] * I[3]
         sth = deth + lth * eth + ki[4] * I[4]
         spsi = depsi + lam[5] * epsi + ki[5] * I[5]
