@@ -331,3 +331,20 @@ def test_rotational_disturbance_estimate_is_fed_forward(cfg, fuzzy):
     assert abs(cmd.diag.s[3]) < 0.01
     c0, cmd0 = run((0, 0, 0, 0, 0, 0))
     assert c0._dff[3] == 0.0 and abs(cmd0.diag.s[3]) > 5 * abs(cmd.diag.s[3])
+
+
+def test_surface_start_puts_every_channel_on_its_surface_at_the_first_tick(cfg, fuzzy):
+    """integral_start 'surface' (the variant): s(0) = ė + λe + k_I·I(0) = 0 on all six channels for an
+    offset start (0.5 m in x, y, z, φ = 0.2 rad: within the integral clamps), where the faithful start
+    has |s| ≈ λ|e| on each; beyond a clamp the integral stops at it."""
+    start = VehicleState(0.0, (0.0, 0.5, 0.5), (0.1, 0.0, -0.1), (0.2, 0.0, 0.1), (0.2, 0.0, 0.0))
+    ref = Reference(0.0, (0.5, 0.0, 1.0), (0.0, 0.25, 0.125), (0.0, 0.0, 0.0))
+    surf = dataclasses.replace(cfg, sliding=dataclasses.replace(cfg.sliding, integral_start="surface"))
+    s_on = MPFISMC(surf, 0.01, fuzzy=fuzzy).update(0.0, start, ref).diag.s
+    s_off = MPFISMC(cfg, 0.01, fuzzy=fuzzy).update(0.0, start, ref).diag.s
+    assert s_on == pytest.approx((0.0,) * 6, abs=1e-12)
+    assert min(abs(v) for v in s_off[:5]) > 0.05
+    far = dataclasses.replace(start, euler_rad=(0.5, 0.0, 0.1))         # I_φ would be −1.7: clamped at −1
+    c = MPFISMC(surf, 0.01, fuzzy=fuzzy)
+    c.update(0.0, far, ref)
+    assert c._I[3] == -cfg.sliding.integral_limit.phi
