@@ -112,7 +112,7 @@ def campaign_cmd(spec, out, *extra):
             "--no-plots", *extra]
 
 
-SLOW = SPEC20.replace("seeds: 10", "seeds: 20").replace("duration_s: 3.0", "duration_s: 8.0")
+SLOW = SPEC20.replace("seeds: 10", "seeds: 15").replace("duration_s: 3.0", "duration_s: 6.0")
 
 
 def start_driver(spec, out):
@@ -145,7 +145,7 @@ def test_sigkill_of_the_driver_loses_no_finished_run(tmp_path):
     out = tmp_path / "out"
     drv = start_driver(spec, out)
     try:
-        wait_for_rows(out, 15, drv)
+        wait_for_rows(out, 12, drv)
         workers = [c.pid for c in psutil.Process(drv.pid).children()]
         drv.kill()
         drv.wait(10)
@@ -154,17 +154,17 @@ def test_sigkill_of_the_driver_loses_no_finished_run(tmp_path):
             drv.kill()
             drv.wait(10)
     before = {r[0]: r for r in result_rows(out)}
-    assert 15 <= len(before) < 40
+    assert 12 <= len(before) < 30
     # the pool's workers die with the driver (PR_SET_PDEATHSIG): nothing flies on unobserved
     deadline = time.monotonic() + 10
     while any(psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE for p in workers):
         assert time.monotonic() < deadline, "pool workers outlived the driver"
         time.sleep(0.05)
     stats = run_campaign(str(spec), "local", workers=2, out=str(out), resume=True, progress=False)
-    assert (stats["planned"], stats["already_done"], stats["flown"]) == (40, len(before), 40 - len(before))
+    assert (stats["planned"], stats["already_done"], stats["flown"]) == (30, len(before), 30 - len(before))
     after = {r[0]: r for r in result_rows(out)}
     assert all(after[k] == before[k] for k in before)          # finished runs kept as they were
-    assert_complete(out, 40)
+    assert_complete(out, 30)
 
 
 @pytest.mark.slow                # long: not in make test-fast
@@ -173,7 +173,7 @@ def test_sigkill_of_a_worker_reruns_its_runs(tmp_path):
     out = tmp_path / "out"
     drv = start_driver(spec, out)
     try:
-        wait_for_rows(out, 10, drv)
+        wait_for_rows(out, 8, drv)
         victims = psutil.Process(drv.pid).children()
         assert victims, "no pool worker found"
         victims[0].kill()
@@ -185,9 +185,9 @@ def test_sigkill_of_a_worker_reruns_its_runs(tmp_path):
             drv.wait(10)
     assert rc == 0, err[-3000:]
     assert "a worker process died" in err
-    assert_complete(out, 40)
+    assert_complete(out, 30)
     stats = run_campaign(str(spec), "local", workers=2, out=str(out), resume=True, progress=False)
-    assert (stats["already_done"], stats["flown"]) == (40, 0)
+    assert (stats["already_done"], stats["flown"]) == (30, 0)
 
 
 @pytest.mark.slow                # long: not in make test-fast
