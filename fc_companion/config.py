@@ -349,6 +349,8 @@ class LinkConfig:
                                      doc="autopilot time going back by more than this is a reboot")
     timesync_interval_s: float = param(1.0, lo=0.0, hi=60.0, unit="s",
                                        doc="TIMESYNC requests (link round trip) every this much autopilot time (0: off)")
+    disable_unused_streams: bool = param(True, doc="ask the autopilot to stop streams the daemon does not read "
+                                                  "(SET_MESSAGE_INTERVAL -1; PX4's onboard link sends ~30 kinds)")
     stream_budget_fraction: float = param(0.5, lo=0.05, hi=1.0,
                                           doc="serial links: fraction of the baud rate the state stream may use "
                                               "(the control rate is capped to fit)")

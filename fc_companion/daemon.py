@@ -105,6 +105,7 @@ class Daemon:
         self.designed_controller = None
         self._builder = None
         self.build_error: Exception | None = None
+        self._asked_off: set[int] = set()
         self._t0 = self.mono
         self._hb_next = -math.inf
         self._ts_next = -math.inf
@@ -237,6 +238,18 @@ class Daemon:
         ts, tc = self._target()
         self.link.send(self.link.mav.param_set_encode(ts, tc, name.encode(), value, ptype))
 
+    # message ids that are not streams (sent on events), never worth a SET_MESSAGE_INTERVAL
+    _NOT_STREAMS = frozenset({410, 411, 22, 77, 253, 111})   # EVENT, CURRENT_EVENT_SEQUENCE, PARAM_VALUE, ...
+
+    def _streams_off(self) -> None:
+        """Ask the autopilot once to stop each stream the daemon skips unparsed."""
+        for mid in self.link.skipped_ids - self._asked_off:
+            self._asked_off.add(mid)
+            if mid not in self._NOT_STREAMS:
+                self._send_interval(mid, -1)
+        if len(self._asked_off) == len(self.link.skipped_ids) and self._asked_off:
+            log.debug("streams asked off: %s", sorted(self._asked_off))
+
     def send_due_commands(self) -> None:
         v = self.view
         for cmd, p, tries in self.commands.due(self.mono):
@@ -319,6 +332,8 @@ class Daemon:
             m.on_reboot(now)
         self._heartbeat(now)
         self._timesync(now)
+        if self.cfg.link.disable_unused_streams and self.link.skipped_ids and self.view.target_system:
+            self._streams_off()
         m.step(now, events)
         self.params.poll(mono)
         self.send_due_commands()

@@ -207,6 +207,7 @@ class MavLink:
             mavlink2.MAVLink_local_position_ned_message)} if self.fast else {}
         self.accept_ids: frozenset[int] | None = None   # None: parse everything
         self.skipped = 0
+        self.skipped_ids: set[int] = set()
         self._fp_att = fastmav.FastPacker(mavlink2.MAVLink_set_attitude_target_message)
         self._fp_act = fastmav.FastPacker(mavlink2.MAVLink_set_actuator_control_target_message)
 
@@ -265,6 +266,7 @@ class MavLink:
                 if self.accept_ids is not None and msgid is not None and msgid not in self.accept_ids:
                     # a message nobody here reads (PX4's onboard link streams ~30 kinds): not parsed
                     self.skipped += 1
+                    self.skipped_ids.add(msgid)
                     cls = mavlink2.mavlink_map.get(msgid)
                     self.received[cls.msgname if cls is not None else f"UNKNOWN_{msgid}"] += 1
                     if self.tlog is not None:

@@ -187,9 +187,12 @@ class VehicleView:
         bad = need & ~health
         self.sensors_ok = bad == 0
         self.unhealthy_sensors = [n for b, n in SENSOR_NAMES.items() if bad & b]
-        # pre-arm check bit (PX4 and ArduPilot set it when the vehicle would arm)
-        self.prearm_ok = bool(health & MAV_SYS_STATUS_PREARM_CHECK) if present & MAV_SYS_STATUS_PREARM_CHECK \
-            else None
+        # pre-arm check bit: ArduPilot sets it in present/enabled/health; PX4 only in health, once
+        # it would arm (docs/sitl.md; PX4's SYS_STATUS.hpp), so on PX4 a clear bit means "not yet"
+        if present & MAV_SYS_STATUS_PREARM_CHECK or self.autopilot == "px4":
+            self.prearm_ok = bool(health & MAV_SYS_STATUS_PREARM_CHECK)
+        else:
+            self.prearm_ok = None
         self.ahrs_ok = bool(health & MAV_SYS_STATUS_AHRS) if present & enabled & MAV_SYS_STATUS_AHRS else None
         return []
 

@@ -84,10 +84,10 @@ class Mission:
             self.run.log_tail(30)))
 
 
-def daemon_command(autopilot: str, log_dir: Path, *, mode: str, port: int, sets=(), config: Path | None = None,
-                   extra=()) -> list[str]:
+def daemon_command(autopilot: str, log_dir: Path, *, mode: str, port: int | None = None, sets=(),
+                   config: Path | None = None, extra=(), connect: str | None = None) -> list[str]:
     cmd = [sys.executable, "-m", "fc_companion.cli", "--log-level", "info", "run",
-           "--config", str(config or CONFIGS[autopilot]), "--connect", f"udpin:127.0.0.1:{port}",
+           "--config", str(config or CONFIGS[autopilot]), "--connect", connect or f"udpin:127.0.0.1:{port}",
            "--mode", mode, "--log-dir", str(log_dir), "--json", str(log_dir / "run.json"), "--quiet"]
     for s in sets:
         cmd += ["--set", s]
@@ -96,9 +96,15 @@ def daemon_command(autopilot: str, log_dir: Path, *, mode: str, port: int, sets=
 
 def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", speedup: float = 5.0,
                   sets=(), params: dict | None = None, config: Path | None = None, link_via: list[str] | None = None,
-                  watcher_kw: dict | None = None) -> Mission:
-    """The autopilot and the daemon started at the same moment (a cold boot, as on a vehicle)."""
-    if autopilot == "px4":
+                  watcher_kw: dict | None = None, over_pty: int | None = None) -> Mission:
+    """The autopilot and the daemon started at the same moment (a cold boot, as on a vehicle).
+    ``over_pty``: ArduPilot's serial0 on a pty pair throttled to that baud rate, the daemon on the
+    other end (no ground-station port then: the watcher listens on an unused one)."""
+    connect = None
+    if over_pty is not None:
+        run = sitl.ardupilot_over_pty(over_pty, name=name, speedup=speedup, params=params)
+        connect = run.client_device
+    elif autopilot == "px4":
         run = sitl.px4(name, speed_factor=speedup, params=params)
     else:
         run = sitl.ardupilot(name, speedup=speedup, params=params)
@@ -111,8 +117,8 @@ def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", sp
                             "--b", f"udpout:127.0.0.1:{LINKEM_PORT}", "--stats", str(run.run_dir / "linkem.json"),
                             *link_via], "fc-linkem", cwd=REPO)
         port = LINKEM_PORT
-    daemon = run.spawn(daemon_command(autopilot, log_dir, mode=mode, port=port, sets=sets, config=config),
-                       "fc-companion", env={"PYTHONPATH": str(REPO)}, cwd=REPO)
+    daemon = run.spawn(daemon_command(autopilot, log_dir, mode=mode, port=port, sets=sets, config=config,
+                                      connect=connect), "fc-companion", env={"PYTHONPATH": str(REPO)}, cwd=REPO)
     kw = {"fast_heartbeat_hz": 10.0}
     kw.update(watcher_kw or {})
     w = run.watcher(**kw)

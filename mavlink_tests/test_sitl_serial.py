@@ -56,3 +56,27 @@ def test_heartbeats_over_pty_pairs_at_57600_and_921600_within_the_baud_budget(si
     finally:
         for c in conns.values():
             c.close()
+
+
+@pytest.mark.timeout(300)
+def test_daemon_flies_over_serial_at_57600_and_921600(sitl, record_property):
+    """The daemon on the client end of the pty pairs (``--connect /dev/pts/M,BAUD``), ArduPilot in real
+    time (a serial link's budget is per wall second): the daemon sizes its state stream and control
+    rate from the baud rate it is given (57600: ~25 Hz of ATTITUDE_QUATERNION + LOCAL_POSITION_NED in
+    half the link), the 57600 link stays within its byte budget, and the hover mission completes at
+    both rates."""
+    from mavlink_tests.sitl_flight import start_mission
+    sets = ("trajectory.duration_s=6", "trajectory.waypoints.points=[{pos_m: [0, 0, 2], dwell_s: 6}]")
+    ms = {b: start_mission(sitl, "ardupilot", f"ap-serial-{b}", speedup=1.0, over_pty=b, sets=sets)
+          for b in (57600, 921600)}
+    for b, m in ms.items():
+        m.wait(240)
+        assert m.rc == 0 and m.summary.get("reason") == "mission flown; landed", (b, m.explain())
+    rate = {b: m.summary["rate_hz"] for b, m in ms.items()}
+    record_property("control_rate_hz", rate)
+    assert rate[57600] < 50 and rate[921600] == 50, rate          # sized from the baud rate
+    # what went over the 57600 link: within its byte budget (the bridge counts the bytes)
+    run = ms[57600].run
+    wall = max(1e-6, ms[57600].wall_s)
+    assert run.pty.bytes_ap_to_client / wall <= 1.05 * 57600 / 10
+    assert run.pty.bytes_client_to_ap / wall <= 0.5 * 57600 / 10       # our setpoints: well inside

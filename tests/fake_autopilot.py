@@ -137,8 +137,9 @@ class FakeAutopilot:
 
     def status(self) -> None:
         bits = 0b111
-        present = bits | (0x10000000 if self.prearm_ok is not None else 0)
-        health = bits | (0x10000000 if self.prearm_ok else 0)
+        # PX4 sets the pre-arm bit in health only (docs/sitl.md); None: a PX4 that says it is ready
+        present = bits
+        health = bits | (0x10000000 if self.prearm_ok in (True, None) else 0)
         self.send(self.mav.sys_status_encode(present, present, health, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0))
         self.send(self.mav.extended_sys_state_encode(0, self.landed))
 

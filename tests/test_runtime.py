@@ -148,6 +148,7 @@ def test_envelope_limits_persist_and_the_fence_tightens_them():
 def test_prearm_refusals_retried_only_with_a_reason():
     assert is_prearm_refusal(1, [])                                        # PX4 TEMPORARILY_REJECTED
     assert is_prearm_refusal(4, ["PreArm: Need Position Estimate"])       # ArduPilot FAILED + PreArm
+    assert is_prearm_refusal(4, ["Arm: Throttle too high"])               # ... or its "Arm:" checks
     assert not is_prearm_refusal(4, ["Arming checks disabled"])
     assert not is_prearm_refusal(2, ["PreArm: Throttle too high"])        # DENIED is final
 

@@ -162,7 +162,7 @@ class Readiness:
 
 def _is_prearm_text(text: str) -> bool:
     t = text.lower()
-    return t.startswith("prearm") or "arming denied" in t or "resolve system health" in t or "preflight" in t
+    return t.startswith(("prearm", "arm:")) or "arming denied" in t or "resolve system health" in t or "preflight" in t
 
 
 def is_prearm_refusal(result: int, texts: list[str]) -> bool:
@@ -170,5 +170,5 @@ def is_prearm_refusal(result: int, texts: list[str]) -> bool:
     a refusal with a "PreArm:"/"Arming denied" STATUSTEXT (ArduPilot answers FAILED)."""
     if result == 1:                   # MAV_RESULT_TEMPORARILY_REJECTED (PX4: health not ready yet)
         return True
-    # ArduPilot: MAV_RESULT_FAILED with its "PreArm: ..." reasons; a DENIED is final
-    return result == 4 and any(t.lower().startswith("prearm") for t in texts)
+    # ArduPilot: MAV_RESULT_FAILED with its "PreArm: ..." / "Arm: ..." reasons; a DENIED is final
+    return result == 4 and any(t.lower().startswith(("prearm", "arm:")) for t in texts)
