@@ -60,6 +60,17 @@ def cmd_bench(args) -> int:
     """Reports, never fails on a figure: every target printed ✓/✗ and in the JSON as
     {"value", "target", "met"}; exit 0 whenever everything could be measured, 1 (with the error)
     when something could not."""
+    if args.sitl:                           # flight quality on PX4 SIH and ArduPilot SITL: fc_companion/bench_sitl.py
+        try:
+            from .bench_sitl import format_sitl_bench, run_sitl_bench
+        except ImportError as exc:
+            log.error("bench --sitl needs a checkout of the repository (mavlink_tests/): %s", exc)
+            return 1
+        res = run_sitl_bench(args.sitl_dir, speedup=args.sitl_speedup)
+        print(format_sitl_bench(res))
+        if args.json:
+            _write_json(args.json, {"sitl": res})
+        return 0
     if args.campaign:                       # the campaign figures alone (issue 11): fc_companion/bench_campaign.py
         from .bench_campaign import format_campaign_bench, run_campaign_bench
         res = run_campaign_bench(args.campaign_flights)
@@ -150,13 +161,30 @@ def cmd_campaign(args) -> int:
 PROFILE_CONFIGS = {"sim": "companion.yaml", "px4": "px4.yaml", "ardupilot": "ardupilot.yaml"}
 
 
+def deep_merge(base, frag, source: str):
+    """``frag`` over ``base``: mappings merged key by key, anything else replaced."""
+    if not isinstance(frag, dict):
+        raise ConfigError(source, "", f"a config fragment must be a mapping, got {type(frag).__name__}")
+    out = dict(base) if isinstance(base, dict) else {}
+    for k, v in frag.items():
+        out[k] = deep_merge(out.get(k), v, source) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
 def load_companion_config(args):
     """The run configuration: --config or the profile's bundled file, then command-line overrides."""
     from fc_common.schema import load_file, load_mapping, read_yaml, replace_path
     from .config import CompanionConfig
     from .trajectory import TrajectoryConfig
     path = config_path(args.config, PROFILE_CONFIGS[args.profile or "sim"])
-    cfg = load_file(CompanionConfig, path)
+    if getattr(args, "with_", None):
+        # fragments (e.g. `fc-companion identify`'s controller.inner_loop) merged over the file
+        data = read_yaml(path) or {}
+        for frag in args.with_:
+            data = deep_merge(data, read_yaml(frag) or {}, frag)
+        cfg = load_mapping(CompanionConfig, data, f"{path} + {' + '.join(args.with_)}")
+    else:
+        cfg = load_file(CompanionConfig, path)
     if args.profile and args.config and cfg.profile_name != args.profile:
         raise ConfigError("--profile", "profile", f"{args.profile!r} given but {path} is for {cfg.profile_name!r}")
     overrides = [("link.connect", args.connect, "--connect"), ("output.mode", args.mode, "--mode"),
@@ -199,7 +227,10 @@ def format_run_summary(s: dict) -> str:
              f"profile {s['profile']}, output {s['output_mode']}, {s['rate_hz']:g} Hz"
              f"{' lockstep' if s['lockstep'] else ''}, trajectory {s['trajectory']}, controller {s['controller']}"]
     f = s.get("flight")
-    if f:
+    if f and "window_0_40" not in f:            # position mode: the autopilot's controller flew
+        lines.append(f"flown {f['t_end_s']:.2f} s; position error RMS {f['position_error_rms_m']:.3f} m, "
+                     f"max {f['position_error_max_m']:.3f} m")
+    elif f:
         w, a = f["window_0_40"], f["whole_run"]
         lines.append(f"flown {f['t_end_s']:.2f} s, {f['ticks']} control ticks")
         lines.append(f"{'':8s}{'ISE_paper 0-40':>16s}{'ISE_paper all':>16s}{'ISE all':>12s}{'max |e|':>10s}")
@@ -211,10 +242,12 @@ def format_run_summary(s: dict) -> str:
             lines.append(f"{n:8s}{w['iadu'][n]:16.4f}{a['iadu'][n]:16.4f}")
     lp = s["loop"]
     la, bare, cu, lat = lp["lateness_us"], lp["bare_timer_lateness_us"], lp["compute_us"], lp["state_to_setpoint_us"]
-    lines.append(f"loop: {lp['ticks']} ticks, {lp['overruns']} overruns; lateness p50 {la['median']:.0f} us "
+    rate = lp.get("autopilot_clock_rate")
+    lines.append(f"loop: {lp['ticks']} ticks, {lp['overruns']} overruns"
+                 f"{f', autopilot clock x{rate:.2f}' if rate else ''}; wake-up lateness p50 {la['median']:.0f} us "
                  f"p99 {la['p99']:.0f} us (bare timer p50 {bare['median']:.0f} p99 {bare['p99']:.0f}); "
-                 f"compute p50 {cu['median']:.0f} us p99 {cu['p99']:.0f} us; "
-                 f"state->setpoint p50 {lat['median']:.0f} us p99 {lat['p99']:.0f} us")
+                 f"processing p50 {cu['median']:.0f} us p99 {cu['p99']:.0f} us; "
+                 f"state age at send p50 {lat['median']:.0f} us p99 {lat['p99']:.0f} us")
     c = s["counters"]
     lines.append(f"counters: setpoints {c['setpoints_sent']}, controller errors {c['controller_errors']}, "
                  f"non-finite {c['nonfinite_outputs']}, level-hover ticks {c['level_hover_ticks']}, "
@@ -395,6 +428,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only the campaign figures: N paper flights in a plain loop, the local engine and Ray "
                         "at 1 and 2 workers (about 4 minutes for 200)")
     p.add_argument("--campaign-flights", type=int, default=200, metavar="N", help="flights of --campaign (200)")
+    p.add_argument("--sitl", action="store_true",
+                   help="only the SITL flight-quality figures: every controller and the autopilot's own position "
+                        "controller on PX4 SIH and ArduPilot SITL (PX4_SITL_DIR, ARDUPILOT_SITL_DIR; a checkout)")
+    p.add_argument("--sitl-dir", help="keep the SITL flights' records here (default: a temporary folder)")
+    p.add_argument("--sitl-speedup", type=float, default=5.0, help="SITL speed-up of --sitl (5)")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("campaign", help="Monte Carlo campaign from a spec (or: campaign report DIR)")
@@ -421,6 +459,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", help="write flight.csv, flight.tlog and summary.json here")
     p.add_argument("--json", help="write the summary as JSON to PATH")
     p.add_argument("--signing-key", help="file with the 32-byte MAVLink 2 signing key")
+    p.add_argument("--with", dest="with_", action="append", default=[], metavar="FRAGMENT.yaml",
+                   help="merge a config fragment over --config (repeatable), e.g. the controller.inner_loop "
+                        "that `fc-companion identify` wrote")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key (dotted, YAML value; repeatable), e.g. --set mission.takeoff_alt_m=2")
     p.add_argument("--describe", action="store_true", help="print every config key with type, range, default; exit")

@@ -101,7 +101,6 @@ class Daemon:
         self.last_ref: Reference | None = None
         self.last_jump: tuple[float, float, float] | None = None
         self.progress = progress
-        self.predictor = None
         self.designed_controller = None
         self._builder = None
         self.build_error: Exception | None = None
@@ -171,10 +170,12 @@ class Daemon:
                 fuzzy = cached_fuzzy_slope(self.cfg.controller.fuzzy)
             ccfg = self.controller_config()
             self.controller = make_controller(ccfg, name, self.period, fuzzy=fuzzy)
-        if self.cfg.loop.compensate_latency and self.predictor is None:
-            from .control.prediction import StatePredictor
+        if self.cfg.loop.compensate_latency and not hasattr(self.controller, "set_link_delay"):
+            # latency compensation: the controller flown on the state predicted to when its setpoint
+            # takes effect (control.prediction; the improved variant on an autopilot already is one)
+            from .control.prediction import PredictedController
             c = self.cfg.controller
-            self.predictor = StatePredictor(c.inner_loop, c.mass_kg, c.gravity_m_s2)
+            self.controller = PredictedController(self.controller, c.inner_loop, c.mass_kg, c.gravity_m_s2)
 
     def controller_config(self):
         """The controller's settings: the configured ones, or (``controller.design.rule``) the
@@ -407,11 +408,10 @@ class Daemon:
                                 ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
             self.last_ref = ref
             if not position_mode:
-                if self.predictor is not None:
-                    state, ref = self._predict(state, ref, t, now)
+                setter = getattr(self.controller, "set_link_delay", None)
+                if setter is not None:
+                    setter(self._link_delay(now, state))
                 cmd = self._run_controller(t, state, ref, now)
-                if cmd is not None and self.predictor is not None:
-                    self.predictor.record(sample.state.t_s, cmd)
         if cmd is not None:
             thrust, clipped = self.output.thrust_norm(cmd.thrust_n)
             if clipped:
@@ -433,26 +433,14 @@ class Daemon:
         if self.progress:
             self._progress(now, t_send)
 
-    def _predict(self, state, ref: Reference, t: float, now: float):
-        """Latency compensation: the state moved forward to when this setpoint takes effect
-        (its age now + the link's one-way delay + the inner loop's delay), and the reference there."""
+    def _link_delay(self, now: float, state) -> float:
+        """From a sample's stamp to its setpoint taking effect at the autopilot (autopilot seconds):
+        the uplink and the downlink (the TIMESYNC round trip) and the time the sample has waited
+        here since it arrived, bounded to [0, 2] s."""
         rtt = self.timesync.rtt_s
-        down = (rtt / 2 if rtt is not None else 0.0) * self.clock_rate
-        age = max(0.0, now - state.t_s)
-        link = age + down
-        d = self.cfg.controller.inner_loop.delay_s
-        horizon = link + 0.5 * (d[0] + d[1])
-        try:
-            pred = self.predictor.predict(state, horizon, link)
-        except ValueError as exc:
-            log.warning("prediction refused (%s): the measured state is used", exc)
-            return state, ref
-        r = self.mission.traj(t + horizon)
-        a = self.mission.anchor
-        p = r.pos_m
-        ref2 = Reference(t, (p[0] + a[0], p[1] + a[1], p[2] + a[2]), r.vel_m_s, r.acc_m_s2, r.yaw_rad,
-                         r.yaw_rate_rad_s, r.yaw_acc_rad_s2)
-        return VehicleState(state.t_s, pred.pos_m, pred.vel_m_s, pred.euler_rad, pred.body_rate_rad_s), ref2
+        s = self.view.sample
+        here = self.state_age() if s is not None else 0.0          # arrival -> now, autopilot s
+        return min(2.0, max(0.0, here + (rtt if rtt is not None else 0.0) * self.clock_rate))
 
     def _run_controller(self, t: float, state, ref: Reference, now: float) -> Command | None:
         m = self.mission

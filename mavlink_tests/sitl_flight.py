@@ -160,3 +160,45 @@ def _dwell(m: Mission) -> float:
 
 def dump(m: Mission, path: Path) -> None:
     Path(path).write_text(json.dumps({"rc": m.rc, "summary": m.summary, "modes": m.modes()}, indent=1, default=str))
+
+
+class PlainSitl:
+    """The ``sitl`` fixture's factory outside pytest (``fc-companion bench --sitl``): runs under
+    ``root``, the builds from PX4_SITL_DIR / ARDUPILOT_SITL_DIR, everything stopped by ``close()``."""
+
+    def __init__(self, root: Path):
+        from mavlink_tests.harness import ProcessGroup
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.group = ProcessGroup(self.root / "procs")
+        self.runs: list = []
+
+    def _need(self, which: str) -> Path:
+        from mavlink_tests.sitl import find_ardupilot, find_px4
+        d, why = (find_px4 if which == "px4" else find_ardupilot)()
+        if d is None:
+            raise RuntimeError(why)
+        return d
+
+    def px4(self, name: str, **kw):
+        from mavlink_tests.sitl import Px4Sitl
+        run = Px4Sitl(self.group, self.root / name, self._need("px4"), **kw)
+        self.runs.append(run)
+        return run.start()
+
+    def ardupilot(self, name: str, **kw):
+        from mavlink_tests.sitl import ArduPilotSitl
+        run = ArduPilotSitl(self.group, self.root / name, self._need("ardupilot"), **kw)
+        self.runs.append(run)
+        return run.start()
+
+    def stop(self, run) -> None:
+        run.stop()
+
+    def close(self) -> None:
+        for run in reversed(self.runs):
+            try:
+                run.stop()
+            except Exception:  # noqa: BLE001 - reach every run
+                pass
+        self.group.stop_all()

@@ -415,7 +415,8 @@ class Mission:
         log.info("armed after %.1f s of start-up%s", now - (self.start_t or now),
                  f" ({self.arm_refusals} refusals)" if self.arm_refusals else "")
         if self.cfg.profile.autopilot == "ardupilot":
-            if ms.takeoff_by == "autopilot":
+            # position targets do not lift an ArduPilot off the ground in GUIDED: its own take-off does
+            if ms.takeoff_by == "autopilot" or self.cfg.output.mode == "position":
                 self._takeoff(now)
             else:
                 self._start_flight(now, climb=True)     # GUIDED_NOGPS already engaged; the climb is ours

@@ -30,6 +30,7 @@ class Records:
         self.csv = None
         self._csv_file = None
         self.history: list[tuple] = []
+        self.track: list[tuple] = []           # (t, pos, ref pos) of every flight tick
         self.lateness_us: list[float] = []
         self.compute_us: list[float] = []
         self.state_age_us: list[float] = []
@@ -47,6 +48,7 @@ class Records:
              segment: str, new_state: bool) -> None:
         """One control tick of the flight (FLY or STALE)."""
         st = sample.state
+        self.track.append((t, st.pos_m, ref.pos_m))
         self.lateness_us.append(lateness_s * 1e6)
         self.compute_us.append(compute_s * 1e6)
         if state_age_s is not None and new_state:
@@ -82,9 +84,15 @@ class Records:
             self.csv = None
 
     def flight_summary(self, wall_s: float | None) -> dict | None:
-        if not self.history:
-            return None
         import numpy as np
+        if not self.history:
+            if not self.track:
+                return None
+            # no controller commands (output mode position: the autopilot's own controller flew)
+            t = np.asarray([x[0] for x in self.track])
+            e = np.linalg.norm(np.asarray([x[1] for x in self.track]) - np.asarray([x[2] for x in self.track]), axis=1)
+            return {"ticks": int(t.size), "t_end_s": float(t[-1]), "wall_s": wall_s,
+                    "position_error_rms_m": float(np.sqrt(np.mean(e ** 2))), "position_error_max_m": float(np.max(e))}
         cols = list(zip(*self.history))
         t = np.asarray(cols[0])
         err = np.asarray(cols[5])
