@@ -243,13 +243,15 @@ class Daemon:
     _NOT_STREAMS = frozenset({410, 411, 22, 77, 253, 111})   # EVENT, CURRENT_EVENT_SEQUENCE, PARAM_VALUE, ...
 
     def _streams_off(self) -> None:
-        """Ask the autopilot once to stop each stream the daemon skips unparsed."""
-        for mid in self.link.skipped_ids - self._asked_off:
+        """Ask the autopilot once to stop each stream of its own that the daemon skips unparsed (a
+        known message type it sent at least 3 times: a stream). Only the autopilot's own frames are
+        counted (link.watch_source): another sender's are never a reason to send anything."""
+        for mid, n in self.link.skipped_from_source.items():
+            if n < 3 or mid in self._asked_off:
+                continue
             self._asked_off.add(mid)
-            if mid not in self._NOT_STREAMS:
+            if mid not in self._NOT_STREAMS and mid in M.mavlink_map:
                 self._send_interval(mid, -1)
-        if len(self._asked_off) == len(self.link.skipped_ids) and self._asked_off:
-            log.debug("streams asked off: %s", sorted(self._asked_off))
 
     def send_due_commands(self) -> None:
         v = self.view
@@ -333,8 +335,11 @@ class Daemon:
             m.on_reboot(now)
         self._heartbeat(now)
         self._timesync(now)
-        if self.cfg.link.disable_unused_streams and self.link.skipped_ids and self.view.target_system:
-            self._streams_off()
+        if self.cfg.link.disable_unused_streams and self.view.target_system:
+            if self.link.watch_source is None:
+                self.link.watch_source = (self.view.target_system, self.view.target_component)
+            elif len(self.link.skipped_from_source) > len(self._asked_off):
+                self._streams_off()
         m.step(now, events)
         self.params.poll(mono)
         self.send_due_commands()

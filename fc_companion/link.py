@@ -207,7 +207,8 @@ class MavLink:
             mavlink2.MAVLink_local_position_ned_message)} if self.fast else {}
         self.accept_ids: frozenset[int] | None = None   # None: parse everything
         self.skipped = 0
-        self.skipped_ids: set[int] = set()
+        self.watch_source: tuple[int, int] | None = None      # (sysid, compid) whose skips are counted
+        self.skipped_from_source: dict[int, int] = {}         # message id -> frames skipped
         self._fp_att = fastmav.FastPacker(mavlink2.MAVLink_set_attitude_target_message)
         self._fp_act = fastmav.FastPacker(mavlink2.MAVLink_set_actuator_control_target_message)
 
@@ -266,7 +267,10 @@ class MavLink:
                 if self.accept_ids is not None and msgid is not None and msgid not in self.accept_ids:
                     # a message nobody here reads (PX4's onboard link streams ~30 kinds): not parsed
                     self.skipped += 1
-                    self.skipped_ids.add(msgid)
+                    if self.watch_source is not None and (data[5], data[6]) == self.watch_source:
+                        n = self.skipped_from_source.get(msgid)
+                        if n is not None or len(self.skipped_from_source) < 512:
+                            self.skipped_from_source[msgid] = (n or 0) + 1
                     cls = mavlink2.mavlink_map.get(msgid)
                     self.received[cls.msgname if cls is not None else f"UNKNOWN_{msgid}"] += 1
                     if self.tlog is not None:

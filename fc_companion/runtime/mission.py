@@ -103,6 +103,7 @@ class Mission:
         self._engage_asked_wall = 0.0
         self._takeoff_sent_wall = 0.0
         self._takeoff_wait_param = False
+        self._takeoff_abandoned = False
         self._climb_pending = False
         self._optional_params: list[str] = []
         self._ready_since: float | None = None
@@ -436,6 +437,7 @@ class Mission:
         p7 = alt if self.cfg.profile.autopilot == "ardupilot" else math.nan
         self.cmd(M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, math.nan, math.nan, math.nan, p7))
         self._takeoff_wait_param = False
+        self._takeoff_abandoned = False
         self._takeoff_sent_wall = self.d.mono
         self.set_phase(Phase.TAKEOFF, now, f"take-off to {alt:g} m asked")
 
@@ -463,6 +465,17 @@ class Mission:
             else:
                 self.exit(EXIT_ABORTED, f"the autopilot disarmed during take-off {self.takeoff_attempts} times{why}", now)
             return
+        if v.autopilot == "px4" and v.in_mode(4, -1) and (v.custom_mode >> 24) & 0xFF == 6 \
+                and now - self.phase_t > 0.5:
+            # PX4 landing during its own take-off: its failsafe (SIH under load loses its GPS: "invalid
+            # setpoints", "blind land"); wait for the landing, then start up again (above)
+            if not self._takeoff_abandoned:
+                self._takeoff_abandoned = True
+                log.warning("the autopilot abandoned its take-off and lands%s: waiting for it to disarm",
+                            self.reason_text(self._takeoff_sent_wall - 1.0))
+            if now - self.phase_t > self.cfg.mission.land_timeout_s:
+                self.exit(EXIT_ABORTED, "the autopilot abandoned its take-off and did not disarm", now)
+            return
         if res is not None and res != MAV_RESULT_ACCEPTED:
             self.exit(EXIT_ABORTED, f"takeoff refused: {RESULT_NAMES.get(res, res)}"
                                     f"{self.reason_text(self._takeoff_sent_wall - 1.0)}", now)
@@ -485,7 +498,13 @@ class Mission:
 
     # ------------------------------------------------------------------ engaging
     def _ph_stream(self, now, events):
-        # level-hover setpoints flow from the control step; after pre_stream_s ask for the mode
+        # level-hover setpoints flow from the control step; after pre_stream_s ask for the mode —
+        # not while the autopilot reports its estimate bad (it may have lost its GPS since arming)
+        if self.d.view.estimator_ok is False:
+            self.d.readiness.report(now, ["waiting for the estimator before engaging"])
+            if self._startup_expired(now):
+                self.exit(EXIT_ABORTED, "the autopilot's estimate stayed bad: not engaging", now)
+            return
         if self.mission_time(now) - self.phase_mt >= self.cfg.mission.pre_stream_s:
             self.mode_cmd("offboard")
             self.engage_ack_hb = None
@@ -692,10 +711,28 @@ class Mission:
                 self.land_reason = f"autopilot failsafe ({mode}) after link loss; landed"
                 self.land_exit = EXIT_ABORTED
             else:
+                self._ensure_safe()
                 self.exit(EXIT_ABORTED, f"aborted by the autopilot's failsafe after link loss (mode {mode})", now)
         else:
             self.exit(EXIT_ABORTED, f"vehicle taken out of control mode by the pilot or a ground station "
                                     f"(mode {mode}): yielding{self.reason_text(self.d.mono - 2.0)}", now)
+
+    def in_safe_mode(self) -> bool:
+        """Hold, land or return: a mode the vehicle can be left in without a companion."""
+        v, pr = self.d.view, self.cfg.profile
+        if pr.autopilot == "px4":
+            main, sub = (v.custom_mode >> 16) & 0xFF, (v.custom_mode >> 24) & 0xFF
+            return main == 4 and sub in (3, 5, 6)               # AUTO.LOITER, AUTO.RTL, AUTO.LAND
+        return v.custom_mode in (pr.hold_mode, pr.land_mode, 6)    # + RTL
+
+    def _ensure_safe(self) -> None:
+        """Leaving the vehicle after a link loss: if the autopilot's own failsafe put it in a mode
+        that needs a pilot (PX4's default offboard-loss action is POSCTL; PX4 returns to OFFBOARD
+        once setpoints flow again), ask for the failsafe action before yielding."""
+        if self.d.view.armed and not self.in_safe_mode():
+            log.warning("the autopilot's failsafe left it in %s: %s requested before yielding",
+                        self.d.view.mode, self.cfg.failsafe.action.upper())
+            self.mode_cmd(self.cfg.failsafe.action)
 
     def complete(self, now: float) -> None:
         if self.fly_wall is not None:
@@ -744,6 +781,7 @@ class Mission:
                 self.land_reason = f"heartbeat lost, back in {v.mode}: LAND requested after link loss; landed"
                 self.land_exit = EXIT_ABORTED
             else:
+                self._ensure_safe()
                 self.exit(EXIT_ABORTED, f"link lost; the autopilot is in {v.mode}: yielding", now)
         elif now - self.phase_t > self.cfg.link.connect_timeout_s:
             self.exit(EXIT_ABORTED, "autopilot heartbeat lost and not back", now)
