@@ -146,11 +146,11 @@ def run_udp_bench(out: Path | None = None, sim_bench: bool = True) -> dict:
         r = subprocess.run([sys.executable, "-m", "sim.bench", "--duration", "30", "--seconds", "8", "--json", str(path)],
                            cwd=ROOT, env=dict(os.environ, MAVLINK20="1"), check=False, capture_output=True,
                            text=True, timeout=600)
-        if r.returncode != 0 or not path.exists():
+        res["sim"] = json.loads(path.read_text()) if path.exists() else None
+        part_errors = (res["sim"] or {}).get("errors", [])
+        err += [f"python -m sim.bench: {e}" for e in part_errors]
+        if r.returncode != 0 and not part_errors:
             err.append(f"python -m sim.bench exited {r.returncode}: {last_error_line(r.stderr)}")
-            res["sim"] = None
-        else:
-            res["sim"] = json.loads(path.read_text())
     return res
 
 

@@ -46,7 +46,8 @@ def _free_port() -> int:
 
 
 def responder(sock: socket.socket, n_steps: int, period_ms: int, hover_thrust: float,
-              offboard_at: int = 5, idle_timeout_s: float = 5.0, spin: bool = True) -> dict:
+              offboard_at: int = 5, idle_timeout_s: float = 5.0, spin: bool = True,
+              start_timeout_s: float = 120.0) -> dict:
     """Answer every ODOMETRY (stamp t) with the pre-packed SET_ATTITUDE_TARGET whose time_boot_ms is
     t/1000; before the echo of step ``offboard_at`` send DO_SET_MODE OFFBOARD once. Raw socket, no
     pymavlink on the hot path (frames packed up front)."""
@@ -64,15 +65,23 @@ def responder(sock: socket.socket, n_steps: int, period_ms: int, hover_thrust: f
     answered = 0
     sent_mode = False
     # busy-polling receive (a blocking wake-up costs 50-90 µs on a virtual machine); gives up after
-    # idle_timeout_s without data
+    # idle_timeout_s without data. Until the sim's first datagram it waits blocked (up to
+    # start_timeout_s): the sim's start-up (imports, kernels from the cache) can take longer than
+    # idle_timeout_s on a loaded machine, and a spinning responder would slow it down further
     sock.setblocking(False)
     last = len(frames) - 1
     mono = time.monotonic
     t_last = mono()
+    started = False
     while True:
         try:
             data, addr = recv(4096)
         except BlockingIOError:
+            if not started:
+                r, _, _ = select.select([sock], [], [], start_timeout_s)
+                if not r:
+                    break
+                continue
             if spin:
                 if mono() - t_last > idle_timeout_s:
                     break
@@ -82,6 +91,7 @@ def responder(sock: socket.socket, n_steps: int, period_ms: int, hover_thrust: f
                 break
             continue
         t_last = mono()
+        started = True
         # MAVLink 2 ODOMETRY: magic 0xFD, msgid 331 at bytes 7..9, time_usec at the payload start
         if len(data) < 18 or data[0] != 0xFD or data[7] != 0x4B or data[8] != 0x01 or data[9] != 0:
             continue
@@ -122,7 +132,7 @@ def run_lockstep_bench(duration_s: float = 60.0, period_ms: int = 10, model: str
         cmd += ["--set", "log.truth_rate_hz=1", "--set", "log.tlog=false"]
     t0 = time.perf_counter()
     try:
-        sim = subprocess.run(cmd, capture_output=True, text=True, timeout=duration_s * 2 + 120)
+        sim = subprocess.run(cmd, capture_output=True, text=True, timeout=max(60.0, 3 * duration_s + 30))
     finally:
         try:
             out, _ = resp.communicate(timeout=10)
@@ -208,13 +218,25 @@ def run_jitter_bench(seconds: float = 10.0, rate_hz: float = 250.0) -> dict:
             "bare_timer": _percentiles(bare)}
 
 
+def _part(res: dict, key: str, fn, *a, **kw) -> None:
+    """One measurement into ``res[key]``; a failure is a one-line entry of ``res["errors"]`` (the
+    other parts are still measured and reported)."""
+    try:
+        res[key] = fn(*a, **kw)
+    except Exception as exc:  # noqa: BLE001 - reported, with what failed
+        msg = str(exc).strip().splitlines()
+        res.setdefault("errors", []).append(f"{key}: {type(exc).__name__}: {msg[-1] if msg else ''}"[:500])
+        _log.error("%s not measured: %s", key, res["errors"][-1])
+
+
 def run_all(duration_s: float = 60.0, jitter_s: float = 10.0) -> dict:
     import platform
-    return {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                        "platform": platform.platform()},
-            "lockstep": run_lockstep_bench(duration_s),
-            "lockstep_no_logs": run_lockstep_bench(duration_s, truth=False),
-            "jitter": run_jitter_bench(jitter_s)}
+    res: dict = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
+                             "platform": platform.platform()}}
+    _part(res, "lockstep", run_lockstep_bench, duration_s)
+    _part(res, "lockstep_no_logs", run_lockstep_bench, duration_s, truth=False)
+    _part(res, "jitter", run_jitter_bench, jitter_s)
+    return res
 
 
 def format_results(res: dict) -> str:
@@ -251,16 +273,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", help="write the results as JSON")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
+    # the kernels first (compiled once, or loaded): no measurement pays a compilation
+    from sim.warmup import warm
+    warm()
+    res: dict = {}
     if a.what == "lockstep":
-        res = {"lockstep": run_lockstep_bench(a.duration, a.period_ms, a.model, truth=not a.no_logs)}
+        _part(res, "lockstep", run_lockstep_bench, a.duration, a.period_ms, a.model, truth=not a.no_logs)
     elif a.what == "jitter":
-        res = {"jitter": run_jitter_bench(a.seconds, a.rate)}
+        _part(res, "jitter", run_jitter_bench, a.seconds, a.rate)
     else:
         res = run_all(a.duration, a.seconds)
     print(format_results(res))
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=2) + "\n")
-    return 0
+    for e in res.get("errors", []):
+        print(f"not measured: {e}", file=sys.stderr)
+    return 1 if res.get("errors") else 0          # 0 whenever everything could be measured
 
 
 if __name__ == "__main__":
