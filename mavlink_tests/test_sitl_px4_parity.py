@@ -70,10 +70,13 @@ def test_api_streams_start_up_and_parameters_match_px4(sitl, procs, tmp_path, re
     px4 = StreamProbe(PX4_API_PORT, px4_run.ns)
     port = free_udp_port()
     simp = StreamProbe(port)
-    procs.start([sys.executable, "-m", "sim.cli", "--link", f"udpout:127.0.0.1:{port}", "--log-dir",
-                 str(tmp_path / "sim"), "--log-level", "warning"], "fc-sim")
     try:
-        got = {name: _start_up(p, 60) for name, p in (("px4", px4), ("sim", simp))}
+        # each one's start-up probed from its own boot (the sim started only when PX4's is done: on a
+        # loaded machine PX4's can take longer than the sim's 4 s refusal window)
+        got = {"px4": _start_up(px4, 60)}
+        procs.start([sys.executable, "-m", "sim.cli", "--link", f"udpout:127.0.0.1:{port}", "--log-dir",
+                     str(tmp_path / "sim"), "--log-level", "warning"], "fc-sim")
+        got["sim"] = _start_up(simp, 60)
         for name, g in got.items():
             assert g["first_arm"] == M.MAV_RESULT_TEMPORARILY_REJECTED, (name, g)
             st = g["first_status"]
