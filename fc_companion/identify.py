@@ -4,9 +4,13 @@
    with the controller wrapped by ``control.excitation.ExcitationController`` — small, bounded
    roll and pitch doublets on top of the normal controller, which keeps holding position.
 2. Fit: per axis, a first order + delay (``control.inner_loop.fit_first_order_delay``) of the
-   measured angle (``phi_rad``, ``theta_rad``) on the commanded one (``phi_cmd_rad``,
-   ``theta_cmd_rad``) over that axis's window of the flight CSV, on the samples' own times
-   (``stamp_ms``: the autopilot's clock; a repeated sample is dropped).
+   measured angle on the commanded one (``phi_cmd_rad``, ``theta_cmd_rad``) over that axis's
+   window of the flight, on the autopilot's clock: in real time the command as held from the moment
+   it left (the tick's ``autopilot_s`` + its compute time) and the attitude at its own stamps from
+   the flight's tlog (ODOMETRY or ATTITUDE_QUATERNION as received: ArduPilot's state rows carry
+   the older stamp of attitude and position); in lockstep, and without a tlog, the CSV's rows on
+   the samples' stamps (a repeated sample is dropped). The delay is then the one from a setpoint
+   leaving the companion to the attitude answering: the uplink and the autopilot's own.
 3. Write a YAML fragment ``controller: {inner_loop: {...}}`` that a run configuration takes
    (the figures the design rule, ``controller.design``, turns into the outer loop).
 
@@ -40,9 +44,11 @@ CONSERVATIVE = InnerLoopConfig(enabled=True, source="identify: conservative gues
                                tilt_max_rad=0.0)
 
 
-def read_records(path: str | Path) -> dict[str, np.ndarray]:
+def read_records(path: str | Path, clock_rate: float = 1.0) -> dict[str, np.ndarray]:
     """The controller ticks of a flight CSV (level-hover rows left out) as arrays: time (the sample's
-    own stamp when recorded, else the flight time), flight time, and the attitude columns."""
+    own stamp when recorded, else the flight time), flight time, the attitude columns, and — when
+    the CSV has them — the autopilot time each command left (``t_issue``: the tick's autopilot time
+    plus its compute time, wall µs × ``clock_rate``, the autopilot clock's rate over wall time)."""
     with open(path, newline="") as f:
         rows = [r for r in csv.DictReader(f) if r.get("thrust_n", "") != ""]
     if not rows:
@@ -52,19 +58,83 @@ def read_records(path: str | Path) -> dict[str, np.ndarray]:
         out["t"] = np.array([float(r["stamp_ms"]) / 1000.0 for r in rows])
     else:
         out["t"] = out["t_flight"]
+    if all(r.get("autopilot_s", "") not in ("", None) for r in rows):
+        comp = np.array([float(r.get("compute_us") or 0.0) for r in rows]) * 1e-6 * clock_rate
+        out["t_issue"] = np.array([float(r["autopilot_s"]) for r in rows]) + comp
     for cols in AXIS_COLUMNS.values():
         for c in cols:
             out[c] = np.array([float(r[c]) for r in rows])
     return out
 
 
-def fit_axes(rec: dict[str, np.ndarray], windows: dict[str, tuple[float, float]], lead_s: float = 0.5) -> dict[str, FitResult]:
+def read_attitude_log(path: str | Path) -> dict[str, np.ndarray] | None:
+    """The attitude the autopilot reported, at its own stamps, from a flight's tlog: ODOMETRY (PX4)
+    or ATTITUDE_QUATERNION (ArduPilot) as received — each message with its own time, where the
+    CSV's state carries the older stamp of attitude and position (vehicle.py ``_combine``), which
+    on ArduPilot puts the attitude up to one stream period after its row's stamp. Euler angles in
+    the paper frame. None when the log holds neither."""
+    from pymavlink import mavutil
+    from fc_common.frames import quat_ned_to_paper, quat_to_euler
+    p = Path(path)
+    if not p.exists():
+        return None
+    conn = mavutil.mavlink_connection(str(p), dialect="common", robust_parsing=True)
+    by = {"ODOMETRY": {}, "ATTITUDE_QUATERNION": {}}
+    try:
+        while True:
+            m = conn.recv_match(type=["ODOMETRY", "ATTITUDE_QUATERNION"])
+            if m is None:
+                break
+            if m.get_srcComponent() != 1:
+                continue
+            if m.get_type() == "ODOMETRY":
+                t, q = m.time_usec / 1e6, tuple(m.q)
+            else:
+                t, q = m.time_boot_ms / 1000.0, (m.q1, m.q2, m.q3, m.q4)
+            n = math.sqrt(sum(c * c for c in q))
+            if not (math.isfinite(t) and abs(n - 1.0) < 1e-2):
+                continue
+            by[m.get_type()][t] = quat_to_euler(quat_ned_to_paper(tuple(c / n for c in q)))
+    finally:
+        conn.close()
+    src = max(by.values(), key=len)
+    if len(src) < 20:
+        return None
+    ts = np.array(sorted(src))
+    e = np.array([src[t] for t in ts])
+    return {"t": ts, "phi_rad": e[:, 0], "theta_rad": e[:, 1], "psi_rad": e[:, 2]}
+
+
+def fit_axes(rec: dict[str, np.ndarray], windows: dict[str, tuple[float, float]], lead_s: float = 0.5,
+             attitude: dict[str, np.ndarray] | None = None, grid_s: float = 0.01) -> dict[str, FitResult]:
     """First order + delay per axis on its window (flight time, extended ``lead_s`` before its first
-    step so that the fit starts at rest), on the samples' times; repeated samples dropped."""
+    step so that the fit starts at rest).
+
+    With ``attitude`` (``read_attitude_log``) and the commands' issue times: the command as held from
+    the moment it left (autopilot clock) and the response at the attitude's own stamps, both on a
+    uniform grid of ``grid_s`` — the delay is then the one from a setpoint leaving the companion to
+    the attitude answering (uplink + the autopilot's own). Otherwise the CSV rows as they are, on the
+    samples' stamps (repeated samples dropped): the delay then also holds the sample's way here and
+    the tick's processing."""
     out = {}
     for axis, (t0, t1) in windows.items():
         ucol, ycol = AXIS_COLUMNS[axis]
         m = (rec["t_flight"] >= t0 - lead_s) & (rec["t_flight"] <= t1)
+        if attitude is not None and "t_issue" in rec and np.count_nonzero(m) >= 20:
+            ti, u = rec["t_issue"][m], rec[ucol][m]
+            order = np.argsort(ti, kind="stable")
+            ti, u = ti[order], u[order]
+            ta, ya = attitude["t"], attitude[ycol]
+            g0, g1 = max(ti[0], ta[0]), min(ti[-1], ta[-1])
+            grid = np.arange(g0, g1, grid_s)
+            if len(grid) < 20:
+                raise ValueError(f"{axis}: the attitude log does not cover its window {t0:.1f}-{t1:.1f} s")
+            ug = u[np.clip(np.searchsorted(ti, grid, side="right") - 1, 0, len(u) - 1)]
+            yg = np.interp(grid, ta, ya)
+            if axis == "yaw":
+                yg = ug + np.angle(np.exp(1j * (yg - ug)))
+            out[axis] = fit_first_order_delay(grid, ug, yg, dt=grid_s)
+            continue
         t, u, y = rec["t"][m], rec[ucol][m], rec[ycol][m]
         keep = np.concatenate([[True], np.diff(t) > 0.0])[:len(t)]  # a repeated sample is no new information
         t, u, y = t[keep], u[keep], y[keep]
@@ -150,8 +220,11 @@ def run_identify(cfg: CompanionConfig, out_path: str | Path) -> tuple[int, dict]
     report: dict = {"flight_exit": code}
     csv_path = Path(cfg.log_dir) / "flight.csv"
     try:
-        rec = read_records(csv_path)
-        fits = fit_axes(rec, axis_windows(ccfg.excitation))
+        rate = float(getattr(daemon, "clock_rate", 1.0) or 1.0)
+        rec = read_records(csv_path, clock_rate=rate)
+        att = None if cfg.loop.lockstep else read_attitude_log(Path(cfg.log_dir) / "flight.tlog")
+        report["timing"] = "issue time / attitude stamps" if att is not None else "sample stamps"
+        fits = fit_axes(rec, axis_windows(ccfg.excitation), attitude=att)
     except (OSError, ValueError) as exc:
         log.error("identify: no fit: %s", exc)
         report["error"] = str(exc)

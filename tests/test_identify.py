@@ -192,3 +192,70 @@ def test_identify_recovers_the_presets_inner_loop_in_process(preset):
     for axis in ("roll", "pitch"):
         assert fits[axis].tau_s == pytest.approx(truth.tau_s, rel=0.10), (axis, fits[axis], truth)
         assert fits[axis].delay_s == pytest.approx(truth.delay_s, rel=0.10), (axis, fits[axis], truth)
+
+
+# ---------------------------------------------------------------- issue times and the attitude's own stamps
+def test_fit_on_issue_times_and_the_attitudes_own_stamps_recovers_the_delay(tmp_path):
+    """ArduPilot's state rows carry the older stamp of attitude and position, so a row's attitude is
+    up to a stream period newer than its stamp; the commands leave a few ms after their row's
+    autopilot time. The response is the closed-form first order + delay of the command from the
+    moment it left; the fit on (issue time, attitude at its own stamps) recovers τ and d, the fit on
+    the rows' stamps does not."""
+    tau, delay, dt = 0.15, 0.035, 0.02
+    t_row = np.arange(0.0, EXC.duration_s() + 1.0, dt)
+    issue = t_row + 0.004 + 0.003 * np.sin(3.0 * t_row) ** 2          # processing, jittery
+    exc = ExcitationController(make_controller(ControllerConfig(), "pid_cascade", dt), EXC)
+    u = np.array([exc.offsets(ti)[0] for ti in t_row])
+    # the attitude stream at 50 Hz, phase-shifted 13 ms after the rows' stamps
+    t_att = t_row + 0.013
+    times = list(issue + delay)
+    resp = analytic(t_att, times, list(u), tau)
+    rows_y = resp                                                    # a row holds the newest attitude
+    path = tmp_path / "flight.csv"
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(COLUMNS + ["autopilot_s", "compute_us"])
+        for i, ti in enumerate(t_row):
+            w.writerow([ti, int(round(ti * 1000)), 7.26, rows_y[i], 0.0, 0.0, u[i], 0.0, 0.0, issue[i] - 0.001, 1000.0])
+    rec = read_records(path, clock_rate=1.0)
+    att = {"t": t_att, "phi_rad": resp, "theta_rad": np.zeros_like(resp), "psi_rad": np.zeros_like(resp)}
+    win = {"roll": axis_windows(EXC)["roll"]}
+    f = fit_axes(rec, win, attitude=att, grid_s=0.005)["roll"]
+    assert f.tau_s == pytest.approx(tau, rel=0.02) and f.delay_s == pytest.approx(delay, abs=0.003)
+    old = fit_axes(rec, win)["roll"]
+    assert abs(old.delay_s - delay) > 0.005                        # the rows' stamps bias it
+
+
+def analytic(t, times, levels, tau):
+    """y' = (u − y)/τ for u stepping to levels[k] at times[k] (closed form by superposition)."""
+    y = np.zeros_like(t)
+    prev = 0.0
+    for tk, lv in zip(times, levels):
+        if lv == prev:
+            continue
+        s = t - tk
+        y += (lv - prev) * np.where(s > 0.0, 1.0 - np.exp(-np.clip(s, 0.0, None) / tau), 0.0)
+        prev = lv
+    return y
+
+
+def test_attitude_log_read_from_a_tlog(tmp_path):
+    """read_attitude_log decodes the ATTITUDE_QUATERNION frames of a tlog (8-byte big-endian µs stamp +
+    frame, as link.py writes it) at their own time_boot_ms, NED quaternion → paper-frame Euler
+    (roll kept, pitch and yaw negated)."""
+    import struct
+    from fc_common.frames import euler_to_quat
+    from fc_common.mav import mavlink2 as M, new_mav
+    from fc_companion.identify import read_attitude_log
+    mav = new_mav(1, 1)
+    out = bytearray()
+    for i in range(40):
+        phi, th, psi = 0.01 * i, -0.02, 0.3
+        q = euler_to_quat(phi, -th, -psi)                           # NED quaternion of paper (φ, θ, ψ)
+        msg = M.MAVLink_attitude_quaternion_message(1000 + 20 * i, *q, 0.0, 0.0, 0.0)
+        out += struct.pack(">Q", 10**9 + i) + msg.pack(mav)
+    (tmp_path / "f.tlog").write_bytes(bytes(out))
+    a = read_attitude_log(tmp_path / "f.tlog")
+    assert a["t"][0] == pytest.approx(1.0) and a["t"][-1] == pytest.approx(1.78)
+    assert a["phi_rad"][5] == pytest.approx(0.05, abs=1e-6)
+    assert a["theta_rad"][5] == pytest.approx(-0.02, abs=1e-6) and a["psi_rad"][5] == pytest.approx(0.3, abs=1e-6)

@@ -185,14 +185,21 @@ class PredictedController:
         return self.link_delay_s + max(self.model.delay_s[0], self.model.delay_s[1])
 
     def update(self, t: float, state: VehicleState, ref):
+        """The inner controller runs on the predicted state and the reference ``horizon`` ahead, but
+        on the samples' own time base: the predicted state keeps the sample's stamp and the tick
+        keeps ``t`` (the horizon moves with the measured link delay from tick to tick; stamping with
+        t + horizon would make the inner controller's time go backwards whenever it shrinks, and its
+        integrals would run on the horizon's jitter instead of the sample interval)."""
         from ..types import Reference
         h = self.horizon_s()
         pred = self.predictor.predict(state, h, self.link_delay_s)
+        if h > 0.0:
+            pred = VehicleState(state.t_s, pred.pos_m, pred.vel_m_s, pred.euler_rad, pred.body_rate_rad_s)
         p, v, a = ref.pos_m, ref.vel_m_s, ref.acc_m_s2
         b = self.predictor.bias_m_s2 if self.bias_feedforward else (0.0, 0.0, 0.0)
         ahead = Reference(ref.t_s + h, tuple(p[i] + v[i] * h + 0.5 * a[i] * h * h for i in range(3)),
                           tuple(v[i] + a[i] * h for i in range(3)), tuple(a[i] - b[i] for i in range(3)),
                           ref.yaw_rad + ref.yaw_rate_rad_s * h, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
-        cmd = self.inner.update(t + h, pred, ahead)
+        cmd = self.inner.update(t, pred, ahead)
         self.predictor.record(state.t_s, cmd)
         return cmd
