@@ -37,3 +37,26 @@ def pytest_runtest_makereport(item, call):
     # a skip raised by a fixture or a skipif mark happens at setup: report it as the test's failure
     # (pytest would call a failed setup an "error"); the test body is not run either way
     rep.when = "call"
+
+
+@pytest.hookimpl(trylast=True)          # after -k / -m deselected what will not run
+def pytest_collection_modifyitems(session, config, items):
+    """The image build of the docker tests takes minutes (mmdebstrap, pip inside, the kernels'
+    warm-up), mostly waiting on the network and the disk: it starts in the background as soon as
+    the tests are collected, and the docker tests run last, by when it is (nearly) done."""
+    docker = [it for it in items if it.get_closest_marker("docker") is not None]
+    if not docker or config.option.collectonly:
+        return
+    items[:] = [it for it in items if it.get_closest_marker("docker") is None] + docker
+    start = getattr(docker[0].module, "start_background_build", None)
+    if start is not None:
+        start(config)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """A background build still running when the session ends (interrupted) is stopped with it."""
+    import sys
+    mod = sys.modules.get("test_docker")
+    stop = getattr(mod, "stop_background_build", None)
+    if stop is not None:
+        stop()

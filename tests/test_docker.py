@@ -51,8 +51,27 @@ echo "--- daemon"; cat /tmp/run.out
 """
 
 
+_CHILDREN: list[subprocess.Popen] = []
+
+
 def _run(cmd, timeout=900, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, **kw)
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+    _CHILDREN.append(p)
+    try:
+        out, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, err = p.communicate()
+        raise
+    finally:
+        _CHILDREN.remove(p)
+    return subprocess.CompletedProcess(cmd, p.returncode, out, err)
+
+
+def stop_background_build() -> None:
+    for p in list(_CHILDREN):
+        if p.poll() is None:
+            p.kill()
 
 
 def _check(cmd, timeout=900, **kw) -> str:
@@ -93,9 +112,7 @@ def _trust_args(tmp: Path) -> list[str]:
     return ["-v", f"{Path(bundle).resolve()}:/etc/ssl/certs/ca-certificates.crt:ro", "-v", f"{conf}:/etc/pip.conf:ro"]
 
 
-@pytest.fixture(scope="module")
-def image(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("docker")
+def build_image(tmp: Path) -> str:
     t0 = time.monotonic()
     base = base_image()
     t1 = time.monotonic()
@@ -103,6 +120,42 @@ def image(tmp_path_factory):
             "-t", IMAGE, str(REPO)], timeout=1500)
     t2 = time.monotonic()
     print(f"\ndocker: base image {t1 - t0:.1f} s, build {t2 - t1:.1f} s")
+    return IMAGE
+
+
+_BACKGROUND: dict = {}
+
+
+def start_background_build(config) -> None:
+    """Called by the root conftest once the tests are collected: the build runs on a thread while
+    the other tests run (the docker tests are ordered last); the ``image`` fixture waits for it."""
+    import tempfile
+    import threading
+    if MISSING or _BACKGROUND:
+        return
+    tmp = Path(tempfile.mkdtemp(prefix="fc-docker-build-"))
+
+    def build():
+        try:
+            _BACKGROUND["image"] = build_image(tmp)
+        except BaseException as exc:  # noqa: BLE001 - handed to the fixture, which fails the tests
+            _BACKGROUND["error"] = exc
+
+    th = threading.Thread(target=build, name="docker-build", daemon=True)
+    _BACKGROUND["thread"] = th
+    th.start()
+
+
+@pytest.fixture(scope="module")
+def image(tmp_path_factory):
+    th = _BACKGROUND.get("thread")
+    if th is not None:
+        th.join(1500)
+        if "error" in _BACKGROUND:
+            raise _BACKGROUND["error"]
+        assert "image" in _BACKGROUND, "the background image build did not finish"
+    else:
+        build_image(tmp_path_factory.mktemp("docker"))
     yield IMAGE
     _run(["podman", "image", "prune", "-f"], timeout=300)       # the previous builds' dangling layers
 
