@@ -8,6 +8,8 @@ are checked complete (``faults.check_records``)."""
 from __future__ import annotations
 
 import json
+import signal
+import time
 import logging
 
 import numpy as np
@@ -112,16 +114,18 @@ def test_loss_and_delay_mission_completes_tracking_bounded(procs, tmp_path, reco
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("after", ["land", "resume"])
 def test_outage_autopilot_failsafe_then_land_or_resume(procs, tmp_path, after, record_property):
-    """A 2 s outage of both directions (linkem, from 6 s after its start; the daemon flies from
-    ~2.7 s). The sim's offboard-loss failsafe (COM_OF_LOSS_T 1 s, Hold) engages; the daemon, whose
+    """A 2 s outage of both directions (fc-linkem, started by SIGUSR1 2 s into the flight: the start-up
+    takes as long as the sim's PX4-like boot). The sim's offboard-loss failsafe (COM_OF_LOSS_T 1 s,
+    Hold) engages; the daemon, whose
     own stale-state failsafe ran during the outage, sees HOLD when the link is back and does not
     fight it: ``after_link_loss: land`` asks LAND and the vehicle lands (exit 1), ``resume``
     re-engages through the lifecycle and flies the rest of the mission (exit 0)."""
     m = start_mission(procs, tmp_path, mode="attitude", trajectory_s=12.0 if after == "land" else 10.0,
                       daemon_overrides={"failsafe": {"after_link_loss": after}},
-                      linkem_args=["--outage", "6:2"], gcs=False)
-    t_fly = m.wait_flying(20) - m.linkem.t_start
-    assert t_fly < 5.0, f"the daemon flew only {t_fly:.1f} s after linkem started: the outage would not be mid-flight"
+                      linkem_args=["--outage-on-signal", "2"], gcs=False)
+    m.wait_flying(30)
+    time.sleep(2.0)
+    m.linkem.proc.signal(signal.SIGUSR1)
     rc = m.wait_daemon(60)
     st = m.linkem.stop()
     m.stop_sim()
