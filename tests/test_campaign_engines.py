@@ -81,6 +81,7 @@ def local_twenty(tmp_path_factory):
     return spec, d / "w2"
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_worker_count_does_not_change_a_bit(local_twenty, tmp_path):
     spec, out2 = local_twenty
     run_campaign(str(spec), "local", workers=1, out=str(tmp_path / "w1"), progress=False)
@@ -229,6 +230,7 @@ def test_failing_runs_are_rows_with_their_status(tmp_path, capsys):
     assert rows[0.0]["status"] == "timeout" and rows[0.0]["metrics"]["t_end_s"] < 6.0
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_report_redraws_from_the_store_alone(local_twenty, tmp_path, capsys):
     _spec, out = local_twenty
     copy = tmp_path / "copy"

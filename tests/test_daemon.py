@@ -504,6 +504,7 @@ def test_torque_mode_refused_for_px4_profile():
                                        "output": {"mode": "torque"}}, "px4.yaml")
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_records_complete_and_plot_command(tmp_path):
     from fc_companion import cli
     from fc_companion.flightlog import read_flight_csv

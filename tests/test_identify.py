@@ -186,6 +186,7 @@ def _sim_truth_and_identify(preset):
     return truth, fits
 
 
+@pytest.mark.slow                # long: not in make test-fast
 @pytest.mark.parametrize("preset", ["sim_px4.yaml", "sim.yaml"])
 def test_identify_recovers_the_presets_inner_loop_in_process(preset):
     truth, fits = _sim_truth_and_identify(preset)

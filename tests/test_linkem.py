@@ -81,6 +81,7 @@ def runs(flags: list[bool], value: bool) -> list[int]:
     return [len(list(g)) for k, g in itertools.groupby(flags) if k == value]
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_gilbert_elliott_burst_lengths_and_loss_rate():
     p_gb, p_bg, n = 0.05, 0.25, 200_000
     m = Impairment(direction(burst={"p_good_bad": p_gb, "p_bad_good": p_bg}), seed=11)
@@ -101,6 +102,7 @@ def test_gilbert_elliott_burst_lengths_and_loss_rate():
     check_invariant(m)
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_gilbert_elliott_partial_loss_in_each_state():
     p_gb, p_bg, l_g, l_b, n = 0.02, 0.1, 0.01, 0.5, 200_000
     m = Impairment(direction(burst={"p_good_bad": p_gb, "p_bad_good": p_bg, "loss_good": l_g,

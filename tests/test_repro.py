@@ -32,6 +32,7 @@ def test_paper_scenario_is_finite_and_tracks(flight, scenario):
     assert s["gain_bounds"]["y"]["at_max"] > 0.5
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_two_runs_are_bit_identical(flight, scenario):
     again = run_flight(scenario, "mpfismc_bl")
     for name in ("pos", "euler", "thrust_n", "torque_nm", "k", "lam", "s"):
@@ -44,6 +45,7 @@ def test_fixed_kmin_drifts_under_the_gusts(scenario):
     assert np.abs(rec.error[rec.t > 10.0, 0]).max() > 0.5
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_rigid_body_dryden_scenario_flies():
     sc = load_scenario("configs/rigid_body_dryden.yaml")
     rec = run_flight(sc, "mpfismc_bl")
@@ -51,6 +53,7 @@ def test_rigid_body_dryden_scenario_flies():
     assert np.abs(rec.error[rec.t > 5.0, :3]).max() < 0.5
 
 
+@pytest.mark.slow                # long: not in make test-fast
 def test_repro_cli_writes_json_and_table(tmp_path, capsys):
     out = tmp_path / "r.json"
     code = cli.main(["repro", "--controllers", "mpfismc_bl,pid_cascade", "--no-variants", "--json", str(out)])
