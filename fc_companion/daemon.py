@@ -340,6 +340,12 @@ class Daemon:
                 self.link.watch_source = (self.view.target_system, self.view.target_component)
             elif len(self.link.skipped_from_source) > len(self._asked_off):
                 self._streams_off()
+            if self.view.saw_odometry and self.cfg.link.state_source != "attitude_position" \
+                    and M.MAVLINK_MSG_ID_LOCAL_POSITION_NED not in self._asked_off:
+                # ODOMETRY is the state: the attitude and position streams are not read either
+                for mid in (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+                    self._asked_off.add(mid)
+                    self._send_interval(mid, -1)
         m.step(now, events)
         self.params.poll(mono)
         self.send_due_commands()
