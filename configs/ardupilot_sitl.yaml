@@ -76,3 +76,26 @@ controller:
   limits:
     thrust_max_n: 70.0
     tilt_max_rad: 0.5
+  # ArduPilot Copter SITL's attitude loop in GUIDED_NOGPS as the outer loop sees it, identified in flight
+  # (tools/identify_sitl.py ardupilot: cold boot at --speedup 5, fc-companion identify, +-0.1 rad
+  # roll/pitch/yaw doublets of 0.8 s, 3-4 per axis, on the commands' issue times and the attitude's own
+  # stamps); the mean of four runs (roll tau 0.150/0.153/0.147/0.150 s, delay 0.032/0.036/0.031/0.033 s;
+  # pitch 0.149/0.146/0.149/0.148, 0.032/0.022/0.033/0.028; yaw 0.125/0.123/0.123, 0.278/0.276/0.286).
+  # tau is ATC_INPUT_TC (0.15 s: ArduPilot's input shaping with ATC_RATE_FF_ENAB 1); the delay could not
+  # be had from its parameters. Tilt limit ANGLE_MAX 3000 cdeg (read from the build). Rate loop (rates
+  # mode): first order + delay of the body rates on the rate commands of a rates-mode mission flight
+  # (closed loop, r2 0.6-0.9: tau 0.071/0.069/0.112 s, delay < 5 ms roll/pitch); ArduPilot's rate gains
+  # are normalised against an airframe its parameters do not describe. Thrust lag: not identified
+  # (0.05 s assumed).
+  inner_loop:
+    enabled: true
+    source: "ArduPilot Copter SITL identified in flight 2026-12-17 (tools/identify_sitl.py, 4 runs; rate loop from a rates flight); thrust lag assumed"
+    tau_s: [0.150, 0.148, 0.124]
+    delay_s: [0.033, 0.029, 0.280]
+    rate_tau_s: [0.071, 0.069, 0.112]
+    thrust_tau_s: 0.05
+    thrust_delay_s: 0.0
+    tilt_max_rad: 0.5236
+  design:
+    rule: separation        # the outer loop chosen from inner_loop (control/inner_loop.py; README "Outer loop on an autopilot")
+    predict: true           # attitude mode: flown on the state predicted over the inner loop's and the link's delay

@@ -60,3 +60,23 @@ controller:
   limits:
     thrust_max_n: 20.0
     tilt_max_rad: 0.5
+  # PX4 SIH's attitude loop as the outer loop sees it, identified in flight (tools/identify_sitl.py px4:
+  # cold boot at PX4_SIM_SPEED_FACTOR 5, fc-companion identify, +-0.1 rad roll/pitch doublets of 0.8 s,
+  # 4 per axis, on the commands' issue times and the attitude's own stamps); roll/pitch the mean of
+  # three runs (roll tau 0.151/0.151/0.143 s, delay 0.094/0.103/0.103 s; pitch 0.149/0.147/0.145,
+  # 0.093/0.104/0.103). PX4's own parameters give tau 0.155, delay 0.092 (tools/inner_loop_figures.py px4).
+  # Yaw (PX4's slow yaw loop is no first order: r2 0.86 in flight), the rate loop (1/(MC_ROLLRATE_K *
+  # MC_ROLLRATE_P * torque authority)) and the thrust lag (SIH_T_TAU) from the parameters; tilt limit
+  # MPC_TILTMAX_AIR 45 deg (read from the build).
+  inner_loop:
+    enabled: true
+    source: "PX4 SIH identified in flight 2026-12-17 (tools/identify_sitl.py, 3 runs); yaw, rate loop, thrust from its parameters"
+    tau_s: [0.148, 0.147, 0.214]
+    delay_s: [0.100, 0.100, 0.301]
+    rate_tau_s: [0.0589, 0.0589, 0.375]
+    thrust_tau_s: 0.05
+    thrust_delay_s: 0.0
+    tilt_max_rad: 0.7854
+  design:
+    rule: separation        # the outer loop chosen from inner_loop (control/inner_loop.py; README "Outer loop on an autopilot")
+    predict: true           # attitude mode: flown on the state predicted over the inner loop's and the link's delay

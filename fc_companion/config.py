@@ -211,12 +211,13 @@ class DesignConfig:
     rule: str = param("none", choices=("none", "separation"),
                       doc="none: the configured gains as they are; separation: bandwidth separation from the "
                           "inner-loop model (README 'Outer loop on an autopilot')")
-    separation: float = param(2.0, lo=1.0, hi=20.0,
-                              doc="N: outer-loop crossover = 1/(N·T_eff), T_eff the inner loop's lag + delay")
+    separation: float = param(1.5, lo=1.0, hi=20.0,
+                              doc="N: outer-loop crossover at most 1/(N·T_eff), T_eff the lag + delay the loop sees")
     slope_separation: float = param(1.5, lo=1.0, hi=50.0,
-                                    doc="N_s: sliding-surface corners (λ, √k_I) never above crossover/N_s")
-    phase_margin_deg: float = param(45.0, lo=10.0, hi=85.0, unit="deg",
-                                    doc="the surface is made as fast as this phase margin on the model allows")
+                                    doc="N_s: sliding-surface corners (λ, √k_I) never above crossover bound/N_s")
+    max_sensitivity: float = param(2.0, lo=1.1, hi=5.0,
+                                   doc="M_s bound of the loop on the model (2: gain margin ≥ 2, phase margin ≥ 29°)")
+    phase_margin_deg: float = param(30.0, lo=10.0, hi=85.0, unit="deg", doc="phase margin bound on the model")
     tilt_max_rad: float = param(0.5, lo=0.05, hi=1.0, unit="rad",
                                 doc="upper bound of the tilt limit (issue 10: ≤ 0.5 rad and ≤ the autopilot's own)")
     extra_delay_s: float = param(0.0, lo=0.0, hi=2.0, unit="s",
@@ -224,6 +225,16 @@ class DesignConfig:
     applied_for: str = param("", choices=("", "attitude", "rates"),
                              doc="set by the design itself, not by hand: the output mode the outer loop was "
                                  "designed for ('' = not designed)")
+    predict: bool = param(False, doc="attitude mode: every designed controller flies on the state predicted over the "
+                                     "inner loop's delay and the link's (control/prediction.py), and the design "
+                                     "counts only prediction_error of that delay in the loop")
+    prediction_error: float = param(0.25, lo=0.0, hi=1.0,
+                                    doc="with predict: the fraction of the predicted delay the design still "
+                                        "counts in the loop (the predictor's model error)")
+    predict_bias_feedforward: bool = param(False, doc="with predict: feed the predictor's learnt acceleration bias "
+                                                      "forward (a disturbance observer; the improved variant's own "
+                                                      "predictor always does)")
+    predict_bias_tau_s: float = param(1.0, lo=0.005, hi=10.0, unit="s", doc="low-pass of the predictor's residual")
 
 
 @dataclass(frozen=True)
@@ -272,7 +283,8 @@ class PlusConfig:
                                            "and z's stepped estimate costs thrust effort)")
     predict: bool = param(True, doc="attitude mode with an inner-loop model (design applied): fly on the predicted "
                                     "state with the model residual fed forward (control/prediction.py)")
-    bias_tau_s: float = param(0.1, lo=0.005, hi=10.0, unit="s", doc="low-pass of the predictor's residual")
+    bias_tau_s: float = param(1.0, lo=0.005, hi=10.0, unit="s", doc="low-pass of the predictor's residual "
+                                "(0.1 s doubled PX4 SIH's hover roll error to 0.055 rad: its velocity noise fed forward)")
 
 
 @dataclass(frozen=True)

@@ -153,58 +153,154 @@ def test_margins_match_the_closed_form_of_an_integrator_with_lag_and_delay():
     assert m.phase_margin_deg == pytest.approx(pm, abs=0.3)
 
 
-MODELS = {   # the presets' figures (tools/inner_loop_figures.py; identify recovers them)
+MODELS = {   # the presets' figures (tools/inner_loop_figures.py; identify recovers them) and the SITL profiles'
     "sim_paper": InnerLoopConfig(enabled=True, tau_s=(0.0321, 0.0321, 0.0751), delay_s=(0.0079, 0.0079, 0.0242),
                                  thrust_tau_s=0.0, tilt_max_rad=0.785),
     "sim": InnerLoopConfig(enabled=True, tau_s=(0.0917, 0.0917, 0.2293), delay_s=(0.0591, 0.0591, 0.1048),
                            thrust_tau_s=0.03, tilt_max_rad=0.785),
     "sim_px4": InnerLoopConfig(enabled=True, tau_s=(0.1546, 0.1546, 0.2152), delay_s=(0.0951, 0.0951, 0.3017),
                                thrust_tau_s=0.05, tilt_max_rad=0.785),
-    "ardupilot": InnerLoopConfig(enabled=True, tau_s=(0.15, 0.15, 0.15), delay_s=(0.04, 0.04, 0.04),
+    "px4_sih": InnerLoopConfig(enabled=True, tau_s=(0.148, 0.147, 0.214), delay_s=(0.100, 0.100, 0.301),
+                               thrust_tau_s=0.05, tilt_max_rad=0.7854),
+    "ardupilot": InnerLoopConfig(enabled=True, tau_s=(0.150, 0.148, 0.124), delay_s=(0.033, 0.029, 0.280),
                                  thrust_tau_s=0.05, tilt_max_rad=math.radians(30.0)),
 }
 DESIGN = dataclasses.replace(ControllerConfig(), design=DesignConfig(rule="separation"))
+PREDICTED = dataclasses.replace(ControllerConfig(), design=DesignConfig(rule="separation", predict=True))
+
+
+def loop_response(w, lam, ki, kk, tau, delay, wf=0.0, zf=1.0):
+    """L(jω) written out here from the law inside the layer, u = −(λ + K)ė − (k_I + λK)e − K·k_I∫e,
+    on ẍ = u through e^{−sD}/(τs + 1) and the second-order command filter (an independent
+    transcription of the loop the design is meant to shape)."""
+    s = 1j * np.asarray(w, float)
+    pid = ((lam + kk) * s ** 2 + (ki + lam * kk) * s + kk * ki) / s ** 3
+    g = np.exp(-s * delay) / (tau * s + 1.0)
+    if wf:
+        g = g * wf ** 2 / (s ** 2 + 2 * zf * wf * s + wf ** 2)
+    return pid * g
+
+
+def channel(d, model, i, dt, predicted):
+    """(λ, k_I, K, τ, D, ω_f) of a designed channel: D as the design rule states it (module docstring
+    step 1), not from the code's own helper."""
+    lam, ki = d.sliding.lam.as_tuple()[i], d.sliding.k_i.as_tuple()[i]
+    kk = d.mpc.k_max.as_tuple()[i] / d.sliding.beta.as_tuple()[i]
+    eps = d.design.prediction_error if predicted else 1.0
+    if i < 2:
+        tau, delay, wf = max(model.tau_s[:2]), eps * max(model.delay_s[:2]) + dt / 2, d.command_filter.omega_rad_s
+    else:
+        tau, delay, wf = model.thrust_tau_s, eps * model.thrust_delay_s + dt / 2, 0.0
+    return lam, ki, kk, tau, delay, wf
+
+
+W = np.geomspace(1e-2, 3e3, 20000)
+
+
+def sensitivity_peak(*args):
+    return float(np.max(1.0 / np.abs(1.0 + loop_response(W, *args))))
 
 
 def test_the_papers_gains_have_no_margin_on_slow_inner_loops():
     """Why the limit cycle (issue 10): the faithful gains (k 15, β 1) cross over near 9–11 rad/s,
     where the bundled sim's default loop and PX4's leave a negative phase margin."""
-    for name in ("sim", "sim_px4"):
+    for name in ("sim", "sim_px4", "px4_sih"):
         assert il.loop_margins(ControllerConfig(), MODELS[name], "x").phase_margin_deg < 0.0
 
 
+@pytest.mark.parametrize("predicted", [False, True])
 @pytest.mark.parametrize("name", list(MODELS))
-def test_one_rule_gives_every_preset_a_margin_and_respects_the_limits(name):
+def test_one_rule_puts_every_inner_loop_within_its_bounds_and_respects_the_limits(name, predicted):
     model = MODELS[name]
-    base = DESIGN
+    base = PREDICTED if predicted else DESIGN
+    b = base.design
     d = il.design_outer_loop(model, base, output_mode="attitude", control_period_s=DT)
-    for ch in ("x", "y", "z"):
+    for i, ch in ((0, "x"), (2, "z")):
+        lam, ki, kk, tau, delay, wf = channel(d, model, i, DT, predicted)
+        # the bounds, on the loop written out independently: M_s, and at every gain the MPC may
+        # choose below k_max (K from k_min/β up to k_max/β) too
+        for f in (1.0, 0.5, d.mpc.k_min()[i] / d.mpc.k_max.as_tuple()[i]):
+            assert sensitivity_peak(lam, ki, f * kk, tau, delay, wf) <= b.max_sensitivity + 0.01, (name, ch, f)
+        L = loop_response(W, lam, ki, kk, tau, delay, wf)
+        j = np.nonzero(np.abs(L) >= 1.0)[0][-1]
+        wc = W[j]
+        t_eff = tau + delay + (2 * d.command_filter.zeta / wf if wf else 0.0)
+        assert wc <= min(1.0 / (b.separation * t_eff), 2 * math.pi / (10 * DT)) * 1.01, (name, ch)
         m = il.loop_margins(d, model, ch, DT)
-        assert m.phase_margin_deg >= 45.0 - 0.5, (name, ch, m)
-        # also at the smallest gain the MPC may choose (k_min): still stable with margin
-        lo = dataclasses.replace(d, mpc=dataclasses.replace(d.mpc, k_max=d.mpc.gamma))
-        assert il.loop_margins(lo, model, ch, DT).phase_margin_deg > 30.0
+        assert m.crossover_rad_s == pytest.approx(wc, rel=0.01)
+        assert m.phase_margin_deg >= b.phase_margin_deg - 0.5 and m.max_sensitivity <= b.max_sensitivity + 0.01
+        # the surface keeps the paper's shape (its damping ratio λ/(2√k_I))
+        lam0, ki0 = base.sliding.lam.as_tuple()[i], base.sliding.k_i.as_tuple()[i]
+        assert lam / (2 * math.sqrt(ki)) == pytest.approx(lam0 / (2 * math.sqrt(ki0)))
+    assert d.sliding.lam.y == d.sliding.lam.x and d.sliding.beta.y == d.sliding.beta.x
     lag = il.effective_lag(model, base, DT)
     assert d.limits.tilt_max_rad <= min(0.5, model.tilt_max_rad) + 1e-12
     assert d.mpc.k_max.x <= base.gravity_m_s2 * math.tan(d.limits.tilt_max_rad) + 1e-9
+    assert d.mpc.k_max.z <= base.limits.thrust_max_n / base.mass_kg - base.gravity_m_s2 + 1e-9
     assert d.mpc.k_max.x >= d.mpc.k_min()[0]
-    assert all(b >= 1.0 for b in d.sliding.beta.as_tuple())          # the layer only widens
+    assert all(bb >= 1.0 for bb in d.sliding.beta.as_tuple())          # the layer only widens
     assert d.mpc.sample_time_s >= min(lag.tilt_s, 10 * DT) - 1e-9
     assert d.mpc.horizon * d.mpc.sample_time_s == pytest.approx(1.0, abs=d.mpc.sample_time_s)
-    assert d.command_filter.slew_rad_s <= d.limits.tilt_max_rad / lag.tilt_s + 1e-9
-    # the surface keeps its damping ratio λ/(2√k_I)
-    assert d.sliding.lam.x / (2 * math.sqrt(d.sliding.k_i.x)) == pytest.approx(0.5)
+    assert d.command_filter.slew_rad_s == base.command_filter.slew_rad_s
     # rotational channels are the autopilot's in attitude mode: untouched
     assert d.sliding.beta.as_tuple()[3:] == base.sliding.beta.as_tuple()[3:]
 
 
-def test_a_slower_inner_loop_gets_a_slower_outer_loop():
+@pytest.mark.parametrize("name", ["sim_px4", "ardupilot"])
+def test_the_rule_maximises_the_integral_gain_within_the_bounds(name):
+    """MIGO: no surface of the paper's shape with a layer gain reaches a larger integral gain K·k_I
+    within the same bounds — checked by brute force over (a, K) on the independently written loop."""
+    model = MODELS[name]
+    d = il.design_outer_loop(model, DESIGN, control_period_s=DT)
+    b = d.design
+    lam, ki, kk, tau, delay, wf = channel(d, model, 0, DT, False)
+    best = kk * ki
+    t_eff = tau + delay + 2 * d.command_filter.zeta / wf
+    wc_max = 1.0 / (b.separation * t_eff)
+    ws = np.geomspace(1e-2, 1e3, 3000)
+    for a in np.geomspace(0.2, wc_max / b.slope_separation, 24):
+        for K in np.linspace(0.05, 6.0, 60):
+            L = loop_response(ws, a, a * a, K, tau, delay, wf)
+            if K * a * a <= best * 1.02:
+                continue
+            above = np.nonzero(np.abs(L) >= 1.0)[0]
+            wc = ws[above[-1]] if above.size else 0.0
+            ms = float(np.max(1.0 / np.abs(1.0 + L)))
+            assert ms > b.max_sensitivity or wc > wc_max or K > d.mpc.k_max.x, (a, K, ms, wc)
+
+
+def test_a_slower_inner_loop_gets_a_slower_outer_loop_and_prediction_a_faster_one():
     fast = il.design_outer_loop(MODELS["sim"], DESIGN)
     slow = il.design_outer_loop(MODELS["sim_px4"], DESIGN)
     wf = il.loop_margins(fast, MODELS["sim"], "x").crossover_rad_s
     ws = il.loop_margins(slow, MODELS["sim_px4"], "x").crossover_rad_s
     assert ws < 0.8 * wf
-    assert slow.sliding.beta.x > fast.sliding.beta.x and slow.sliding.lam.x < fast.sliding.lam.x
+    assert slow.sliding.lam.x < fast.sliding.lam.x and slow.sliding.beta.x > fast.sliding.beta.x
+    pred = il.design_outer_loop(MODELS["sim_px4"], PREDICTED)
+    wp = il.loop_margins(pred, MODELS["sim_px4"], "x").crossover_rad_s
+    assert wp > 1.2 * ws
+    # the margins of the predicted design count only prediction_error of the delay: on the loop
+    # without prediction the same gains would leave less margin
+    unpred = il.loop_margins(pred, MODELS["sim_px4"], "x", predicted=False)
+    assert unpred.max_sensitivity > pred.design.max_sensitivity + 0.3
+
+
+def test_predict_flies_the_designed_faithful_controller_on_the_predicted_state():
+    from fc_companion.control.baselines import make_controller
+    from fc_companion.control.mpfismc import MPFISMC
+    from fc_companion.control.prediction import PredictedController
+    cfg = dataclasses.replace(PREDICTED, inner_loop=MODELS["px4_sih"])
+    att = il.apply_design(cfg, "attitude", DT, extra_delay_s=0.004)
+    for name in ("mpfismc_bl", "ismc_bl_kmax"):
+        c = make_controller(att, name, DT)
+        assert isinstance(c, PredictedController) and c.name == name and not c.bias_feedforward
+        assert c.horizon_s() == pytest.approx(0.004 + 0.100)
+    assert isinstance(make_controller(att, "pid_cascade", DT), type(make_controller(cfg, "pid_cascade", DT)))
+    # rates and torque modes, or no prediction asked: the controller itself
+    assert isinstance(make_controller(il.apply_design(cfg, "rates", DT), "mpfismc_bl", DT), MPFISMC)
+    assert isinstance(make_controller(il.apply_design(cfg, "torque", DT), "mpfismc_bl", DT), MPFISMC)
+    plain = il.apply_design(dataclasses.replace(DESIGN, inner_loop=MODELS["px4_sih"]), "attitude", DT)
+    assert isinstance(make_controller(plain, "mpfismc_bl", DT), MPFISMC)
 
 
 def test_design_is_off_in_torque_mode_and_without_a_model():
@@ -261,3 +357,82 @@ def test_the_plus_variant_on_an_inner_loop_keeps_the_design_and_flies_on_the_pre
     c2 = make_controller(tq, "mpfismc_bl_plus", DT)
     assert isinstance(c2, MPFISMC)
     assert c2.cfg.sliding.lam.x == pytest.approx(cfg.sliding.lam.x * cfg.plus.pos_scale)
+
+
+# ---------------------------------------------------------------- flown on the bundled sim's PX4 preset
+def fly_square(ccfg, name, period=0.02, delay_ticks=0):
+    """The SITL mission's hover and 4 m square (configs/px4_sih.yaml's waypoints: 1 m/s, the velocity
+    stepping at the corners) in attitude mode on configs/sim_px4.yaml's firmware and rigid body
+    (PX4's inner-loop gains on SIH's airframe), in-process: state at t → command → the firmware flies
+    it for one period (``delay_ticks`` periods later). Returns (t, position error, attitude error
+    roll/pitch, tilt saturated) per tick."""
+    from fc_common.frames import euler_to_quat
+    from fc_common.schema import load_file
+    from fc_companion.config import CompanionConfig
+    from fc_companion.control.baselines import make_controller
+    from fc_companion.paths import bundled_config
+    from fc_companion.trajectory import make_trajectory
+    from fc_companion.types import VehicleState
+    from sim import autopilot as fw
+    from sim.autopilot import Autopilot, StartConfig
+    from sim.config import load_config
+    prof = load_file(CompanionConfig, bundled_config("px4_sih.yaml"))
+    traj = make_trajectory(prof.trajectory, (0.0, 0.0, 2.0), 0.0)
+    sc = load_config(bundled_config("sim_px4.yaml"))
+    ap = Autopilot(sc.plant, sc.firmware, None, StartConfig(airborne=True, pos_m=(0.0, 0.0, 2.0), armed=True))
+    ap.setpoint_attitude((1.0, 0.0, 0.0, 0.0), ap.hover_thrust, 0)
+    assert ap.request_mode(1, fw.MAIN_OFFBOARD, 0).ok
+    ctrl = make_controller(ccfg, name, period)
+    mg = sc.plant.vehicle.mass_kg * sc.plant.vehicle.gravity_m_s2
+    n_sub = int(round(period / ap.dt_s))
+    queue, out = [], []
+    for i in range(int(prof.trajectory.duration_s / period)):
+        t = i * period
+        o = ap.obs
+        st = VehicleState(t, tuple(o[0:3]), tuple(o[3:6]), tuple(o[fw.OB_EULER:fw.OB_EULER + 3]),
+                          tuple(o[fw.OB_RATE:fw.OB_RATE + 3]))
+        ref = traj(t)
+        cmd = ctrl.update(t, st, ref)
+        queue.append((cmd.attitude_q or euler_to_quat(*cmd.attitude_rad), min(max(cmd.thrust_n / mg * ap.hover_thrust, 0.0), 1.0)))
+        if len(queue) > delay_ticks:
+            q, thr = queue.pop(0)
+            ap.setpoint_attitude(q, thr, 0)
+        e = math.dist(st.pos_m, ref.pos_m)
+        out.append((t, e, st.euler_rad[0] - cmd.attitude_rad[0], st.euler_rad[1] - cmd.attitude_rad[1],
+                    bool(cmd.diag.tilt_saturated)))
+        ap.advance(n_sub)
+    return np.array(out)
+
+
+def square_figures(rec, dwell=25.0):
+    t, e = rec[:, 0], rec[:, 1]
+    hov = (t >= 5.0) & (t <= dwell)
+    sq = t > dwell
+    return {"hover_att_rms": float(np.sqrt(np.mean(rec[hov, 2] ** 2 + rec[hov, 3] ** 2) / 2)),
+            "hover_tilt_sat": float(np.mean(rec[hov, 4])), "square_rms": float(np.sqrt(np.mean(e[sq] ** 2))),
+            "att_rms": float(np.sqrt(np.mean(rec[:, 2] ** 2 + rec[:, 3] ** 2) / 2)), "tilt_sat": float(np.mean(rec[:, 4]))}
+
+
+@pytest.mark.slow
+def test_designed_outer_loop_flies_the_px4_preset_where_the_papers_gains_limit_cycle():
+    """On PX4's inner loop (the bundled sim's PX4 preset, from the square's start at rest) the paper's
+    gains limit-cycle against the tilt limit; the one rule, from the preset's figures, flies the
+    hover and the square without tilt-limit saturation, the attitude within 0.03 rad of what was
+    sent in hover; flown on the predicted state (design.predict) the square's error is below the
+    PX4-default PID's on the same flight (measured: 0.34 m against 0.54), also when the setpoints
+    arrive 2 ticks (40 ms) late and the design is told so (0.40); without prediction the rule's
+    loop is bounded, within 1.2x the PID's (0.57)."""
+    from fc_companion.config import PidConfig
+    base = dataclasses.replace(ControllerConfig(), mass_kg=1.0, inertia_kg_m2=(0.025, 0.025, 0.03),
+                               limits=dataclasses.replace(ControllerConfig().limits, thrust_max_n=20.0, tilt_max_rad=0.5),
+                               inner_loop=MODELS["sim_px4"])
+    paper = square_figures(fly_square(base, "mpfismc_bl"))
+    assert paper["tilt_sat"] > 0.05 and paper["att_rms"] > 0.1, paper          # the limit cycle of issue 10
+    pid = square_figures(fly_square(dataclasses.replace(base, pid=PidConfig()), "pid_cascade"))
+    for predict, delay_ticks in ((False, 0), (True, 0), (True, 2)):
+        c = dataclasses.replace(base, design=DesignConfig(rule="separation", predict=predict))
+        d = il.apply_design(c, "attitude", 0.02, extra_delay_s=0.02 * delay_ticks)
+        f = square_figures(fly_square(d, "mpfismc_bl", delay_ticks=delay_ticks))
+        assert f["hover_tilt_sat"] == 0.0 and f["hover_att_rms"] < 0.03, (predict, delay_ticks, f)
+        assert f["tilt_sat"] == 0.0 and f["att_rms"] < 0.06, (predict, delay_ticks, f)
+        assert f["square_rms"] < (1.0 if predict else 1.2) * pid["square_rms"], (predict, delay_ticks, f, pid)

@@ -7,7 +7,8 @@ fragments the configs take.
         configs/sim_px4.yaml (firmware:) and the fitted first order + delay (controller.inner_loop:)
     .venv/bin/python tools/inner_loop_figures.py sim configs/sim.yaml
         the bundled sim's cascade from its own SI gains and airframe → controller.inner_loop
-    .venv/bin/python tools/inner_loop_figures.py design configs/sim_px4.yaml [--mode attitude]
+    .venv/bin/python tools/inner_loop_figures.py design configs/sim_px4.yaml [--mode attitude] [--rate 50]
+        [--predict] [--extra-delay S]
         what the design rule (controller.design: separation) chooses from that model
 """
 from __future__ import annotations
@@ -113,6 +114,8 @@ def main(argv=None) -> int:
     p.add_argument("--write", help="also write a run configuration: --companion's YAML with the designed controller")
     p.add_argument("--companion", default=str(ROOT / "configs" / "companion.yaml"))
     p.add_argument("--rate", type=float, default=100.0, help="control rate of the run, Hz")
+    p.add_argument("--predict", action="store_true", help="design for a controller flown on the predicted state")
+    p.add_argument("--extra-delay", type=float, default=0.0, help="link delay added to the model's, s")
     args = ap.parse_args(argv)
     if args.cmd == "px4":
         fig = px4_figures(read_px4_params(args.params))
@@ -143,18 +146,21 @@ def main(argv=None) -> int:
         return 0
     from fc_companion.config import ControllerConfig, DesignConfig
     model = sim_figures(args.sim_config)
-    base = dataclasses.replace(ControllerConfig(), design=DesignConfig(rule="separation"))
-    d = il.design_outer_loop(model, base, output_mode=args.mode, control_period_s=1.0 / args.rate)
-    lag = il.effective_lag(model, base, 1.0 / args.rate)
+    base = dataclasses.replace(ControllerConfig(), design=DesignConfig(rule="separation", predict=args.predict))
+    dt = 1.0 / args.rate
+    d = il.design_outer_loop(model, base, output_mode=args.mode, control_period_s=dt, extra_delay_s=args.extra_delay)
+    lag = il.effective_lag(model, d, dt, args.extra_delay, args.mode)
     if args.write:
         Path(args.write).write_text(designed_companion(Path(args.companion).read_text(), d, model))
         print(f"wrote {args.write}")
     print(fragment(model))
     print(f"T_eff tilt {lag.tilt_s:.4f} s, thrust {lag.thrust_s:.4f} s")
     for ch in ("x", "z"):
-        b, m = il.loop_margins(base, model, ch), il.loop_margins(d, model, ch)
+        b = il.loop_margins(base, model, ch, dt, args.extra_delay)
+        m = il.loop_margins(d, model, ch, dt, args.extra_delay)
         print(f"{ch}: paper gains: crossover {b.crossover_rad_s:.2f} rad/s PM {b.phase_margin_deg:.1f}°; "
-              f"designed: crossover {m.crossover_rad_s:.2f} PM {m.phase_margin_deg:.1f}° DM {m.delay_margin_s:.3f} s")
+              f"designed: crossover {m.crossover_rad_s:.2f} PM {m.phase_margin_deg:.1f}° DM {m.delay_margin_s:.3f} s "
+              f"M_s {m.max_sensitivity:.2f}")
     print(f"lam {d.sliding.lam.as_tuple()[:3]}\nk_i {d.sliding.k_i.as_tuple()[:3]}\nbeta {d.sliding.beta.as_tuple()[:3]}"
           f"\nk_max {d.mpc.k_max.as_tuple()[:3]}\ntilt {d.limits.tilt_max_rad} slew {d.command_filter.slew_rad_s:.3f}"
           f" filter {d.command_filter.omega_rad_s} T_s {d.mpc.sample_time_s} N_p {d.mpc.horizon}")

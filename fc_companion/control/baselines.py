@@ -168,6 +168,20 @@ class CascadedPid:
         return cmd
 
 
+def _predicted(cfg: ControllerConfig, c):
+    """``c`` flown on the predicted state (``controller.design.predict``, attitude mode, outer loop
+    designed for an inner-loop model): latency compensation for the faithful laws too (README
+    fidelity 15), the learnt bias fed forward only if asked."""
+    d = cfg.design
+    if not (d.predict and d.applied_for == "attitude" and cfg.inner_loop.enabled):
+        return c
+    from .prediction import PredictedController
+    p = PredictedController(c, cfg.inner_loop, cfg.mass_kg, cfg.gravity_m_s2, link_delay_s=d.extra_delay_s,
+                            bias_feedforward=d.predict_bias_feedforward, bias_tau_s=d.predict_bias_tau_s)
+    p.name = c.name
+    return p
+
+
 def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 0.01, fuzzy=None, mpc=None):
     """Controllers by name: mpfismc_bl, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade,
     pid_px4_defaults; ``excitation``: ``cfg.excitation.inner`` with the identify steps on top."""
@@ -178,10 +192,10 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
         return ExcitationController(make_controller(cfg, cfg.excitation.inner, control_period_s, fuzzy, mpc),
                                     cfg.excitation)
     if name == "mpfismc_bl":
-        return MPFISMC(cfg, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name)
+        return _predicted(cfg, MPFISMC(cfg, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name))
     if name == "mpfismc_bl_effort":
         eff = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, variant="effort"))
-        return MPFISMC(eff, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name)
+        return _predicted(cfg, MPFISMC(eff, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name))
     if name == "mpfismc_bl_plus":
         c = MPFISMC(plus_config(cfg), control_period_s, fuzzy=None, mpc=mpc, name=name)
         if cfg.design.applied_for == "attitude" and cfg.inner_loop.enabled and cfg.plus.predict:
@@ -191,11 +205,12 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
             c = PredictedController(c, cfg.inner_loop, cfg.mass_kg, cfg.gravity_m_s2,
                                     link_delay_s=cfg.design.extra_delay_s, bias_tau_s=cfg.plus.bias_tau_s)
             c.name = name
-        return c
+            return c
+        return _predicted(cfg, c)
     if name == "ismc_bl_kmin":
-        return ismc_bl(cfg, "min", control_period_s)
+        return _predicted(cfg, ismc_bl(cfg, "min", control_period_s))
     if name == "ismc_bl_kmax":
-        return ismc_bl(cfg, "max", control_period_s)
+        return _predicted(cfg, ismc_bl(cfg, "max", control_period_s))
     if name == "pid_cascade":
         return CascadedPid(cfg, control_period_s)
     if name == "pid_px4_defaults":

@@ -22,32 +22,46 @@ records takes the command as held; the design adds the hold's T/2 itself). Figur
   normalisation, SIH_* figures); ArduPilot by its input time constant (``ardupilot_model``,
   approximate until identified).
 
-**Design rule** (``design_outer_loop``, config ``controller.design``, rule ``separation``):
+**Design rule** (``design_outer_loop``, config ``controller.design``, rule ``separation``). Inside its
+boundary layer the law of channel x (eq. 23 with sat(s/β) = s/β) is a PID on the error,
+u = ẍ_d − (λ + K)ė − (k_I + λK)e − K·k_I∫e with K = k/β, and the plant is ẍ = u delivered
+through the inner loop. The rule chooses λ, k_I, β (and k_max, the limits, the filter, T_s) from
+the model, the same way for every autopilot:
 
-1. Effective lag of the tilt path T_eff = max(τ_φ, τ_θ) + max(d_φ, d_θ) + T/2 (hold of our own
-   command) + 2ζ/ω_f (the command filter's low-frequency delay) + any extra delay (link). The
-   thrust path (z) the same with the motor lag: T_eff,z = τ_T + d_T + T/2 + extra.
-2. Bandwidth separation: the outer loop's crossover is ω_c = 1/(N·T_eff), N = ``separation``
-   (default 2). On L(s) ≈ ω_c e^{−s·T_eff}/s the phase lag of the inner loop at crossover is then
-   ≤ 1/N rad (29° for N = 2) and the delay margin ≥ (N·π/2 − 1)·T_eff.
-3. The sliding surface's own dynamics s² + λs + k_I (eq. 17–18) sit below crossover: λ and √k_I
-   are scaled by one factor a ≤ 1 (λ → aλ, k_I → a²k_I: the surface's damping is kept), never
-   above ω_c/N_s (N_s = ``slope_separation``, default 1.5), and as fast as the phase margin of
-   the loop on the model allows: the largest a with PM ≥ ``phase_margin_deg`` (45°), found by
-   bisection on ``loop_margins`` (the exact loop: law linear in the layer at k_max/β, the
-   inner-loop model, the command filter, the hold). The surface sets the low-frequency gain,
-   i.e. how well a slowly moving disturbance (drag along a path, wind) is rejected.
-4. Switching gains: k_max ≤ what the vehicle can deliver (g·tan(tilt_max) horizontally,
+1. The loop the outer loop sees, per path (x, y: the tilt path, the larger of roll's and pitch's
+   τ and d; z: the thrust path τ_T, d_T): e^{−sD}/(τs + 1), D = d + the link's delay + T/2 (the
+   hold of our own command), times the command filter (x, y). When the controller flies on the
+   predicted state (``design.predict``: control/prediction.py predicts it over d + the link's
+   delay with the commands in flight) only ``prediction_error`` (0.25) of d + link is left in D:
+   what the predictor cannot know (its model's error, the link's jitter).
+   T_eff = τ + D + 2ζ/ω_f.
+2. Surfaces λ = a·λ₀, k_I = a²·k_I₀ (the paper's shape s² + λ₀s + k_I₀ scaled: its damping kept),
+   and for each the largest layer gain K with the loop on the model (``loop_margins``: exact
+   frequency response of the law, the inner loop, the filter, the hold) within three bounds —
+   maximum sensitivity M_s ≤ ``max_sensitivity`` (2.0: gain margin ≥ 2 and phase margin ≥ 29°),
+   phase margin ≥ ``phase_margin_deg`` (30°), and crossover ≤ 1/(N·T_eff) (bandwidth separation
+   from the inner loop, N = ``separation``, 1.5) and ≤ a tenth of the sampling frequency 2π/T
+   (the hold's T/2 of delay stands for the zero-order hold only well below it); λ, √k_I ≤ that
+   bound / ``slope_separation``.
+   Of those, the (a, K) with the largest integral gain K·k_I wins: Åström and Hägglund's MIGO
+   design (maximum integral gain under a robustness bound), i.e. the best rejection of a slowly
+   varying load — wind, drag along a path, a thrust-vector bias — the surface exists to reject.
+3. Switching gains: k_max ≤ what the vehicle can deliver (g·tan(tilt_max) horizontally,
    U_max/m − g vertically: beyond it the command only saturates and winds the surface up).
-5. Boundary layer: inside the layer the law is linear with gain λ + k/β on s, the loop's
-   high-frequency gain, so β = k_max/(ω_c − λ) puts the crossover at ω_c at the largest gain the
-   MPC may choose (never below the configured β: the design only widens the layer).
-6. Tilt limit = min(configured, ``design.tilt_max_rad`` (0.5), the autopilot's own); slew limit of
-   the raw tilt command ≤ tilt_max/T_eff (the inner loop cannot follow faster); the command filter
-   (eq. 26–27's φ_d, θ_d; README fidelity 7) no slower than needed: its delay 2ζ/ω_f ≤ (τ + d)/10
-   where the control rate allows (ω_f ≤ 1/T), never below the configured ω_f.
-7. MPC sample time T_s ≥ T_eff (rounded up to whole control periods): the prediction ṡ = d − kσ
+4. Boundary layer β = k_max/K (never below the configured β: the design only widens the layer),
+   so that the largest gain the MPC may choose is the designed loop; at smaller k the loop is
+   slower with more margin (every K below the designed one is within the bounds).
+5. Tilt limit = min(configured, ``design.tilt_max_rad`` (0.5), the autopilot's own); the command
+   filter (eq. 26–27's φ_d, θ_d; README fidelity 7) no slower than needed: its delay 2ζ/ω_f ≤
+   (τ + d)/10 where the control rate allows (ω_f ≤ 1/T), never below the configured ω_f; the slew
+   limit stays the configured one (slew-limiting the command only adds lag; the autopilot limits
+   its own rates).
+6. MPC sample time T_s ≥ T_eff (rounded up to whole control periods): the prediction ṡ = d − kσ
    assumes a gain change acts within one sample; the horizon keeps its length in seconds.
+
+The first version of this rule fixed the crossover at 1/(2·T_eff) and slowed the paper's surface
+to a 45° phase margin: on PX4 SIH it flew without the limit cycle but held position to 0.78 m RMS
+(hover) and 0.82 m (square), a position stiffness k_I + λK of 0.8 s⁻² where the PID has 2.1.
 
 In ``torque`` mode there is no inner loop (the paper's own rotational laws fly the torques): the
 design changes nothing, and the paper scenario never uses it.
@@ -337,6 +351,21 @@ class Lag(NamedTuple):
     thrust_s: float        # T_eff of the thrust path (z channel)
 
 
+class Path(NamedTuple):
+    """One translational channel's loop as the design sees it: the inner loop's first order τ, the
+    delay left in the loop (the model's delay and the link's, times prediction_error when the
+    controller flies on the predicted state, plus the hold's T/2), the command filter (0: none)."""
+    tau_s: float
+    delay_s: float
+    filter_omega_rad_s: float
+    filter_zeta: float
+
+    def lag_s(self) -> float:
+        """T_eff: τ + delay + the command filter's low-frequency delay 2ζ/ω_f."""
+        return self.tau_s + self.delay_s + (2.0 * self.filter_zeta / self.filter_omega_rad_s
+                                            if self.filter_omega_rad_s > 0.0 else 0.0)
+
+
 def _filter_omega(model: InnerLoopConfig, omega: float, zeta: float, control_period_s: float) -> float:
     """Command filter frequency: its delay 2ζ/ω_f at most a tenth of the inner loop's τ + d, where the
     control rate allows it (ω_f ≤ 1/T); never below the configured ω."""
@@ -344,16 +373,40 @@ def _filter_omega(model: InnerLoopConfig, omega: float, zeta: float, control_per
     return max(omega, min(20.0 * zeta / lag, 1.0 / control_period_s))
 
 
+def _predicted(cfg: ControllerConfig, output_mode: str = "attitude") -> bool:
+    return cfg.design.predict and output_mode == "attitude"
+
+
+def channel_path(model: InnerLoopConfig, cfg: ControllerConfig, channel: int, control_period_s: float,
+                 extra_delay_s: float = 0.0, *, predicted: bool | None = None,
+                 filter_omega_rad_s: float | None = None) -> Path:
+    """The loop of channel 0/1 (x, y: the tilt path, with the command filter) or 2 (z: the thrust
+    path) for the design and the margins. ``predicted`` (default: ``cfg.design.predict``): the
+    controller flies on the state predicted over the model's delay and the link's (control/
+    prediction.py), which leaves ``design.prediction_error`` of that delay in the loop."""
+    pred = cfg.design.predict if predicted is None else predicted
+    eps = cfg.design.prediction_error if pred else 1.0
+    hold = 0.5 * control_period_s
+    if not model.enabled:
+        return Path(0.0, hold + extra_delay_s, 0.0, 1.0)
+    if channel < 2:
+        cf = cfg.command_filter
+        w = cf.omega_rad_s if filter_omega_rad_s is None else filter_omega_rad_s
+        return Path(max(model.tau_s[0], model.tau_s[1]),
+                    eps * (max(model.delay_s[0], model.delay_s[1]) + extra_delay_s) + hold, w, cf.zeta)
+    return Path(model.thrust_tau_s, eps * (model.thrust_delay_s + extra_delay_s) + hold, 0.0, 1.0)
+
+
 def effective_lag(model: InnerLoopConfig, cfg: ControllerConfig, control_period_s: float,
-                  extra_delay_s: float = 0.0) -> Lag:
+                  extra_delay_s: float = 0.0, output_mode: str = "attitude") -> Lag:
     """T_eff of the tilt and thrust paths (module docstring, step 1), with the command filter the
-    design chooses (step 6)."""
+    design chooses (step 5)."""
     cf = cfg.command_filter
     omega_f = _filter_omega(model, cf.omega_rad_s, cf.zeta, control_period_s)
-    tilt = (max(model.tau_s[0], model.tau_s[1]) + max(model.delay_s[0], model.delay_s[1])
-            + 0.5 * control_period_s + 2.0 * cf.zeta / omega_f + extra_delay_s)
-    thrust = model.thrust_tau_s + model.thrust_delay_s + 0.5 * control_period_s + extra_delay_s
-    return Lag(tilt, thrust)
+    pred = _predicted(cfg, output_mode)
+    return Lag(channel_path(model, cfg, 0, control_period_s, extra_delay_s, predicted=pred,
+                            filter_omega_rad_s=omega_f).lag_s(),
+               channel_path(model, cfg, 2, control_period_s, extra_delay_s, predicted=pred).lag_s())
 
 
 def _with_channel(cfg: ControllerConfig, i: int, lam: float, ki: float, beta: float, kmax: float) -> ControllerConfig:
@@ -368,11 +421,90 @@ def _with_channel(cfg: ControllerConfig, i: int, lam: float, ki: float, beta: fl
                                mpc=dataclasses.replace(mpc, k_max=put(mpc.k_max, kmax)))
 
 
+class ChannelDesign(NamedTuple):
+    lam: float
+    k_i: float
+    gain: float            # K = k_max/β, the law's gain on s inside the layer
+    margins: "Margins"
+    feasible: bool         # False: no surface met the bounds; the slowest one tried is returned
+
+
+def design_channel(path: Path, lam0: float, ki0: float, *, max_sensitivity: float, phase_margin_deg: float,
+                   crossover_max_rad_s: float, gain_max: float, slope_max_rad_s: float) -> ChannelDesign:
+    """The rule's search for one channel (module docstring, step 2): surfaces λ = a·λ₀, k_I = a²·k_I₀
+    (the paper's surface shape), and for each the largest layer gain K ≤ gain_max with the loop
+    within the bounds (M_s ≤ max_sensitivity, PM ≥ phase_margin_deg, crossover ≤
+    crossover_max_rad_s); the pair with the largest integral gain K·k_I wins (Åström and
+    Hägglund's MIGO: the best rejection of a load disturbance — wind, drag, a thrust-vector bias — at
+    a given robustness). Pure numpy."""
+    import numpy as np
+    ws = np.geomspace(1e-2, 1e3, 400)
+
+    def ok(a: float, kk: float):
+        m = _margins_vec(ws, a * lam0, a * a * ki0, kk, path)
+        good = (m.max_sensitivity <= max_sensitivity and m.phase_margin_deg >= phase_margin_deg
+                and m.crossover_rad_s <= crossover_max_rad_s)
+        return good, m
+
+    def best_gain(a: float):
+        good, m = ok(a, 1e-6)
+        if not good:
+            return None
+        lo, hi = 1e-6, gain_max
+        g_hi, m_hi = ok(a, hi)
+        if g_hi:
+            return hi, m_hi
+        m_lo = m
+        for _ in range(22):
+            mid = 0.5 * (lo + hi)
+            g, mm = ok(a, mid)
+            if g:
+                lo, m_lo = mid, mm
+            else:
+                hi = mid
+        return lo, m_lo
+
+    if lam0 <= 0.0 or ki0 <= 0.0:
+        raise ValueError("the design needs a surface with λ > 0 and k_I > 0 to scale")
+    a_max = min(slope_max_rad_s / lam0, slope_max_rad_s / math.sqrt(ki0))
+    best = None
+    grid = [a_max * float(f) for f in np.geomspace(0.01, 1.0, 25)]
+    for a in grid:
+        r = best_gain(a)
+        if r is not None and (best is None or r[0] * a * a > best[0]):
+            best = (r[0] * a * a, a, r[0], r[1])
+    if best is None:
+        a = grid[0]
+        kk = 1e-3
+        return ChannelDesign(a * lam0, a * a * ki0, kk, _margins_vec(ws, a * lam0, a * a * ki0, kk, path), False)
+    # refine a around the best grid point (golden section on the integral gain)
+    i = grid.index(best[1])
+    lo_a, hi_a = grid[max(0, i - 1)], grid[min(len(grid) - 1, i + 1)]
+    gr = (math.sqrt(5.0) - 1.0) / 2.0
+
+    def score(a):
+        r = best_gain(a)
+        return (-1.0, None) if r is None else (r[0] * a * a, r)
+    for _ in range(14):
+        a1, a2 = hi_a - gr * (hi_a - lo_a), lo_a + gr * (hi_a - lo_a)
+        s1, s2 = score(a1)[0], score(a2)[0]
+        if s1 >= s2:
+            hi_a = a2
+        else:
+            lo_a = a1
+    a = 0.5 * (lo_a + hi_a)
+    s, r = score(a)
+    if r is not None and s > best[0]:
+        best = (s, a, r[0], r[1])
+    _, a, kk, m = best
+    return ChannelDesign(float(a * lam0), float(a * a * ki0), float(kk), m, True)
+
+
 def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_mode: str = "attitude",
                       control_period_s: float = 0.01, extra_delay_s: float | None = None) -> ControllerConfig:
     """The outer-loop settings for the inner loop ``model`` (module docstring, rule ``separation``),
-    starting from ``base`` (whose ``design`` section gives N, N_s and the tilt cap). Pure; returns a
-    new ControllerConfig. ``torque`` mode: ``base`` unchanged (no inner loop)."""
+    starting from ``base`` (whose ``design`` section gives the bounds). Pure; returns a new
+    ControllerConfig. ``torque`` mode: ``base`` unchanged (no inner loop)."""
     if output_mode not in ("attitude", "rates", "torque"):
         raise ValueError(f"unknown output mode {output_mode!r}")
     if output_mode == "torque" or not model.enabled:
@@ -384,53 +516,33 @@ def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_
     tilt = min(lim.tilt_max_rad, d.tilt_max_rad)
     if model.tilt_max_rad > 0.0:
         tilt = min(tilt, model.tilt_max_rad)
-    lag = effective_lag(model, base, control_period_s, extra)
-    wc_xy = 1.0 / (d.separation * lag.tilt_s)
-    wc_z = 1.0 / (d.separation * lag.thrust_s)
+    pred = _predicted(base, output_mode)
+    cf = base.command_filter
+    omega_f = _filter_omega(model, cf.omega_rad_s, cf.zeta, control_period_s)
+    trial = dataclasses.replace(base, command_filter=dataclasses.replace(cf, omega_rad_s=omega_f))
     sl, mpc = base.sliding, base.mpc
     lam, ki, beta, kmax = list(sl.lam.as_tuple()), list(sl.k_i.as_tuple()), list(sl.beta.as_tuple()), \
         list(mpc.k_max.as_tuple())
     kmin = mpc.k_min()
     caps = (g * math.tan(tilt), g * math.tan(tilt), lim.thrust_max_n / m - g)
-    cf = base.command_filter
-    omega_f = _filter_omega(model, cf.omega_rad_s, cf.zeta, control_period_s)
-    trial_base = dataclasses.replace(base, command_filter=dataclasses.replace(cf, omega_rad_s=omega_f))
-    for i, wc in ((0, wc_xy), (2, wc_z)):
+    for i in (0, 2):
+        path = channel_path(model, trial, i, control_period_s, extra, predicted=pred)
         kmax[i] = max(kmin[i], min(kmax[i], caps[i]))
-        lam0, ki0, beta0 = lam[i], ki[i], beta[i]
-        w_s = wc / d.slope_separation
-        a_max = min(1.0, w_s / lam0 if lam0 > 0 else 1.0, w_s / math.sqrt(ki0) if ki0 > 0 else 1.0)
-
-        def trial(a, i=i, wc=wc, lam0=lam0, ki0=ki0, beta0=beta0):
-            la, kia = lam0 * a, ki0 * a * a
-            be = max(beta0, kmax[i] / (wc - la))
-            return la, kia, be
-
-        def pm(a, i=i):
-            la, kia, be = trial(a)
-            c = _with_channel(trial_base, i, la, kia, be, kmax[i])
-            return loop_margins(c, model, "xyz"[i], control_period_s, extra).phase_margin_deg
-
-        a = a_max
-        if pm(a) < d.phase_margin_deg:
-            lo_a, hi_a = 0.0, a_max          # PM falls as the surface gets faster: bisect
-            for _ in range(25):
-                mid = 0.5 * (lo_a + hi_a)
-                if pm(mid) >= d.phase_margin_deg:
-                    lo_a = mid
-                else:
-                    hi_a = mid
-            a = max(lo_a, 0.02 * a_max)
-        lam[i], ki[i], beta[i] = trial(a)
+        # bandwidth separation from the inner loop, and a tenth of the sampling frequency (the
+        # model's T/2 stands for the hold only well below it)
+        wc_max = min(1.0 / (d.separation * path.lag_s()), 2.0 * math.pi / (10.0 * control_period_s))
+        cd = design_channel(path, lam[i], ki[i], max_sensitivity=d.max_sensitivity,
+                            phase_margin_deg=d.phase_margin_deg, crossover_max_rad_s=wc_max,
+                            gain_max=kmax[i] / beta[i], slope_max_rad_s=wc_max / d.slope_separation)
+        lam[i], ki[i], beta[i] = cd.lam, cd.k_i, max(beta[i], kmax[i] / cd.gain)
         if i == 0:
             lam[1], ki[1], beta[1], kmax[1] = lam[0], ki[0], beta[0], max(kmin[1], min(mpc.k_max.y, caps[1]))
     # MPC: a sample no shorter than the lag (the model assumes a gain acts within one sample)
+    lag = effective_lag(model, base, control_period_s, extra, output_mode)
     periods = max(1, math.ceil(lag.tilt_s / control_period_s - 1e-9))
     ts = max(mpc.sample_time_s, periods * control_period_s)
     horizon_s = mpc.horizon * mpc.sample_time_s
     n_p = max(mpc.control_horizon, int(round(horizon_s / ts)))
-    slew = min(base.command_filter.slew_rad_s, tilt / lag.tilt_s) if base.command_filter.slew_rad_s > 0 else \
-        tilt / lag.tilt_s
     new = dataclasses.replace(
         base,
         sliding=dataclasses.replace(sl, lam=Channels.of(*lam[:3], *sl.lam.as_tuple()[3:]),
@@ -439,7 +551,7 @@ def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_
         mpc=dataclasses.replace(mpc, k_max=Channels.of(*kmax[:3], *mpc.k_max.as_tuple()[3:]),
                                 sample_time_s=ts, horizon=n_p),
         limits=dataclasses.replace(lim, tilt_max_rad=tilt),
-        command_filter=dataclasses.replace(cf, slew_rad_s=slew, omega_rad_s=omega_f),
+        command_filter=dataclasses.replace(cf, omega_rad_s=omega_f),
         design=dataclasses.replace(d, applied_for=output_mode, extra_delay_s=extra))
     if output_mode == "rates" and all(t > 0.0 for t in model.rate_tau_s):
         new = dataclasses.replace(new, rate_loop_bandwidth_rad_s=tuple(1.0 / t for t in model.rate_tau_s))
@@ -461,6 +573,7 @@ class Margins(NamedTuple):
     crossover_rad_s: float
     phase_margin_deg: float
     delay_margin_s: float
+    max_sensitivity: float = math.nan      # M_s = max |1/(1 + L(jω))|
 
 
 def _loop(w: float, lam: float, ki: float, kk: float, tau: float, delay: float, cf_w: float, cf_z: float) -> complex:
@@ -472,44 +585,46 @@ def _loop(w: float, lam: float, ki: float, kk: float, tau: float, delay: float, 
     return c * g
 
 
+def _margins_vec(ws, lam: float, ki: float, kk: float, path: Path) -> Margins:
+    """Crossover (the last |L| = 1), phase margin (the phase tracked continuously from low frequency,
+    where it is −270° with the integral term, −180° without), delay margin and M_s of the loop
+    on the frequency grid ``ws``."""
+    import numpy as np
+    s = 1j * ws
+    L = ((lam + kk) * s * s + (ki + lam * kk) * s + kk * ki) / s ** 3 * np.exp(-s * path.delay_s) \
+        / (path.tau_s * s + 1.0)
+    if path.filter_omega_rad_s > 0.0:
+        w = path.filter_omega_rad_s
+        L = L * (w * w / (s * s + 2.0 * path.filter_zeta * w * s + w * w))
+    mag = np.abs(L)
+    ms = float(np.max(1.0 / np.abs(1.0 + L)))
+    above = np.nonzero(mag >= 1.0)[0]
+    if above.size == 0 or above[-1] + 1 >= len(ws):
+        return Margins(math.nan, -math.inf, 0.0, ms)
+    j = above[-1]
+    # crossover between ws[j] and ws[j+1], log-linear in |L|
+    l0, l1 = math.log(mag[j]), math.log(mag[j + 1])
+    f = l0 / (l0 - l1) if l0 != l1 else 0.0
+    wc = math.exp(math.log(ws[j]) + f * (math.log(ws[j + 1]) - math.log(ws[j])))
+    ph = np.unwrap(np.angle(L))
+    start = -1.5 * math.pi if ki > 0.0 and kk > 0.0 else -math.pi
+    ph = ph - 2.0 * math.pi * round((ph[0] - start) / (2.0 * math.pi))
+    pc = ph[j] + f * (ph[j + 1] - ph[j])
+    pm = math.degrees(pc) + 180.0
+    return Margins(wc, pm, math.radians(pm) / wc if pm > 0 else 0.0, ms)
+
+
 def loop_margins(cfg: ControllerConfig, model: InnerLoopConfig, channel: str = "x", control_period_s: float = 0.01,
-                 extra_delay_s: float = 0.0) -> Margins:
-    """Crossover, phase margin and delay margin of one translational channel, the law linear inside
-    its boundary layer at the largest gain (k_max/β), on ẍ = a with the acceleration delivered
-    through the inner loop (x, y: the tilt path with the command filter; z: the thrust path) and
-    the hold of our own command (T/2 of delay)."""
+                 extra_delay_s: float = 0.0, *, predicted: bool | None = None) -> Margins:
+    """Crossover, phase margin, delay margin and M_s of one translational channel, the law linear
+    inside its boundary layer at the largest gain (k_max/β), on ẍ = a with the acceleration
+    delivered through the inner loop (x, y: the tilt path with the command filter; z: the thrust
+    path), the hold of our own command (T/2 of delay), and — when the controller flies on the
+    predicted state (``cfg.design.predict``, or ``predicted``) — prediction_error of the model's
+    and the link's delay."""
+    import numpy as np
     i = {"x": 0, "y": 1, "z": 2}[channel]
     lam, ki = cfg.sliding.lam.as_tuple()[i], cfg.sliding.k_i.as_tuple()[i]
     kk = cfg.mpc.k_max.as_tuple()[i] / cfg.sliding.beta.as_tuple()[i]
-    if i < 2:
-        tau = max(model.tau_s[0], model.tau_s[1]) if model.enabled else 0.0
-        delay = (max(model.delay_s[0], model.delay_s[1]) if model.enabled else 0.0)
-        cf_w, cf_z = cfg.command_filter.omega_rad_s, cfg.command_filter.zeta
-    else:
-        tau = model.thrust_tau_s if model.enabled else 0.0
-        delay = model.thrust_delay_s if model.enabled else 0.0
-        cf_w, cf_z = 0.0, 1.0
-    delay += 0.5 * control_period_s + extra_delay_s
-    # |L| decreases through 1 once: bisect on log ω
-    lo, hi = 1e-3, 1e4
-    for _ in range(200):
-        mid = math.sqrt(lo * hi)
-        if abs(_loop(mid, lam, ki, kk, tau, delay, cf_w, cf_z)) > 1.0:
-            lo = mid
-        else:
-            hi = mid
-    wc = math.sqrt(lo * hi)
-    # the phase, tracked continuously from low frequency where it is −270° (three integrators: the
-    # plant's two and the surface's ∫e) or −180° without the integral term
-    ws = [wc * (10.0 ** (-4 + 4 * j / 1200)) for j in range(1201)]
-    prev = cmath.phase(_loop(ws[0], lam, ki, kk, tau, delay, cf_w, cf_z))
-    start = -1.5 * math.pi if ki > 0.0 else -math.pi
-    acc = prev - 2.0 * math.pi * round((prev - start) / (2.0 * math.pi))
-    for w in ws[1:]:
-        p = cmath.phase(_loop(w, lam, ki, kk, tau, delay, cf_w, cf_z))
-        dp = p - prev
-        dp -= 2.0 * math.pi * round(dp / (2.0 * math.pi))
-        acc += dp
-        prev = p
-    pm = math.degrees(acc) + 180.0
-    return Margins(wc, pm, math.radians(pm) / wc if pm > 0 else 0.0)
+    path = channel_path(model, cfg, i, control_period_s, extra_delay_s, predicted=predicted)
+    return _margins_vec(np.geomspace(1e-3, 1e4, 4000), lam, ki, kk, path)
