@@ -222,15 +222,20 @@ class DesignConfig:
                                 doc="upper bound of the tilt limit (issue 10: ≤ 0.5 rad and ≤ the autopilot's own)")
     extra_delay_s: float = param(0.0, lo=0.0, hi=2.0, unit="s",
                                  doc="delay added to the model's (e.g. a known link delay)")
-    applied_for: str = param("", choices=("", "attitude", "rates"),
+    applied_for: str = param("", choices=("", "attitude", "rates", "torque"),
                              doc="set by the design itself, not by hand: the output mode the outer loop was "
-                                 "designed for ('' = not designed)")
+                                 "designed for ('' = not designed; torque: nothing designed, predict asked)")
     predict: bool = param(False, doc="attitude mode: every designed controller flies on the state predicted over the "
                                      "inner loop's delay and the link's (control/prediction.py), and the design "
-                                     "counts only prediction_error of that delay in the loop")
+                                     "counts only prediction_error of that delay in the loop; torque mode: on the "
+                                     "state predicted over the link's delay with the torques in flight (any rule)")
     prediction_error: float = param(0.25, lo=0.0, hi=1.0,
                                     doc="with predict: the fraction of the predicted delay the design still "
                                         "counts in the loop (the predictor's model error)")
+    link_jitter_s: float = param(0.0, lo=0.0, hi=1.0, unit="s",
+                                 doc="torque mode with predict and a rule: the spread of the link's one-way delay "
+                                     "(what the predictor cannot know; e.g. 0.04 for 50 +- 20 ms): the boundary "
+                                     "layers are widened for it")
     predict_bias_feedforward: bool = param(False, doc="with predict: feed the predictor's learnt acceleration bias "
                                                       "forward (a disturbance observer; the improved variant's own "
                                                       "predictor always does)")

@@ -325,14 +325,21 @@ class Daemon:
             ev.append("position_jump")
 
     def service(self, mono: float) -> list[str]:
-        """Drain the link and advance everything but the setpoint."""
+        """Drain the link and advance everything but the setpoint (the linger after the end, tests)."""
+        events = self._receive(mono)
+        self._housekeeping(self.now(mono), events)
+        return events
+
+    def _receive(self, mono: float) -> list[str]:
         self.mono = mono
         events = self.drain(mono)
-        now = self.now(mono)
-        m = self.mission
         if "reboot" in events:
             self._prev_sample = None
-            m.on_reboot(now)
+            self.mission.on_reboot(self.now(mono))
+        return events
+
+    def _housekeeping(self, now: float, events: list[str]) -> None:
+        """Heartbeat, TIMESYNC, streams off, the mission's step, parameters and commands."""
         self._heartbeat(now)
         self._timesync(now)
         if self.cfg.link.disable_unused_streams and self.view.target_system:
@@ -346,44 +353,49 @@ class Daemon:
                 for mid in (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
                     self._asked_off.add(mid)
                     self._send_interval(mid, -1)
-        m.step(now, events)
-        self.params.poll(mono)
+        self.mission.step(now, events)
+        self.params.poll(self.mono)
         self.send_due_commands()
-        return events
 
     def tick(self, mono: float, lateness_s: float | None = None) -> None:
-        """One iteration: service, then a control tick when it is due. Lockstep: on a state (new,
-        or the sim re-announcing its frozen time). Real time, phase-locked: on a new state at least
-        half a period after the last control tick, or at the fallback deadline."""
-        events = self.service(mono)
+        """One iteration: drain the link; the control tick if it is due (before the housekeeping, so
+        that a state's setpoint leaves as soon as it can: the mission's step, parameters, commands,
+        heartbeat follow); then the housekeeping. Lockstep: a control tick on a state (new, or the
+        sim re-announcing its frozen time). Real time, phase-locked: on a new state at least half a
+        period after the last control tick, or at the fallback deadline."""
+        events = self._receive(mono)
         now = self.now(mono)
+        trigger = self._control_due(now, mono, events)
+        if trigger is not None:
+            self.control(now, mono, "state" in events, mono - trigger if lateness_s is None else lateness_s)
+        self._housekeeping(now, events)
+
+    def _control_due(self, now: float, mono: float, events: list[str]) -> float | None:
+        """The monotonic time of what triggers this control tick, or None when none is due."""
         new_state = "state" in events
         if self.cfg.loop.lockstep:
-            if not (new_state or "state_repeat" in events):
-                return
-            trigger = mono
+            return mono if (new_state or "state_repeat" in events) else None
+        fresh = self.cfg.loop.phase_lock and new_state and now - self._last_control_t >= 0.5 * self.period
+        due = now >= self._next_control_t
+        if not (fresh or due):
+            return None
+        if fresh:
+            trigger = self.view.sample.rx_s
+            self._next_control_t = now + self.cfg.loop.fallback_periods * self.period
         else:
-            fresh = self.cfg.loop.phase_lock and new_state and now - self._last_control_t >= 0.5 * self.period
-            due = now >= self._next_control_t
-            if not (fresh or due):
-                return
-            if fresh:
-                trigger = self.view.sample.rx_s
-                self._next_control_t = now + self.cfg.loop.fallback_periods * self.period
-            else:
-                # the deadline's wall time; keep the grid when not phase-locked
-                trigger = mono - max(0.0, now - self._next_control_t) / self.clock_rate
-                if self.cfg.loop.phase_lock:
-                    self._next_control_t = now + self.period
-                else:
-                    nxt = self._next_control_t + self.period
-                    if now > nxt:
-                        missed = int((now - nxt) / self.period) + 1
-                        self.stats.overruns += missed
-                        nxt += missed * self.period
-                    self._next_control_t = nxt if self._next_control_t > -math.inf else now + self.period
-            self._last_control_t = now
-        self.control(now, mono, new_state, mono - trigger if lateness_s is None else lateness_s)
+            # the deadline's wall time; keep the grid when not phase-locked
+            trigger = mono - max(0.0, now - self._next_control_t) / self.clock_rate
+            if self.cfg.loop.phase_lock or self._next_control_t == -math.inf:
+                self._next_control_t = now + self.period
+            else:                       # fixed rate: keep the grid, skipped deadlines counted
+                nxt = self._next_control_t + self.period
+                if now > nxt:
+                    missed = int((now - nxt) / self.period) + 1
+                    self.stats.overruns += missed
+                    nxt += missed * self.period
+                self._next_control_t = nxt
+        self._last_control_t = now
+        return trigger
 
     def control(self, now: float, mono: float, new_state: bool, lateness_s: float) -> None:
         """This tick's setpoint, if the phase streams one (ArduPilot: also while arming in
@@ -393,6 +405,9 @@ class Daemon:
         ph = m.phase
         streaming = ph in STREAMING_PHASES or (
             ph == Phase.ARM and self.cfg.profile.autopilot == "ardupilot" and m.in_control_mode())
+        if streaming and ph in (Phase.FLY, Phase.STALE) and not m.in_control_mode():
+            streaming = False               # out of OFFBOARD/GUIDED (this tick's heartbeat): the
+            #                                 mission's step decides why; no setpoint meanwhile
         self.stats.ticks += 1
         if not streaming or v.sample is None:
             self.last_cmd = None
@@ -432,6 +447,9 @@ class Daemon:
         self.last_cmd = cmd
         sent = self.output.send(cmd, state, sample.stamp_ms, self._target(), ref=ref, thrust=thrust)
         t_send = self.clock()
+        handed = getattr(self.link.transport, "handed_at", None)
+        if sent and handed is not None and self.clock is time.monotonic and handed <= t_send:
+            t_send = handed                 # when the setpoint was handed to the socket
         if sent:
             self.stats.setpoints_sent += 1
         if cmd is None and ph in (Phase.FLY, Phase.STALE) and not position_mode:

@@ -79,6 +79,7 @@ class UdpTransport:
         except OSError:                          # not Linux: stamped when read
             self.kernel_stamps = False
         self.baud = None
+        self.handed_at: float | None = None
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -124,6 +125,9 @@ class UdpTransport:
         if self.peer is None:
             return False
         try:
+            # the moment the datagram is handed to the kernel: on loopback the receiver has it when
+            # sendto returns, but sendto may return late (the woken receiver can preempt us)
+            self.handed_at = time.monotonic()
             self.sock.sendto(data, self.peer)
             return True
         except (BlockingIOError, ConnectionRefusedError, OSError):

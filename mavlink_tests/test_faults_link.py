@@ -72,9 +72,12 @@ def test_loss_and_delay_mission_completes_tracking_bounded(procs, tmp_path, reco
     not tolerate this delay: see the report.)"""
     traj = tmp_path / "box.yaml"
     traj.write_text(WAYPOINTS)
+    # with 10 % loss, a 3 s heartbeat timeout trips on two 1 Hz heartbeats lost in a row (~1 % a
+    # second, ~14 % per flight): the lossy link gets 5 s (three in a row: 0.1 %)
     m = start_mission(procs, tmp_path, mode="attitude", trajectory=traj,
                       sim_sets=("scenario.engage_state.enabled=false", "disturbances.steps=[]",
                                 "start.pos_m=[0,0,1]") + FAST_LAND,
+                      daemon_overrides={"link": {"heartbeat_timeout_s": 5.0}},
                       linkem_args=["--drop", "0.1", "--delay-ms", "50", "--jitter-ms", "20"], gcs=False)
     rc = m.wait_daemon(60)
     st = m.linkem.stop()

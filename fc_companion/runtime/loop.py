@@ -60,12 +60,20 @@ def run(d) -> int:
 
 def _run_real_time(d) -> None:
     clock = d.clock
+    link = d.link
     ticks_seen = 0
     while d.exit_code is None:
         wait = min(_MAX_WAIT_S, d.wall_until_next_control())
-        if wait > 0.0005:
-            d.link.wait(wait - 0.0002)
-        if not d.cfg.loop.phase_lock:
+        if d.cfg.loop.phase_lock:
+            # phase lock: any datagram wakes the loop (a state triggers the control tick), else the
+            # fallback deadline. (Polling instead of sleeping around the expected arrival was
+            # measured and bought nothing here: the states of a SITL arrive with ±2 ms of jitter,
+            # and code that waited ~10 ms runs several times slower whether the loop slept or spun.)
+            if wait > 0.0002:
+                link.wait(wait - 0.0001)
+        else:
+            if wait > 0.0005:
+                link.wait(wait - 0.0002)
             # fixed rate: wake on the deadline itself (coarse wait above, then a short spin)
             sleep_until(clock() + d.wall_until_next_control(), clock)
         d.tick(clock())
