@@ -296,9 +296,22 @@ def test_predict_flies_the_designed_faithful_controller_on_the_predicted_state()
         assert isinstance(c, PredictedController) and c.name == name and not c.bias_feedforward
         assert c.horizon_s() == pytest.approx(0.004 + 0.100)
     assert isinstance(make_controller(att, "pid_cascade", DT), type(make_controller(cfg, "pid_cascade", DT)))
-    # rates and torque modes, or no prediction asked: the controller itself
+    # rates mode, or no prediction asked: the controller itself
     assert isinstance(make_controller(il.apply_design(cfg, "rates", DT), "mpfismc_bl", DT), MPFISMC)
-    assert isinstance(make_controller(il.apply_design(cfg, "torque", DT), "mpfismc_bl", DT), MPFISMC)
+    # torque mode: the paper's own laws and surfaces, on the state predicted over the link's delay
+    # only, with the torques in flight (any rule, no inner-loop model needed)
+    for c in (cfg, dataclasses.replace(ControllerConfig(), design=DesignConfig(predict=True))):
+        tq = il.apply_design(c, "torque", DT, extra_delay_s=0.1)
+        assert tq.mpc == c.mpc and tq.design.applied_for == "torque"
+        assert tq.sliding.lam == c.sliding.lam and tq.sliding.k_i == c.sliding.k_i and tq.fuzzy == c.fuzzy
+        if c.design.rule == "none":
+            assert tq.sliding == c.sliding
+        p = make_controller(tq, "mpfismc_bl", DT)
+        assert isinstance(p, PredictedController) and p.output == "torque" and p.horizon_s() == pytest.approx(0.1)
+        plus = make_controller(tq, "mpfismc_bl_plus", DT)
+        assert isinstance(plus, PredictedController) and plus.inner.cfg.sliding.lam.x == pytest.approx(
+            c.sliding.lam.x * c.plus.pos_scale)                       # the variant's own scales kept
+    assert isinstance(make_controller(il.apply_design(ControllerConfig(), "torque", DT), "mpfismc_bl", DT), MPFISMC)
     plain = il.apply_design(dataclasses.replace(DESIGN, inner_loop=MODELS["px4_sih"]), "attitude", DT)
     assert isinstance(make_controller(plain, "mpfismc_bl", DT), MPFISMC)
 
@@ -436,3 +449,29 @@ def test_designed_outer_loop_flies_the_px4_preset_where_the_papers_gains_limit_c
         assert f["hover_tilt_sat"] == 0.0 and f["hover_att_rms"] < 0.03, (predict, delay_ticks, f)
         assert f["tilt_sat"] == 0.0 and f["att_rms"] < 0.06, (predict, delay_ticks, f)
         assert f["square_rms"] < (1.0 if predict else 1.2) * pid["square_rms"], (predict, delay_ticks, f, pid)
+
+
+def test_torque_mode_layers_widened_for_what_the_predictor_cannot_know():
+    """Torque mode over a link: the paper's surfaces, gains and slopes kept; each layer widened just
+    enough that the in-layer loop (rotation on 1/s², translation on the rotational loop) keeps
+    M_s ≤ 2 with the residual delay prediction_error·L + link_jitter_s + T/2 — never narrowed, wider
+    for a more jittery link, unchanged without jitter on a short link."""
+    base = dataclasses.replace(ControllerConfig(), design=DesignConfig(rule="separation", predict=True))
+    quiet = il.apply_design(base, "torque", DT, extra_delay_s=0.002)
+    assert quiet.sliding.beta == base.sliding.beta
+    prev = None
+    for jitter in (0.04, 0.08):
+        c = dataclasses.replace(base, design=dataclasses.replace(base.design, link_jitter_s=jitter))
+        d = il.apply_design(c, "torque", DT, extra_delay_s=0.05)
+        b = d.sliding.beta.as_tuple()
+        assert all(x >= y for x, y in zip(b, base.sliding.beta.as_tuple()))
+        if prev is not None:
+            assert all(x >= y for x, y in zip(b, prev)) and b[0] > prev[0] and b[3] > prev[3]
+        prev = b
+        D = 0.25 * 0.05 + jitter + DT / 2
+        # rotation: the fuzzy rule's steepest slope λ_L, at the layer gain k_max/β, on 1/s² with D
+        kk = d.mpc.k_max.phi / b[3]
+        if b[3] > 1.0:
+            assert sensitivity_peak(c.fuzzy.lambda_large, 1.0, kk, 0.0, D) == pytest.approx(2.0, abs=0.02)
+        else:
+            assert sensitivity_peak(c.fuzzy.lambda_large, 1.0, kk, 0.0, D) <= 2.0

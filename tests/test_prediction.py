@@ -114,3 +114,82 @@ def test_zero_horizon_is_the_state_and_bad_input_is_refused():
     pred.record(2.0, cmd((0.0, 0.0, 0.0), 9.81))
     with pytest.raises(ValueError, match="order"):
         pred.record(1.0, cmd((0.0, 0.0, 0.0), 9.81))
+
+
+class RigidBody:
+    """The paper plant's rotation as the torque-mode predictor assumes it, written out here with a
+    fine RK4: J·ω̇ = τ − ω × Jω, Euler rates by eq. 6, the torque applied L after it was computed;
+    translation eq. 5 with the thrust as commanded."""
+
+    def __init__(self, L, J=(0.004, 0.004, 0.0084)):
+        self.L, self.J = L, J
+        self.t = 0.0
+        self.x = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.3, -0.1, 0.2, 0.5, -0.4, 0.3]   # pos, vel, euler, body rates
+        self.sent = []
+
+    def command(self, torque, thrust):
+        self.sent.append((self.t, torque, thrust))
+
+    def _in_effect(self, t):
+        best = ((0.0, 0.0, 0.0), M * G)
+        for tc, tq, u in self.sent:
+            if tc <= t - self.L + 1e-12:
+                best = (tq, u)
+        return best
+
+    def f(self, t, x):
+        tq, u = self._in_effect(t)
+        jx, jy, jz = self.J
+        r, p, y = x[6:9]
+        wp, wq, wr = x[9:12]
+        k = u / M
+        acc = ((math.cos(y) * math.sin(p) * math.cos(r) + math.sin(y) * math.sin(r)) * k,
+               (math.sin(y) * math.sin(p) * math.cos(r) - math.cos(y) * math.sin(r)) * k,
+               math.cos(p) * math.cos(r) * k - G)
+        de = (wp + math.sin(r) * math.tan(p) * wq + math.cos(r) * math.tan(p) * wr,
+              math.cos(r) * wq - math.sin(r) * wr, (math.sin(r) * wq + math.cos(r) * wr) / math.cos(p))
+        dw = ((tq[0] - (jz - jy) * wq * wr) / jx, (tq[1] - (jx - jz) * wr * wp) / jy, (tq[2] - (jy - jx) * wp * wq) / jz)
+        return list(x[3:6]) + list(acc) + list(de) + list(dw)
+
+    def run(self, dt, h=2.5e-4):
+        for _ in range(int(round(dt / h))):
+            t, x = self.t, self.x
+            k1 = self.f(t, x)
+            k2 = self.f(t + h / 2, [a + h / 2 * b for a, b in zip(x, k1)])
+            k3 = self.f(t + h / 2, [a + h / 2 * b for a, b in zip(x, k2)])
+            k4 = self.f(t + h, [a + h * b for a, b in zip(x, k3)])
+            self.x = [a + h / 6 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(x, k1, k2, k3, k4)]
+            self.t += h
+
+    def state(self):
+        x = self.x
+        return VehicleState(self.t, tuple(x[0:3]), tuple(x[3:6]), tuple(x[6:9]), tuple(x[9:12]))
+
+
+@pytest.mark.parametrize("L", [0.05, 0.12])
+def test_torque_mode_prediction_matches_the_rigid_body(L):
+    """Torque mode (no inner loop): the torques in flight integrated through the rigid body predict
+    where the vehicle is L later (attitude within 2 mrad, rates within 0.02 rad/s, position 1 mm)."""
+    plant = RigidBody(L)
+    pred = StatePredictor(InnerLoopConfig(enabled=False), M, G, bias_tau_s=0.0, output="torque",
+                          inertia_kg_m2=plant.J, step_s=0.001)
+    checks = []
+    for i in range(120):
+        st = plant.state()
+        p = pred.predict(st, L, L)
+        tq = (0.004 * math.sin(2.0 * st.t_s), -0.003 * math.cos(1.5 * st.t_s), 0.002 * math.sin(0.7 * st.t_s))
+        thr = M * G * (1.0 + 0.05 * math.sin(2.1 * st.t_s))
+        plant.command(tq, thr)
+        pred.record(st.t_s, Command(st.t_s, thr, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), tq, (0.0, 0.0, 0.0)))
+        if i > 40 and i % 10 == 0:
+            import copy
+            fut = copy.deepcopy(plant)
+            fut.run(L)
+            checks.append((p, fut.state()))
+        plant.run(0.01)
+    for p, truth in checks:
+        assert p.euler_rad == pytest.approx(truth.euler_rad, abs=2e-3)
+        assert p.body_rate_rad_s == pytest.approx(truth.body_rate_rad_s, abs=0.02)
+        assert p.pos_m == pytest.approx(truth.pos_m, abs=1e-3)
+    with pytest.raises(ValueError, match="inertia"):
+        StatePredictor(InnerLoopConfig(enabled=False), M, G, output="torque")

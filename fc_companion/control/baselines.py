@@ -44,7 +44,7 @@ def plus_config(cfg: ControllerConfig) -> ControllerConfig:
     p = cfg.plus
     lam, ki, beta = list(cfg.sliding.lam.as_tuple()), list(cfg.sliding.k_i.as_tuple()), list(cfg.sliding.beta.as_tuple())
     fz = cfg.fuzzy
-    if cfg.design.applied_for:
+    if cfg.design.applied_for in ("attitude", "rates"):
         # on an autopilot's inner loop the design rule has chosen the translational surfaces and
         # layers, and the rotational laws are the autopilot's (attitude) or sit on its rate loop
         # (rates): the scales tuned for the paper's own torque law do not apply
@@ -169,15 +169,23 @@ class CascadedPid:
 
 
 def _predicted(cfg: ControllerConfig, c):
-    """``c`` flown on the predicted state (``controller.design.predict``, attitude mode, outer loop
-    designed for an inner-loop model): latency compensation for the faithful laws too (README
-    fidelity 15), the learnt bias fed forward only if asked."""
+    """``c`` flown on the predicted state (``controller.design.predict``; attitude mode with the outer
+    loop designed for an inner-loop model, or torque mode): latency compensation for the faithful
+    laws too (README fidelity 15), the learnt bias fed forward only if asked."""
     d = cfg.design
-    if not (d.predict and d.applied_for == "attitude" and cfg.inner_loop.enabled):
+    if not d.predict:
         return c
     from .prediction import PredictedController
-    p = PredictedController(c, cfg.inner_loop, cfg.mass_kg, cfg.gravity_m_s2, link_delay_s=d.extra_delay_s,
-                            bias_feedforward=d.predict_bias_feedforward, bias_tau_s=d.predict_bias_tau_s)
+    if d.applied_for == "attitude" and cfg.inner_loop.enabled:
+        p = PredictedController(c, cfg.inner_loop, cfg.mass_kg, cfg.gravity_m_s2, link_delay_s=d.extra_delay_s,
+                                bias_feedforward=d.predict_bias_feedforward, bias_tau_s=d.predict_bias_tau_s)
+    elif d.applied_for == "torque":
+        # the paper's full law: the torques in flight integrated through the rigid body
+        p = PredictedController(c, cfg.inner_loop, cfg.mass_kg, cfg.gravity_m_s2, link_delay_s=d.extra_delay_s,
+                                bias_feedforward=d.predict_bias_feedforward, bias_tau_s=d.predict_bias_tau_s,
+                                output="torque", inertia_kg_m2=tuple(cfg.inertia_kg_m2))
+    else:
+        return c
     p.name = c.name
     return p
 

@@ -64,7 +64,11 @@ to a 45° phase margin: on PX4 SIH it flew without the limit cycle but held posi
 (hover) and 0.82 m (square), a position stiffness k_I + λK of 0.8 s⁻² where the PID has 2.1.
 
 In ``torque`` mode there is no inner loop (the paper's own rotational laws fly the torques): the
-design changes nothing, and the paper scenario never uses it.
+design changes nothing unless the controller flies on the predicted state over a link
+(``design.predict``: the torques in flight integrated through the rigid body); then, with a rule,
+only the boundary layers are widened for what the predictor cannot know (``design_torque_layers``:
+the same bounds, on the residual delay prediction_error·L + ``link_jitter_s`` + T/2). The paper
+scenario (in-process, or over UDP in lockstep) uses neither.
 """
 from __future__ import annotations
 
@@ -561,11 +565,68 @@ def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_
 def apply_design(cfg: ControllerConfig, output_mode: str, control_period_s: float,
                  extra_delay_s: float | None = None) -> ControllerConfig:
     """What the daemon calls once at start: ``cfg`` with ``design_outer_loop`` applied when
-    ``cfg.design.rule`` is not ``none`` and ``cfg.inner_loop`` is enabled; ``cfg`` itself otherwise."""
+    ``cfg.design.rule`` is not ``none`` and ``cfg.inner_loop`` is enabled; in torque mode with
+    ``design.predict`` (whatever the rule) ``cfg`` marked for torque-mode prediction over the link's
+    delay (``applied_for`` torque: no inner loop, nothing designed); ``cfg`` itself otherwise."""
+    if output_mode == "torque" and cfg.design.predict:
+        extra = cfg.design.extra_delay_s if extra_delay_s is None else extra_delay_s
+        out = dataclasses.replace(cfg, design=dataclasses.replace(cfg.design, applied_for="torque", extra_delay_s=extra))
+        return out if cfg.design.rule == "none" else design_torque_layers(out, control_period_s, extra)
     if cfg.design.rule == "none" or not cfg.inner_loop.enabled:
         return cfg
     return design_outer_loop(cfg.inner_loop, cfg, output_mode=output_mode, control_period_s=control_period_s,
                              extra_delay_s=extra_delay_s)
+
+
+def design_torque_layers(cfg: ControllerConfig, control_period_s: float, extra_delay_s: float) -> ControllerConfig:
+    """Torque mode flown on the predicted state over a link (``design.predict``; the paper's full law,
+    no inner loop): the same bounds as the attitude-mode rule on what the predictor leaves in the
+    loop, D = prediction_error·(link delay) + link_jitter_s + T/2 — the paper's surfaces, gains and
+    slopes kept, only the boundary layers widened (β = k_max/K, K the largest layer gain within
+    M_s, PM and 2π/(10T)): the rotational channels on the rigid body 1/s² (φ and θ at the fuzzy
+    rule's steepest slope λ_L), the translational ones on the rotational loop as a first order of
+    1/(its crossover). A jittery link reorders the setpoints (the autopilot flies whichever arrived
+    last): a law switching inside that window turns the reordering into actuator noise, a law
+    linear there does not. Returns ``cfg`` with the layers widened (never narrowed)."""
+    import numpy as np
+    d = cfg.design
+    D = d.prediction_error * extra_delay_s + d.link_jitter_s + 0.5 * control_period_s
+    ws = np.geomspace(1e-2, 1e3, 400)
+    wmax = 2.0 * math.pi / (10.0 * control_period_s)
+
+    def largest_gain(lam: float, ki: float, path: Path, cap: float) -> tuple[float, Margins]:
+        def ok(kk):
+            m = _margins_vec(ws, lam, ki, kk, path)
+            return (m.max_sensitivity <= d.max_sensitivity and m.phase_margin_deg >= d.phase_margin_deg
+                    and m.crossover_rad_s <= wmax), m
+        good, m = ok(cap)
+        if good:
+            return cap, m
+        lo, m_lo = 1e-6, ok(1e-6)[1]
+        hi = cap
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            g, mm = ok(mid)
+            if g:
+                lo, m_lo = mid, mm
+            else:
+                hi = mid
+        return lo, m_lo
+    sl, mpc = cfg.sliding, cfg.mpc
+    lam, ki, beta, kmax = list(sl.lam.as_tuple()), list(sl.k_i.as_tuple()), list(sl.beta.as_tuple()), mpc.k_max.as_tuple()
+    lam_rot = [cfg.fuzzy.lambda_large if cfg.fuzzy.enabled else lam[3], cfg.fuzzy.lambda_large if cfg.fuzzy.enabled
+               else lam[4], lam[5]]
+    rot_wc = []
+    for j, i in enumerate((3, 4, 5)):
+        kk, m = largest_gain(lam_rot[j], ki[i], Path(0.0, D, 0.0, 1.0), kmax[i] / beta[i])
+        beta[i] = max(beta[i], kmax[i] / kk)
+        rot_wc.append(m.crossover_rad_s)
+    tau_rot = 1.0 / min(rot_wc[0], rot_wc[1])
+    for i in (0, 1, 2):
+        path = Path(tau_rot if i < 2 else (cfg.inner_loop.thrust_tau_s if cfg.inner_loop.enabled else 0.0), D, 0.0, 1.0)
+        kk, _ = largest_gain(lam[i], ki[i], path, kmax[i] / beta[i])
+        beta[i] = max(beta[i], kmax[i] / kk)
+    return dataclasses.replace(cfg, sliding=dataclasses.replace(sl, beta=Channels.of(*beta)))
 
 
 # ====================================================================== margins (analysis, tests)

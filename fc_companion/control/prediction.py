@@ -16,6 +16,11 @@ L + d) with
   errors, low-pass filtered (``bias_tau_s``);
 * body rates from the model's Euler rates (inverse of eq. 6).
 
+In torque mode (``output="torque"``: the paper's full law, SET_ACTUATOR_CONTROL_TARGET) there is no
+inner loop: the rotation is integrated from the torques in flight through the rigid body,
+J·ω̇ = τ(t − L) − ω × Jω (eq. 8 with the gyroscopic term; B = I), the Euler angles from the body
+rates by eq. 6, the thrust as commanded (its lag ``model.thrust_tau_s`` when a model is given).
+
 The daemon calls, per tick: ``pred = p.predict(state, horizon_s, link_delay_s)`` → the controller
 with ``pred`` and the reference at t + horizon_s → ``p.record(state.t_s, cmd)``.
 """
@@ -35,10 +40,17 @@ __all__ = ["StatePredictor"]
 class StatePredictor:
     def __init__(self, model: InnerLoopConfig, mass_kg: float, gravity_m_s2: float = 9.81, *,
                  step_s: float = 0.002, history_s: float = 2.0, bias_tau_s: float = 1.0,
-                 hover_thrust_n: float | None = None):
-        if not model.enabled:
+                 hover_thrust_n: float | None = None, output: str = "attitude",
+                 inertia_kg_m2: tuple[float, float, float] | None = None):
+        if output not in ("attitude", "torque"):
+            raise ValueError(f"the predictor models the attitude or the torque output, not {output!r}")
+        if output == "attitude" and not model.enabled:
             raise ValueError("the predictor needs an inner-loop model (controller.inner_loop.enabled)")
+        if output == "torque" and not (inertia_kg_m2 and len(inertia_kg_m2) == 3 and all(j > 0 for j in inertia_kg_m2)):
+            raise ValueError("torque-mode prediction needs the inertia (three positive values)")
         self.model = model
+        self.output = output
+        self.J = tuple(inertia_kg_m2) if inertia_kg_m2 else None
         self.m = mass_kg
         self.g = gravity_m_s2
         self.h = step_s
@@ -48,7 +60,7 @@ class StatePredictor:
         self.reset()
 
     def reset(self) -> None:
-        self._cmds: deque[tuple[float, tuple[float, float, float], float]] = deque()
+        self._cmds: deque[tuple] = deque()        # (sample time, attitude, thrust, torque)
         self._bias = [0.0, 0.0, 0.0]
         self._last: tuple[float, VehicleState] | None = None   # (sample time, state) of the last call
         self._thrust = self.hover_thrust_n
@@ -59,22 +71,18 @@ class StatePredictor:
         sample_t_s + link delay on)."""
         if self._cmds and sample_t_s < self._cmds[-1][0]:
             raise ValueError("commands must be recorded in sample order")
-        self._cmds.append((sample_t_s, tuple(cmd.attitude_rad), cmd.thrust_n))
+        self._cmds.append((sample_t_s, tuple(cmd.attitude_rad), cmd.thrust_n, tuple(cmd.torque_nm)))
         while len(self._cmds) > 2 and self._cmds[1][0] < sample_t_s - self.history_s:
             self._cmds.popleft()
 
     def _command_at(self, t: float, link_delay_s: float, state: VehicleState):
-        """(attitude, thrust) in effect at autopilot time t: the last command computed for a sample
-        ≤ t − L; before any, level at the measured yaw and the hover thrust."""
+        """(attitude, thrust, torque) in effect at autopilot time t: the last command computed for a
+        sample ≤ t − L; before any, level at the measured yaw, the hover thrust, no torque."""
         tc = t - link_delay_s
-        best = None
-        for ts, att, thr in reversed(self._cmds):
+        for ts, att, thr, tq in reversed(self._cmds):
             if ts <= tc + 1e-12:
-                best = (att, thr)
-                break
-        if best is None:
-            return (0.0, 0.0, state.euler_rad[2]), self.hover_thrust_n
-        return best
+                return att, thr, tq
+        return (0.0, 0.0, state.euler_rad[2]), self.hover_thrust_n, (0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ prediction
     def predict(self, state: VehicleState, horizon_s: float, link_delay_s: float = 0.0) -> VehicleState:
@@ -83,14 +91,16 @@ class StatePredictor:
         if not (math.isfinite(horizon_s) and horizon_s >= 0.0 and math.isfinite(link_delay_s) and link_delay_s >= 0.0):
             raise ValueError(f"horizon and link delay must be finite and >= 0 (got {horizon_s}, {link_delay_s})")
         self._learn_bias(state, link_delay_s)
-        pos, vel, att, thr = self._integrate(state, horizon_s, link_delay_s, self._thrust)
+        pos, vel, att, thr, omega = self._integrate(state, horizon_s, link_delay_s, self._thrust)
         self._last = (state.t_s, state)
         if horizon_s == 0.0:
             return state
         phi, theta, psi = att[0], att[1], att[2]
+        t_end = state.t_s + horizon_s
+        if self.output == "torque":
+            return VehicleState(t_end, tuple(pos), tuple(vel), (phi, theta, wrap_pi(psi)), tuple(omega))
         tau, d = self.model.tau_s, self.model.delay_s
         rates_e = []
-        t_end = state.t_s + horizon_s
         for i in range(3):
             c = self._command_at(t_end - d[i], link_delay_s, state)[0][i]
             err = wrap_pi(c - att[i]) if i == 2 else c - att[i]
@@ -101,20 +111,39 @@ class StatePredictor:
     def _integrate(self, state: VehicleState, horizon_s: float, link_delay_s: float, thrust0: float):
         m, g, b = self.m, self.g, self._bias
         tau, d = self.model.tau_s, self.model.delay_s
-        tt = self.model.thrust_tau_s
+        enabled = self.model.enabled
+        tt = self.model.thrust_tau_s if enabled else 0.0
+        td = self.model.thrust_delay_s if enabled else 0.0
+        torque = self.output == "torque"
         pos = list(state.pos_m)
         vel = list(state.vel_m_s)
         att = list(state.euler_rad)
+        om = list(state.body_rate_rad_s)
         thr = thrust0
         n = max(1, int(math.ceil(horizon_s / self.h - 1e-9))) if horizon_s > 0.0 else 0
         h = horizon_s / n if n else 0.0
         t = state.t_s
         for _ in range(n):
-            cmds = [self._command_at(t - d[i], link_delay_s, state)[0][i] for i in range(3)]
-            u_thr = self._command_at(t - self.model.thrust_delay_s, link_delay_s, state)[1]
-            for i in range(3):
-                err = wrap_pi(cmds[i] - att[i]) if i == 2 else cmds[i] - att[i]
-                att[i] += err * (1.0 - math.exp(-h / tau[i]))          # exact for the held command
+            if torque:
+                # eq. 8 with the gyroscopic term: J·ω̇ = τ − ω × Jω (semi-implicit: rates first)
+                tq = self._command_at(t, link_delay_s, state)[2]
+                jx, jy, jz = self.J
+                p_, q_, r_ = om
+                om[0] += h * (tq[0] - (jz - jy) * q_ * r_) / jx
+                om[1] += h * (tq[1] - (jx - jz) * r_ * p_) / jy
+                om[2] += h * (tq[2] - (jy - jx) * p_ * q_) / jz
+                sr_, cr_ = math.sin(att[0]), math.cos(att[0])
+                tp_ = math.tan(att[1])
+                cp_ = math.cos(att[1])
+                att[0] += h * (om[0] + sr_ * tp_ * om[1] + cr_ * tp_ * om[2])      # eq. 6
+                att[1] += h * (cr_ * om[1] - sr_ * om[2])
+                att[2] += h * ((sr_ * om[1] + cr_ * om[2]) / cp_)
+            else:
+                cmds = [self._command_at(t - d[i], link_delay_s, state)[0][i] for i in range(3)]
+                for i in range(3):
+                    err = wrap_pi(cmds[i] - att[i]) if i == 2 else cmds[i] - att[i]
+                    att[i] += err * (1.0 - math.exp(-h / tau[i]))          # exact for the held command
+            u_thr = self._command_at(t - td, link_delay_s, state)[1]
             thr = thr + (u_thr - thr) * (1.0 - math.exp(-h / tt)) if tt > 0.0 else u_thr
             cr, sr = math.cos(att[0]), math.sin(att[0])
             cp, sp = math.cos(att[1]), math.sin(att[1])
@@ -125,7 +154,7 @@ class StatePredictor:
                 pos[i] += h * vel[i] + 0.5 * h * h * acc[i]
                 vel[i] += h * acc[i]
             t += h
-        return pos, vel, att, thr
+        return pos, vel, att, thr, om
 
     def _learn_bias(self, state: VehicleState, link_delay_s: float) -> None:
         """One-sample prediction error of the velocity → acceleration bias (low-pass); also carries
@@ -137,7 +166,7 @@ class StatePredictor:
         dt = state.t_s - t0
         if not dt > 0.0 or dt > 0.5:
             return
-        _, vel, _, thr = self._integrate(s0, dt, link_delay_s, self._thrust)
+        _, vel, _, thr, _ = self._integrate(s0, dt, link_delay_s, self._thrust)
         self._thrust = thr
         a = min(1.0, dt / self.bias_tau_s) if self.bias_tau_s > 0.0 else 0.0
         for i in range(3):
@@ -158,10 +187,13 @@ class PredictedController:
     and the command is recorded as in flight. Controller interface; pure."""
 
     def __init__(self, inner, model: InnerLoopConfig, mass_kg: float, gravity_m_s2: float = 9.81, *,
-                 link_delay_s: float = 0.0, bias_feedforward: bool = True, bias_tau_s: float = 1.0):
+                 link_delay_s: float = 0.0, bias_feedforward: bool = True, bias_tau_s: float = 1.0,
+                 output: str = "attitude", inertia_kg_m2: tuple[float, float, float] | None = None):
         self.inner = inner
         self.model = model
-        self.predictor = StatePredictor(model, mass_kg, gravity_m_s2, bias_tau_s=bias_tau_s)
+        self.output = output
+        self.predictor = StatePredictor(model, mass_kg, gravity_m_s2, bias_tau_s=bias_tau_s, output=output,
+                                        inertia_kg_m2=inertia_kg_m2)
         self.link_delay_s = link_delay_s
         self.bias_feedforward = bias_feedforward
         self.name = f"predicted({getattr(inner, 'name', 'controller')})"
@@ -182,6 +214,9 @@ class PredictedController:
         self.predictor.reset()
 
     def horizon_s(self) -> float:
+        """The link's delay plus the inner loop's (max of roll and pitch; none in torque mode)."""
+        if self.output == "torque":
+            return self.link_delay_s
         return self.link_delay_s + max(self.model.delay_s[0], self.model.delay_s[1])
 
     def update(self, t: float, state: VehicleState, ref):
