@@ -475,3 +475,18 @@ def test_torque_mode_layers_widened_for_what_the_predictor_cannot_know():
             assert sensitivity_peak(c.fuzzy.lambda_large, 1.0, kk, 0.0, D) == pytest.approx(2.0, abs=0.02)
         else:
             assert sensitivity_peak(c.fuzzy.lambda_large, 1.0, kk, 0.0, D) <= 2.0
+
+
+def test_a_rate_loop_model_takes_precedence_over_a_parameter_read_as_bandwidth():
+    """Rates mode designed from the model's rate loop (PX4: 1/(MC_ROLLRATE_K·P·authority)): the
+    daemon's parameter read (MC_ROLLRATE_P, SI only on the bundled sim; 0.15 on PX4) is refused and
+    the designed bandwidth kept; without a rate-loop model the parameters are used as before."""
+    from fc_companion.control.baselines import make_controller
+    m = dataclasses.replace(MODELS["px4_sih"], rate_tau_s=(0.0589, 0.0589, 0.375))
+    d = il.apply_design(dataclasses.replace(DESIGN, inner_loop=m), "rates", DT)
+    c = make_controller(d, "mpfismc_bl", DT)
+    assert c.set_rate_loop_bandwidth((0.15, 0.15, 0.2)) is False
+    assert c._wr == pytest.approx((1 / 0.0589, 1 / 0.0589, 1 / 0.375))
+    plain = make_controller(il.apply_design(dataclasses.replace(DESIGN, inner_loop=MODELS["sim"]), "rates", DT),
+                            "mpfismc_bl", DT)
+    assert plain.set_rate_loop_bandwidth((20.0, 20.0, 8.0)) is True and plain._wr == (20.0, 20.0, 8.0)

@@ -123,11 +123,20 @@ class MPFISMC:
         self._dff = [0.0] * 6                    # d̂ fed forward (mpfismc_bl_plus), in force since the last MPC update
         self.last_d_hat: tuple = (0.0,) * 6      # d̂ given to the MPC at its last update
 
-    def set_rate_loop_bandwidth(self, omega_rad_s: tuple[float, float, float]) -> None:
-        """The autopilot's rate-loop bandwidth per axis, for the rate-level command (rates mode)."""
+    def set_rate_loop_bandwidth(self, omega_rad_s: tuple[float, float, float]) -> bool:
+        """The autopilot's rate-loop bandwidth per axis, for the rate-level command (rates mode), as
+        read from its parameters (the bundled sim's MC_*RATE_P are SI). Returns False and keeps the
+        configured one when the outer loop was designed for rates mode from a rate-loop model
+        (``controller.inner_loop.rate_tau_s``, identified or derived: it takes precedence — PX4's
+        MC_*RATE_P are normalised gains, 0.15, not rad/s, and read as a bandwidth they flip the
+        vehicle)."""
         if len(omega_rad_s) != 3 or not all(math.isfinite(w) and w > 0.0 for w in omega_rad_s):
             raise ValueError(f"rate-loop bandwidth must be three positive values, got {omega_rad_s!r}")
+        c = self.cfg
+        if c.design.applied_for == "rates" and c.inner_loop.enabled and all(t > 0.0 for t in c.inner_loop.rate_tau_s):
+            return False
         self._wr = tuple(float(w) for w in omega_rad_s)
+        return True
 
     @property
     def gains(self) -> tuple[float, ...]:
