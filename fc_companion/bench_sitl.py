@@ -12,7 +12,6 @@ SITL harness lives in mavlink_tests/) and PX4_SITL_DIR / ARDUPILOT_SITL_DIR.
 """
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
 import os
@@ -67,7 +66,7 @@ def _truth_errors(rows: list[dict], truth: list[tuple], home: dict) -> dict:
 
 
 def _fly(factory, autopilot: str, controller: str, wind: bool, speedup: float, tag: str) -> dict:
-    from mavlink_tests.sitl_flight import figures, start_mission
+    from mavlink_tests.sitl_flight import figures, record_truth, start_mission
     sets = list(CONTROLLERS[controller])
     mode = "position" if controller == "autopilot" else "attitude"
     params = dict(FULL_WIND) if wind else None
@@ -76,15 +75,10 @@ def _fly(factory, autopilot: str, controller: str, wind: bool, speedup: float, t
                       watcher_kw={"clock_hz": 10.0})
     truth: list[tuple] = []
     home: dict = {}
-    rec = None
     if autopilot == "px4":
-        truth, home, rec = _record_truth(m)
+        record_truth(m.watcher, truth, home)      # the simulated truth (HIL_STATE_QUATERNION)
     m.wait(300)
-    if rec is not None:
-        th, stop, sock = rec
-        stop.set()
-        th.join(2.0)
-        sock.close()
+    truth = list(truth)                           # the watcher may still be appending
     out = figures(m) if m.rows else {}
     out.update({"rc": m.rc, "reason": m.summary.get("reason"), "wall_s": time.monotonic() - t0})
     if autopilot == "px4":
@@ -94,53 +88,6 @@ def _fly(factory, autopilot: str, controller: str, wind: bool, speedup: float, t
              m.rc, (out.get("hover") or {}).get("rms_m") or float("nan"),
              (out.get("square") or {}).get("rms_m") or float("nan"))
     return out
-
-
-def _record_truth(m):
-    """PX4's HIL_STATE_QUATERNION (the simulated truth) and HOME_POSITION, from its GCS link, on a
-    thread while the mission flies."""
-    import threading
-
-    from fc_common.mav import DatagramParser, mavlink2 as M, new_mav
-    truth: list[tuple] = []
-    home: dict = {}
-    sock = m.run.ns.call(_bind_any)
-    rx = DatagramParser(new_mav(254, 190))
-    mav = new_mav(254, 190)
-    stop = threading.Event()
-
-    def loop():
-        sock.settimeout(0.2)
-        asked = 0.0
-        while not stop.is_set() and m.daemon.alive():
-            if time.monotonic() - asked > 2.0:
-                asked = time.monotonic()
-                for mid, us in ((115, 50_000), (242, 500_000)):
-                    with contextlib.suppress(OSError):
-                        sock.sendto(mav.command_long_encode(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, us,
-                                                            0, 0, 0, 0, 0).pack(mav), ("127.0.0.1", 18570))
-            try:
-                data, _ = sock.recvfrom(65535)
-            except OSError:
-                continue
-            for msg in rx.parse(data):
-                tp = msg.get_type()
-                if tp == "HIL_STATE_QUATERNION":
-                    truth.append((msg.time_usec / 1e6, msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0))
-                elif tp == "HOME_POSITION":
-                    home.update(lat=msg.latitude / 1e7, lon=msg.longitude / 1e7, alt=msg.altitude / 1000.0,
-                                local_ned=(msg.x, msg.y, msg.z))
-
-    th = threading.Thread(target=loop, daemon=True)
-    th.start()
-    return truth, home, (th, stop, sock)
-
-
-def _bind_any():
-    import socket
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    return s
 
 
 def run_sitl_bench(out_dir: str | Path | None = None, speedup: float = 5.0,
