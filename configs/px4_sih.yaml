@@ -16,6 +16,7 @@ loop:
   rate_hz: 50                          # of PX4's clock; × the SITL speed-up in wall time
   clock: autopilot
 output:
+  rate_bandwidth_params: []          # PX4's MC_*RATE_P are normalised gains: the model's rate loop instead
   mode: attitude
   hover_thrust: 0.5
   hover_thrust_param: MPC_THR_HOVER
@@ -24,6 +25,7 @@ profile:
   allowed_outputs: [attitude, rates, position]
 mission:
   on_ground: takeoff
+  ready_hold_s: 3.0                  # PX4 SIH's GPS flickers in its first seconds on a loaded machine
   takeoff_by: autopilot
   takeoff_alt_m: 2.0
   takeoff_timeout_s: 40.0

@@ -90,8 +90,17 @@ def _fly(factory, autopilot: str, controller: str, wind: bool, speedup: float, t
     return out
 
 
+def _checkout() -> None:
+    """The SITL harness lives in the checkout's mavlink_tests/ (not installed): put it on the path."""
+    import sys
+    root = Path(__file__).resolve().parent.parent
+    if (root / "mavlink_tests" / "sitl.py").is_file() and str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+
+
 def run_sitl_bench(out_dir: str | Path | None = None, speedup: float = 5.0,
                    controllers=tuple(CONTROLLERS), autopilots=("px4", "ardupilot")) -> dict:
+    _checkout()
     from mavlink_tests.sitl_flight import PlainSitl
     root = Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="fc-bench-sitl-"))
     factory = PlainSitl(root)

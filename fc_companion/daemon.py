@@ -184,7 +184,8 @@ class Daemon:
         from .control.inner_loop import apply_design
         c = self.cfg.controller
         rtt = self.timesync.rtt_s
-        extra = None if rtt is None else rtt / 2 * self.clock_rate
+        # the same delay the predictor is told each tick (_link_delay): the round trip
+        extra = None if rtt is None else rtt * self.clock_rate
         designed = apply_design(c, self.cfg.output.mode, self.period, extra_delay_s=extra)
         if designed is not c:
             log.info("outer loop designed for the inner loop (%s): lambda %s, k_i %s, beta %s, k_max %s, tilt %.3f rad, "
@@ -204,6 +205,11 @@ class Daemon:
 
         def build():
             try:
+                # the design counts the link's delay: give TIMESYNC a moment to measure it
+                if self.cfg.controller.design.rule != "none" or self.cfg.controller.design.predict:
+                    t_end = time.monotonic() + 3.0
+                    while self.timesync.rtt_s is None and time.monotonic() < t_end:
+                        time.sleep(0.05)
                 self.build_controller()
             except Exception as exc:  # noqa: BLE001 - reported by PREPARE, not lost on a thread
                 self.build_error = exc

@@ -14,7 +14,11 @@ from mavlink_tests.sitl_flight import figures, mode_sequence, start_mission
 
 pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.timeout(300)]
 
-SPEEDUP = {"px4": 5.0, "ardupilot": 5.0}
+# the speed-up each mode holds with both cores busy: a stall of the daemon at 5x is 5x longer in the
+# autopilot's time, and in rates mode the held rate command integrates through it (attitude mode
+# holds an attitude): rates at 3x
+SPEEDUP = {("px4", "attitude"): 5.0, ("ardupilot", "attitude"): 5.0, ("px4", "rates"): 3.0,
+           ("ardupilot", "rates"): 3.0}
 EXPECTED = {"px4": ["AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LOITER", "OFFBOARD", "AUTO.LAND"],
             "ardupilot": ["STABILIZE", "GUIDED_NOGPS", "LAND"]}
 
@@ -22,7 +26,8 @@ EXPECTED = {"px4": ["AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LOITER", "OFFBOARD", "A
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 @pytest.mark.parametrize("mode", ["attitude", "rates"])
 def test_mission_from_cold_boot(sitl, autopilot, mode, record_property):
-    m = start_mission(sitl, autopilot, f"{autopilot}-{mode}", mode=mode, speedup=SPEEDUP[autopilot]).wait(240)
+    speedup = SPEEDUP[(autopilot, mode)]
+    m = start_mission(sitl, autopilot, f"{autopilot}-{mode}", mode=mode, speedup=speedup).wait(240)
     assert m.rc == 0 and m.summary.get("reason") == "mission flown; landed", m.explain()
     seq = mode_sequence(m.modes())
     # the autopilot's modes in order, as its ground station saw them (its own clock)
@@ -32,5 +37,6 @@ def test_mission_from_cold_boot(sitl, autopilot, mode, record_property):
     assert armed[-1] is False and True in armed, m.modes()
     f = figures(m)
     record_property("figures", json.dumps(f, default=str))
-    print(f"\n{autopilot} {mode} x{SPEEDUP[autopilot]:g}:", json.dumps(f, default=str))
+    record_property("speedup", speedup)
+    print(f"\n{autopilot} {mode} x{speedup:g}:", json.dumps(f, default=str))
     assert f["square"]["rms_m"] < 1.0 and f["hover"]["rms_m"] < 1.0, f      # sanity, not quality

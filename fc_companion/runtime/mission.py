@@ -335,8 +335,10 @@ class Mission:
             got = [params.get(p) for p in o.rate_bandwidth_params]
             setter = getattr(d.controller, "set_rate_loop_bandwidth", None)
             if all(g is not None and g > 0 for g in got) and setter is not None:
-                log.info("rate-loop bandwidth %s rad/s from %s", got, ", ".join(o.rate_bandwidth_params))
-                setter(tuple(got))
+                # a rate-loop model in the profile takes precedence (the setter says so): PX4's
+                # MC_*RATE_P are normalised gains, not bandwidths
+                if setter(tuple(got)) is not False:
+                    log.info("rate-loop bandwidth %s rad/s from %s", got, ", ".join(o.rate_bandwidth_params))
         if pr.autopilot == "ardupilot" and o.mode != "position":
             opts = int(params.get("GUID_OPTIONS", 0))
             if not opts & GUID_OPTIONS_THRUST:
