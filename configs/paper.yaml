@@ -3,7 +3,7 @@
 name: paper
 control_rate_hz: 100            # controller period 10 ms, zero-order hold on the plant
 comparison_window_s: [0, 40]    # the paper's U figure fits 0-40 s: the paper-comparable window
-controllers: [mpfismc_bl, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade, pid_px4_defaults]
+controllers: [mpfismc_bl, mpfismc_bl_plus, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade, pid_px4_defaults]
 variants: [yaw_offset]          # also fly §4 read literally: psi(0) = 0.5 rad instead of phi(0)
 
 initial:                        # §4: [x y z] = [0 0.5 0.5] m, one angle at 0.5 rad (roll, PAPER_NOTES)

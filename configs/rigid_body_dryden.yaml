@@ -4,7 +4,7 @@
 name: rigid_body_dryden
 control_rate_hz: 100
 comparison_window_s: [0, 40]
-controllers: [mpfismc_bl, ismc_bl_kmax, pid_cascade, pid_px4_defaults]
+controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade, pid_px4_defaults]
 variants: []
 initial:
   pos_m: [0.0, 0.5, 0.5]
