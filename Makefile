@@ -34,10 +34,12 @@ check-lock: $(STAMP)
 	$(BIN)/python -m pip freeze --exclude-editable | diff -u --label $(LOCK) --label "pip freeze" $(VENV)/.lock-pins - \
 	  && echo "$(VENV) matches $(LOCK)"
 
-# The whole suite: unit tests, protocol tests and end-to-end flights over UDP.
-# pytest exit code 5 (no tests collected) is a failure, not a pass.
+# The whole suite: unit tests, protocol tests and end-to-end flights over UDP, on TEST_WORKERS
+# pytest-xdist workers (most of the suite waits on real-time flights and SITL boots; the docker tests
+# stay together on one worker). pytest exit code 5 (no tests collected) is a failure, not a pass.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	MAVLINK20=1 $(BIN)/python -m pytest -q -p no:cacheprovider; rc=$$?; \
+	MAVLINK20=1 $(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadgroup; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
 
 test-fast: $(STAMP)

@@ -71,6 +71,17 @@ def cmd_bench(args) -> int:
         if args.json:
             _write_json(args.json, {"sitl": res})
         return 0
+    if args.latency:                        # latency compensation over fc-linkem (issue 10): fc_companion/bench_latency.py
+        try:
+            from .bench_latency import format_latency_bench, run_latency_bench
+            res = run_latency_bench(args.sitl_dir, repeats=args.latency_repeats)
+        except ImportError as exc:
+            log.error("bench --latency needs a checkout of the repository (mavlink_tests/): %s", exc)
+            return 1
+        print(format_latency_bench(res))
+        if args.json:
+            _write_json(args.json, {"latency": res})
+        return 0
     if args.campaign:                       # the campaign figures alone (issue 11): fc_companion/bench_campaign.py
         from .bench_campaign import format_campaign_bench, run_campaign_bench
         res = run_campaign_bench(args.campaign_flights)
@@ -431,7 +442,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sitl", action="store_true",
                    help="only the SITL flight-quality figures: every controller and the autopilot's own position "
                         "controller on PX4 SIH and ArduPilot SITL (PX4_SITL_DIR, ARDUPILOT_SITL_DIR; a checkout)")
-    p.add_argument("--sitl-dir", help="keep the SITL flights' records here (default: a temporary folder)")
+    p.add_argument("--sitl-dir", help="keep the SITL (or --latency) flights' records here (default: a temporary folder)")
+    p.add_argument("--latency", action="store_true",
+                   help="only the latency-compensation figures: real-time flights direct and through fc-linkem "
+                        "(50 +- 20 ms each way), ISE ratios (a checkout; about 3 minutes)")
+    p.add_argument("--latency-repeats", type=int, default=1, metavar="N", help="flights of each --latency case (1)")
     p.add_argument("--sitl-speedup", type=float, default=5.0, help="SITL speed-up of --sitl (5)")
     p.set_defaults(func=cmd_bench)
 

@@ -232,6 +232,12 @@ class DesignConfig:
     prediction_error: float = param(0.25, lo=0.0, hi=1.0,
                                     doc="with predict: the fraction of the predicted delay the design still "
                                         "counts in the loop (the predictor's model error)")
+    torque_prediction_error: float = param(
+        0.0, lo=0.0, hi=1.0,
+        doc="torque mode with predict and a rule: the fraction of the link delay the layers still count (the "
+            "predictor integrates the commanded torques through the controller's own rigid body: 0; measured "
+            "over fc-linkem 50 +- 20 ms on the paper plant, 0.25 widened the layers so far that the gusts "
+            "pushed x 2.6 m off, total ISE 37x the undelayed flight, against 0.9x at 0)")
     link_jitter_s: float = param(0.0, lo=0.0, hi=1.0, unit="s",
                                  doc="torque mode with predict and a rule: the spread of the link's one-way delay "
                                      "(what the predictor cannot know; e.g. 0.04 for 50 +- 20 ms): the boundary "

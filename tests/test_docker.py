@@ -32,6 +32,7 @@ IMAGE = "localhost/fc-companion:test"
 CACHE = Path(os.environ.get("FC_DOCKER_CACHE", Path.home() / ".cache" / "fc-docker"))
 
 pytestmark = [pytest.mark.docker, pytest.mark.slow, pytest.mark.timeout(1800),
+              pytest.mark.xdist_group("docker"),          # one worker runs them all (make test: --dist loadgroup)
               pytest.mark.skipif(bool(MISSING), reason=f"not installed: {', '.join(MISSING)} "
                                                        "(apt-get install podman buildah mmdebstrap)")]
 
@@ -126,24 +127,71 @@ def build_image(tmp: Path) -> str:
 _BACKGROUND: dict = {}
 
 
+def _build_dir() -> Path:
+    """Where the build of this test run is coordinated: one folder per run, shared by pytest-xdist's
+    workers (they have the same PYTEST_XDIST_TESTRUNUID), so that one of them builds and the others wait."""
+    import tempfile
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID") or f"pid{os.getpid()}"
+    d = Path(tempfile.gettempdir()) / f"fc-docker-build-{run}"
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
 def start_background_build(config) -> None:
     """Called by the root conftest once the tests are collected: the build runs on a thread while
-    the other tests run (the docker tests are ordered last); the ``image`` fixture waits for it."""
-    import tempfile
+    the other tests run (the docker tests are ordered last); the ``image`` fixture waits for it.
+    Under pytest-xdist every worker collects and calls this: the first to take the run's lock file
+    builds (and holds the lock until the build ends, writing its result beside it), the others do not."""
+    import fcntl
     import threading
     if MISSING or _BACKGROUND:
         return
-    tmp = Path(tempfile.mkdtemp(prefix="fc-docker-build-"))
+    d = _build_dir()
+    lock = open(d / "lock", "w")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        _BACKGROUND["elsewhere"] = d             # another worker builds: the fixture waits for its result
+        return
+    if (d / "result").exists():                  # built earlier in this run (a worker restarted)
+        fcntl.flock(lock, fcntl.LOCK_UN)
+        lock.close()
+        _BACKGROUND["elsewhere"] = d
+        return
 
     def build():
         try:
-            _BACKGROUND["image"] = build_image(tmp)
+            _BACKGROUND["image"] = build_image(d)
+            (d / "result").write_text("ok\n")
         except BaseException as exc:  # noqa: BLE001 - handed to the fixture, which fails the tests
             _BACKGROUND["error"] = exc
+            (d / "result").write_text(f"error: {type(exc).__name__}: {exc}"[:4000])
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+            lock.close()
 
     th = threading.Thread(target=build, name="docker-build", daemon=True)
     _BACKGROUND["thread"] = th
     th.start()
+
+
+def _wait_elsewhere(d: Path, timeout_s: float = 1500.0) -> bool:
+    """Wait for another worker's build (its lock released); True when it reported success."""
+    import fcntl
+    t0 = time.monotonic()
+    with open(d / "lock", "w") as lock:
+        while True:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                assert time.monotonic() - t0 < timeout_s, f"the image build of another worker did not finish ({d})"
+                time.sleep(1.0)
+        fcntl.flock(lock, fcntl.LOCK_UN)
+    r = (d / "result").read_text() if (d / "result").exists() else ""
+    assert not r.startswith("error"), f"the image build failed: {r}"
+    return r.startswith("ok")
 
 
 @pytest.fixture(scope="module")
@@ -154,8 +202,8 @@ def image(tmp_path_factory):
         if "error" in _BACKGROUND:
             raise _BACKGROUND["error"]
         assert "image" in _BACKGROUND, "the background image build did not finish"
-    else:
-        build_image(tmp_path_factory.mktemp("docker"))
+    elif "elsewhere" not in _BACKGROUND or not _wait_elsewhere(_BACKGROUND["elsewhere"]):
+        build_image(tmp_path_factory.mktemp("docker"))      # no build started (or its worker died): here
     yield IMAGE
     _run(["podman", "image", "prune", "-f"], timeout=300)       # the previous builds' dangling layers
 

@@ -454,9 +454,10 @@ def test_designed_outer_loop_flies_the_px4_preset_where_the_papers_gains_limit_c
 def test_torque_mode_layers_widened_for_what_the_predictor_cannot_know():
     """Torque mode over a link: the paper's surfaces, gains and slopes kept; each layer widened just
     enough that the in-layer loop (rotation on 1/s², translation on the rotational loop) keeps
-    M_s ≤ 2 with the residual delay prediction_error·L + link_jitter_s + T/2 — never narrowed, wider
-    for a more jittery link, unchanged without jitter on a short link."""
-    base = dataclasses.replace(ControllerConfig(), design=DesignConfig(rule="separation", predict=True))
+    M_s ≤ 2 with the residual delay torque_prediction_error·L + link_jitter_s + T/2 — never narrowed,
+    wider for a more jittery link, unchanged without jitter on a short link."""
+    base = dataclasses.replace(ControllerConfig(), design=DesignConfig(rule="separation", predict=True,
+                                                                       torque_prediction_error=0.25))
     quiet = il.apply_design(base, "torque", DT, extra_delay_s=0.002)
     assert quiet.sliding.beta == base.sliding.beta
     prev = None
@@ -468,13 +469,18 @@ def test_torque_mode_layers_widened_for_what_the_predictor_cannot_know():
         if prev is not None:
             assert all(x >= y for x, y in zip(b, prev)) and b[0] > prev[0] and b[3] > prev[3]
         prev = b
-        D = 0.25 * 0.05 + jitter + DT / 2
+        D = 0.25 * 0.05 + jitter + DT / 2         # torque_prediction_error 0.25 here (default 0)
         # rotation: the fuzzy rule's steepest slope λ_L, at the layer gain k_max/β, on 1/s² with D
         kk = d.mpc.k_max.phi / b[3]
         if b[3] > 1.0:
             assert sensitivity_peak(c.fuzzy.lambda_large, 1.0, kk, 0.0, D) == pytest.approx(2.0, abs=0.02)
         else:
             assert sensitivity_peak(c.fuzzy.lambda_large, 1.0, kk, 0.0, D) <= 2.0
+    # by default the layers do not count the link delay itself (the predictor's rigid body is the plant's)
+    c = dataclasses.replace(base, design=dataclasses.replace(base.design, link_jitter_s=0.08, torque_prediction_error=0.0))
+    far = il.apply_design(c, "torque", DT, extra_delay_s=0.10).sliding.beta.as_tuple()
+    near = il.apply_design(c, "torque", DT, extra_delay_s=0.0).sliding.beta.as_tuple()
+    assert far == near
 
 
 def test_a_rate_loop_model_takes_precedence_over_a_parameter_read_as_bandwidth():

@@ -120,6 +120,9 @@ def run_campaign(spec_path: str, engine: str = "local", workers: int | None = No
         stats = {"planned": len(tasks), "already_done": len(tasks) - len(todo), "flown": 0, "out": str(out_dir),
                  "engine": engine, "startup_s": 0.0, "wall_s": 0.0}
         if todo:
+            if spec.over == "udp":          # the sim's kernels compiled here once, not by each worker at once
+                from .udp import warm_sim_kernels
+                warm_sim_kernels()
             eng = make_engine(engine, workers, address)
             stats["startup_s"] = eng.start()
             log.info("engine %s started in %.2f s (%s workers)", engine, stats["startup_s"], eng.workers)

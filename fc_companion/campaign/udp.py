@@ -116,7 +116,24 @@ def missed_in_flight(csv_path: Path, period_ms: float) -> int:
     return int(np.sum(np.maximum(np.round(gaps) - 1.0, 0.0))) if gaps.size else 0
 
 
+_WARM = False
+
+
+def warm_sim_kernels() -> None:
+    """Compile (or load from numba's cache) the sim's kernels once per process, before its first
+    lockstep pair: a kernel compiled inside a lockstep flight stalls the sim for seconds after the
+    first echo and the daemon's heartbeat timeout loses the run (sim/warmup.py). With a valid cache
+    it costs the import (about a second); a fresh install or a new Ray node compiles here, once."""
+    global _WARM
+    if _WARM:
+        return
+    subprocess.run([sys.executable, "-m", "sim.warmup", "--quiet"], check=True, timeout=900,
+                   env=dict(os.environ, MAVLINK20="1"), stdout=subprocess.DEVNULL)
+    _WARM = True
+
+
 def run_udp(task) -> tuple[str, str, dict, float]:
+    warm_sim_kernels()
     from .. import metrics as M
     from ..flightlog import read_flight_csv
     d = Path(task.udp_dir) / task.config_hash[:16] / task.controller

@@ -581,7 +581,9 @@ def apply_design(cfg: ControllerConfig, output_mode: str, control_period_s: floa
 def design_torque_layers(cfg: ControllerConfig, control_period_s: float, extra_delay_s: float) -> ControllerConfig:
     """Torque mode flown on the predicted state over a link (``design.predict``; the paper's full law,
     no inner loop): the same bounds as the attitude-mode rule on what the predictor leaves in the
-    loop, D = prediction_error·(link delay) + link_jitter_s + T/2 — the paper's surfaces, gains and
+    loop, D = torque_prediction_error·(link delay) + link_jitter_s + T/2 (the predictor integrates the
+    commanded torques through the controller's own rigid body: its error is not a fraction of the
+    delay as the inner-loop model's is; torque_prediction_error defaults to 0) — the paper's surfaces, gains and
     slopes kept, only the boundary layers widened (β = k_max/K, K the largest layer gain within
     M_s, PM and 2π/(10T)): the rotational channels on the rigid body 1/s² (φ and θ at the fuzzy
     rule's steepest slope λ_L), the translational ones on the rotational loop as a first order of
@@ -590,7 +592,7 @@ def design_torque_layers(cfg: ControllerConfig, control_period_s: float, extra_d
     linear there does not. Returns ``cfg`` with the layers widened (never narrowed)."""
     import numpy as np
     d = cfg.design
-    D = d.prediction_error * extra_delay_s + d.link_jitter_s + 0.5 * control_period_s
+    D = d.torque_prediction_error * extra_delay_s + d.link_jitter_s + 0.5 * control_period_s
     ws = np.geomspace(1e-2, 1e3, 400)
     wmax = 2.0 * math.pi / (10.0 * control_period_s)
 

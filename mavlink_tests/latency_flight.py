@@ -1,0 +1,107 @@
+"""The latency-compensation flights of issue 10 item 3, shared by the test (behaviour) and by
+``fc-companion bench --latency`` (the figures): fc-sim → fc-linkem (50 ± 20 ms each way) →
+fc-companion run, in REAL TIME (lockstep would hide the delay: the sim would wait for the late
+setpoints), against the same real-time flight without fc-linkem.
+
+* ``attitude_rigid_body``: configs/sim_px4.yaml (PX4's inner-loop gains on SIH's airframe), the
+  daemon with that preset's inner-loop figures and the design rule (``controller.design``:
+  separation, predict), a 3 s hover and the SITL profiles' 4 m square at 1 m/s (velocity stepping
+  at the corners);
+* ``torque_paper_plant``: configs/sim_paper.yaml with the paper's initial roll and gusts, the paper's
+  controller as configured (configs/companion.yaml) with ``controller.design.predict`` (the torques
+  in flight integrated through the rigid body: control/prediction.py), the first 30 s of the paper
+  scenario.
+
+The daemon's TIMESYNC gives the round trip; the predictor is told it, plus the sample's wait, every
+tick (daemon ``_link_delay``). Real-time flights on a shared machine: the ratios move with the load
+(the target, total and per-channel ISE within 2× of the undelayed flight, is a benchmark figure).
+
+    from mavlink_tests.latency_flight import CASES, fly, ratios
+    base = fly(group, tmp, CASES["attitude_rigid_body"], "att-direct", delayed=False)
+"""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from mavlink_tests.faults import FAST_LAND, SIM_PAPER, check_records, start_mission
+from mavlink_tests.harness import REPO, ProcessGroup
+
+_log = logging.getLogger(__name__)
+
+SIM_PX4 = REPO / "configs" / "sim_px4.yaml"
+CHANNELS = ("x", "y", "z", "phi", "theta", "psi")
+DELAY = ["--delay-ms", "50", "--jitter-ms", "20"]
+TARGET_RATIO = 2.0          # issue 10: total ISE and each channel's within 2x of the undelayed flight
+
+SQUARE = """kind: waypoints
+duration_s: 19.0
+waypoints:
+  timing: constant_speed
+  speed_m_s: 1.0
+  points:
+    - {pos_m: [0.0, 0.0, 1.0], dwell_s: 3.0}
+    - {pos_m: [4.0, 0.0, 1.0]}
+    - {pos_m: [4.0, -4.0, 1.0]}
+    - {pos_m: [0.0, -4.0, 1.0]}
+    - {pos_m: [0.0, 0.0, 1.0]}
+"""
+PAPER = "kind: paper\nduration_s: 30.0\n"
+
+# the bundled sim's PX4 preset as the daemon sees it: SIH's airframe, the inner loop from the preset's
+# own parameters (tools/inner_loop_figures.py sim configs/sim_px4.yaml; identify recovers it)
+RIGID = {"controller": {
+    "mass_kg": 1.0, "inertia_kg_m2": [0.025, 0.025, 0.030], "limits": {"thrust_max_n": 20.0, "tilt_max_rad": 0.5},
+    "inner_loop": {"enabled": True, "source": "configs/sim_px4.yaml parameters (linear cascade fit)",
+                   "tau_s": [0.1546, 0.1546, 0.2152], "delay_s": [0.0951, 0.0951, 0.3017],
+                   "rate_tau_s": [0.0589, 0.0589, 0.375], "thrust_tau_s": 0.05, "tilt_max_rad": 0.785},
+    "design": {"rule": "separation", "predict": True}}}
+# the paper's controller as configured; flown on the predicted state, the layers widened for the
+# link's stated jitter (control/inner_loop.py design_torque_layers): the same configuration in both flights
+TORQUE = {"controller": {"design": {"rule": "separation", "predict": True, "link_jitter_s": 0.08}}}
+
+# ``bound_max_m``: the sanity bound the test asserts on the delayed flight's largest position error
+# (the flight stayed bounded: without prediction both flights tip past 1 rad within 1-2 s and the
+# envelope hands back, so the mission is not flown); the undelayed flights reach 0.7-0.9 m.
+CASES = {
+    "attitude_rigid_body": dict(mode="attitude", sim_config=SIM_PX4, sim_sets=FAST_LAND, traj=SQUARE,
+                                overrides=RIGID, timeout=90, bound_max_m=2.0),
+    "torque_paper_plant": dict(mode="torque", sim_config=SIM_PAPER, sim_sets=FAST_LAND, traj=PAPER,
+                               overrides=TORQUE, timeout=120, bound_max_m=5.0),
+}
+
+
+class FlightFailed(RuntimeError):
+    pass
+
+
+def fly(group: ProcessGroup, tmp_path: Path, case: dict, name: str, delayed: bool) -> dict:
+    """One real-time flight (through fc-linkem when ``delayed``); its ISE per channel, errors, RTT.
+    Raises FlightFailed (with the daemon's last log lines) when the mission was not flown and landed."""
+    tmp_path = Path(tmp_path)
+    traj = tmp_path / f"{name}-traj.yaml"
+    traj.write_text(case["traj"])
+    m = start_mission(group, tmp_path, mode=case["mode"], sim_config=case["sim_config"], sim_sets=case["sim_sets"],
+                      trajectory=traj, daemon_overrides=case["overrides"], linkem_args=DELAY if delayed else None,
+                      gcs=False, name=name)
+    rc = m.wait_daemon(case["timeout"])
+    st = m.linkem.stop() if m.linkem is not None else None
+    m.stop_sim()
+    s = m.daemon_summary()
+    if rc != 0 or s.get("reason") != "mission flown; landed":
+        raise FlightFailed(f"{name}: daemon exit {rc}, {s.get('reason')!r}\n{m.daemon_log()[-3000:]}")
+    check_records(m.daemon_dir, s)
+    ise = s["flight"]["whole_run"]["ise"]
+    out = {"ise": {c: ise[c] for c in CHANNELS}, "total": sum(ise[c] for c in CHANNELS),
+           "rms_m": s["flight"].get("position_error_rms_m"), "max_m": s["flight"].get("position_error_max_m"),
+           "rtt_ms": s["loop"].get("link_rtt_ms")}
+    if st is not None:
+        out["delayed"] = {d: st[d]["delayed"] for d in ("a_to_b", "b_to_a")}
+        out["forwarded"] = {d: st[d]["forwarded"] for d in ("a_to_b", "b_to_a")}
+    return out
+
+
+def ratios(base: dict, late: dict) -> dict:
+    r = {c: late["ise"][c] / base["ise"][c] if base["ise"][c] > 0 else float("inf") for c in CHANNELS}
+    r["total"] = late["total"] / base["total"]
+    return r
