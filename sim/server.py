@@ -1324,7 +1324,10 @@ class SimServer:
                         self.advance(min(k_now, k_event) - ap.k)
                     for ln in ready:
                         self._drain(ln)
-                    continue
+                    if ap.k < k_event:
+                        continue
+                    # a stall put "now" at or past the event: publish it at its own step, not one later
+                    # (continuing would re-plan from k + 1 and stamp a due stream a step or two late)
             if k_event > ap.k:
                 self.advance(k_event - ap.k)
             self._process_pending()
