@@ -566,6 +566,7 @@ class Daemon:
                        "autopilot_clock_rate": self.clock_rate if self.use_apclock else None,
                        "link_rtt_ms": None if rtt is None else rtt * 1e3, **self.records.loop_summary()}
         out["startup"] = {"ready_s": None, "timeline": [list(x) for x in m.timeline],
+                          "phases": [list(x) for x in m.phases],
                           "arm_refusals": m.arm_refusals}
         out["envelope"] = self.envelope.limits()
         out["params_changed"] = {k: list(v) for k, v in self.params.changed().items()}

@@ -527,6 +527,27 @@ def test_records_complete_and_plot_command(tmp_path):
     assert n >= d.stats.setpoints_sent
 
 
+def test_thrust_clipped_counted_once_per_tick_with_records(tmp_path):
+    """Issue 8 review: with --log-dir the CSV row called thrust_norm a second time and counted every
+    clipped tick twice. Every commanded tick normalises its thrust once, records or not."""
+    import csv
+    d, ap, clock = make({"trajectory": {"duration_s": 2.0}})
+    d.open_records(tmp_path)
+    calls = []
+
+    def clip_all(thrust_n):
+        calls.append(thrust_n)
+        return 1.0, True
+    d.output.thrust_norm = clip_all
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    d.close()
+    with open(tmp_path / "flight.csv", newline="") as f:
+        commanded = sum(1 for r in csv.DictReader(f) if r["thrust_n"] != "")
+    assert commanded > 50
+    assert len(calls) == commanded and d.stats.thrust_clipped == commanded
+
+
 # ====================================================================== start-up like a companion
 def _on_ground(**kw):
     ap = FakeAutopilot()

@@ -95,6 +95,7 @@ class Mission:
         self.anchor = (0.0, 0.0, 0.0)               # reference offset after estimator resets
         self.estimator_resets = 0
         self.timeline: list[tuple[float, str, bool, str]] = []   # (autopilot s, mode, armed, phase)
+        self.phases: list[tuple[float, str, str]] = []             # (autopilot s, phase entered, why)
         self.handback_reason = ""
         self.handback_action = "hold"
         self.phase_mt = self.phase_t
@@ -114,6 +115,7 @@ class Mission:
     def set_phase(self, phase: Phase, now: float, why: str = "") -> None:
         if phase != self.phase:
             log.info("phase %s -> %s%s", self.phase.value, phase.value, f" ({why})" if why else "")
+            self.phases.append((round(now, 3), phase.value, why))
             self.phase = phase
             self.phase_t = now
             self.phase_mt = self.mission_time(now)
