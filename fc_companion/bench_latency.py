@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import logging
 import os
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -29,8 +31,6 @@ def run_latency_bench(out_dir: str | Path | None = None, repeats: int = 1) -> di
     from mavlink_tests.latency_flight import CASES, fly, ratios
     root = Path(out_dir) if out_dir else Path(tempfile.mkdtemp(prefix="fc-bench-latency-"))
     root.mkdir(parents=True, exist_ok=True)
-    import subprocess
-    import sys
     # the sim's numba kernels compiled (or loaded) before any real-time flight, as the tests do
     subprocess.run([sys.executable, "-m", "sim.warmup"], check=True, timeout=600,
                    cwd=str(Path(__file__).resolve().parent.parent))
