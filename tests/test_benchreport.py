@@ -41,3 +41,23 @@ def test_table_marks_and_json():
     assert js["rtf"]["met"] is True and js["rss"]["target"] is None and js["rss"]["met"] is None
     assert js["hb"] == {"value": None, "unit": "s", "target": "<= 1.5 s", "met": None}
     assert [f.key for f in missed(figs)] == ["mpc.median"]
+
+
+def test_latency_bench_figures_mark_the_2x_target_per_channel_and_keep_failed_runs():
+    """bench --latency: the total and the target channels against 2x, the paper plant's angles
+    reported without a target, a flight that failed a row with its reason (never a dead bench)."""
+    from fc_companion.bench_latency import latency_figures
+    ch = ("x", "y", "z", "phi", "theta", "psi")
+    direct = {"ise": {c: 1.0 for c in ch}, "max_m": 0.7, "rtt_ms": 2.0}
+    late = {"ise": {"x": 1.5, "y": 2.5, "z": 1.0, "phi": 9.0, "theta": 1.0, "psi": 1.0}, "max_m": 1.1, "rtt_ms": 104.0}
+    ratio = {c: late["ise"][c] / direct["ise"][c] for c in ch}
+    ratio["total"] = 16.0 / 6.0
+    res = {"runs": {"torque_paper_plant": [{"direct": direct, "delayed": late, "ratio": ratio},
+                                           {"error": "delayed: daemon exit 1, 'envelope'"}]}}
+    figs = {f.key: f for f in latency_figures(res)}
+    assert figs["torque_paper_plant.0.ise_ratio.total"].met is False
+    assert figs["torque_paper_plant.0.ise_ratio.x"].met is True
+    assert figs["torque_paper_plant.0.ise_ratio.y"].met is False
+    assert figs["torque_paper_plant.0.ise_ratio.phi"].met is None          # reported, no target
+    assert figs["torque_paper_plant.1.error"].value is None and "envelope" in figs["torque_paper_plant.1.error"].label
+    assert "✗" in format_figures(list(figs.values()))
