@@ -464,6 +464,10 @@ class FailsafeConfig:
                                      "or re-engage through the lifecycle")
     link_loss_memory_s: float = param(5.0, lo=0.1, hi=600.0, unit="s",
                                       doc="a mode change this soon after link trouble is the autopilot's failsafe")
+    link_trouble_min_s: float = param(1.0, lo=0.0, hi=60.0, unit="s",
+                                      doc="a stale-state episode shorter than this (that recovered within the grace) "
+                                          "is not link trouble: shorter than the autopilots' offboard-loss timeouts "
+                                          "(PX4 COM_OF_LOSS_T 1 s by default, ArduPilot GUID_TIMEOUT 3 s, FS_GCS_TIMEOUT 5 s)")
     on_signal: str = param("hold", choices=("hold", "land"), doc="SIGINT/SIGTERM: ask for HOLD or LAND")
     max_consecutive_errors: int = param(20, lo=1, hi=100000, doc="controller errors in a row before a failsafe")
     estimator_grace_s: float = param(0.5, lo=0.0, hi=60.0, unit="s",

@@ -12,7 +12,7 @@ import pytest
 
 from mavlink_tests.sitl import Px4Sitl
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(240)]
 
 
 def _wait_clock(w, boot_ms: int, timeout_s: float) -> bool:
@@ -52,7 +52,11 @@ def test_px4_twice_and_ardupilot_boot_cold_in_parallel_and_stop_cleanly(sitl, re
     record_property("first_heartbeat_boot_ms", {n: w.heartbeats()[0].boot_ms for n, w in watchers.items()})
     for r in runs.values():
         r.stop()
-    assert all(r.ns.gone() for r in runs.values())
+    # the namespace's last members (its holder, a reaped child) may take a moment to go on a busy machine
+    t_end = time.monotonic() + 20.0
+    while not all(r.ns.gone() for r in runs.values()) and time.monotonic() < t_end:
+        time.sleep(0.2)
+    assert all(r.ns.gone() for r in runs.values()), {n: r.ns.members() for n, r in runs.items()}
     assert not any(r.proc.alive() for r in runs.values())
     # the autopilots' own records, outside the namespaces
     for r in (a, b):

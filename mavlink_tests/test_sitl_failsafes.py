@@ -21,7 +21,7 @@ import pytest
 
 from mavlink_tests.sitl_flight import mode_sequence, start_mission
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300)]
 
 SPEEDUP = 5.0
 CONTROL = {"px4": "OFFBOARD", "ardupilot": "GUIDED_NOGPS"}

@@ -12,14 +12,16 @@ import pytest
 
 from mavlink_tests.sitl_flight import figures, mode_sequence, start_mission
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300)]
 
 # the speed-up each mode holds with both cores busy: a stall of the daemon at 5x is 5x longer in the
 # autopilot's time, and in rates mode the held rate command integrates through it (attitude mode
 # holds an attitude): rates at 3x
 SPEEDUP = {("px4", "attitude"): 5.0, ("ardupilot", "attitude"): 5.0, ("px4", "rates"): 3.0,
            ("ardupilot", "rates"): 3.0}
-EXPECTED = {"px4": ["AUTO.LOITER", "AUTO.TAKEOFF", "AUTO.LOITER", "OFFBOARD", "AUTO.LAND"],
+# (PX4 shows AUTO.LOITER between its take-off and OFFBOARD for well under a second at 5x: a watcher
+# sampling 1 Hz heartbeats of the autopilot's clock on a busy machine may not see it)
+EXPECTED = {"px4": ["AUTO.LOITER", "AUTO.TAKEOFF", "OFFBOARD", "AUTO.LAND"],
             "ardupilot": ["STABILIZE", "GUIDED_NOGPS", "LAND"]}
 
 

@@ -24,7 +24,7 @@ from fc_common.params import encode_param_value
 from mavlink_tests.harness import free_udp_port
 from mavlink_tests.sitl import PREARM_BIT, PX4_API_PORT, StreamProbe
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(240)]
 
 # PX4's onboard-link messages the sim does not send, and why
 NOT_MODELLED = {

@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.timeout(180)]
+pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(180)]
 os.environ.setdefault("MAVLINK20", "1")
 
 

@@ -237,8 +237,26 @@ def test_pilot_takeover_yields_for_good():
     assert not setpoints(ap) and not ap.commands(M.MAV_CMD_DO_SET_MODE)   # never fights back
 
 
+def test_ground_station_switch_after_a_brief_stall_is_not_a_link_failsafe():
+    """Seen on ArduPilot SITL at 5x with both cores busy: a 0.55 s stale episode (a stall of the
+    daemon, level hover sent throughout), the state fresh again, then a ground station switches to
+    ALT_HOLD: that is the pilot or a ground station (yield for good), not the autopilot's failsafe
+    after a link loss — the episode was shorter than any autopilot's offboard-loss timeout."""
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    fly(d, ap, clock, 0.35, odometry=False)                  # stale for ~0.15 s, within the grace
+    fly(d, ap, clock, 0.5)
+    assert d.phase == Phase.FLY
+    ap.custom_mode = HOLD
+    ap.heartbeat()
+    fly(d, ap, clock, 1.0, stop_on_exit=False)
+    assert d.exit_code == 1 and "pilot or a ground station" in d.exit_reason, d.exit_reason
+
+
 def test_autopilot_failsafe_after_outage_then_land():
-    d, ap, clock = make({"trajectory": {"duration_s": 30.0}, "failsafe": {"after_link_loss": "land"}})
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0},
+                         "failsafe": {"after_link_loss": "land", "link_trouble_min_s": 0.3}})
     ap.heartbeat()
     fly(d, ap, clock, 1.5)
     fly(d, ap, clock, 0.4, odometry=False, heartbeat=False)  # outage: stale
@@ -249,7 +267,8 @@ def test_autopilot_failsafe_after_outage_then_land():
 
 
 def test_autopilot_failsafe_after_outage_resume():
-    d, ap, clock = make({"trajectory": {"duration_s": 30.0}, "failsafe": {"after_link_loss": "resume"}})
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0},
+                         "failsafe": {"after_link_loss": "resume", "link_trouble_min_s": 0.3}})
     ap.heartbeat()
     fly(d, ap, clock, 1.5)
     t_before = d.flight_time(clock())

@@ -611,7 +611,10 @@ class Mission:
                 self.left_control_mode(now)
             return
         if d.state_age() > fs.stale_state_s:
-            self.last_link_trouble = now
+            # not yet link trouble: a mode change while stale, or after an episode of at least
+            # failsafe.link_trouble_min_s, or once the grace ran out, is the link's; one after a
+            # shorter episode (a stall of this process under load: 0.55 s of autopilot time at a
+            # 5x speed-up) is the pilot's or a ground station's
             self.stale_since = now
             log.warning("state stale (%.0f ms): level hover for %.2f s", d.state_age() * 1e3, fs.stale_grace_s)
             self.set_phase(Phase.STALE, now, "stale state")
@@ -675,9 +678,12 @@ class Mission:
             return
         if d.state_age() <= fs.stale_state_s:
             log.info("state fresh again after %.0f ms", (now - self.stale_since) * 1e3)
+            if now - self.stale_since + fs.stale_state_s >= fs.link_trouble_min_s:
+                self.last_link_trouble = now      # long enough for the autopilot's own loss timeout
             self.set_phase(Phase.FLY, now, "state fresh")
             return
         if now - self.phase_t >= fs.stale_grace_s:
+            self.last_link_trouble = now
             self.mode_cmd(fs.action)
             self.failsafe_cause = "stale"
             self.set_phase(Phase.FAILSAFE, now, f"stale state: {fs.action.upper()} requested")
