@@ -23,7 +23,9 @@ from mavlink_tests.sitl_flight import mode_sequence, start_mission
 
 pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300)]
 
-SPEEDUP = 5.0
+# the speed-up each autopilot holds with both cores busy (and the suite's other worker): PX4 SIH at
+# 5x beside two busy loops lost its heartbeat for 3 s of its time and abandoned its own take-off
+SPEEDUP = {"px4": 3.0, "ardupilot": 5.0}
 CONTROL = {"px4": "OFFBOARD", "ardupilot": "GUIDED_NOGPS"}
 SAFE = {"px4": ("AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL"), "ardupilot": ("LAND", "ALT_HOLD", "RTL")}
 SHORT = ("trajectory.duration_s=30",)        # the hover and a part of the square: enough for a fault
@@ -42,7 +44,7 @@ def _engaged(m, timeout_s: float = 120.0):
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_daemon_sigkill_autopilot_takes_over(sitl, autopilot, record_property):
-    m = start_mission(sitl, autopilot, f"{autopilot}-kill", speedup=SPEEDUP, sets=SHORT)
+    m = start_mission(sitl, autopilot, f"{autopilot}-kill", speedup=SPEEDUP[autopilot], sets=SHORT)
     _engaged(m)
     time.sleep(1.0)
     if autopilot == "px4":
@@ -77,7 +79,7 @@ def test_daemon_sigkill_autopilot_takes_over(sitl, autopilot, record_property):
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_gcs_mode_switch_daemon_yields(sitl, autopilot):
-    m = start_mission(sitl, autopilot, f"{autopilot}-gcs", speedup=SPEEDUP, sets=SHORT)
+    m = start_mission(sitl, autopilot, f"{autopilot}-gcs", speedup=SPEEDUP[autopilot], sets=SHORT)
     _engaged(m)
     time.sleep(1.0)
     target = {"px4": (4 << 16) | (3 << 24), "ardupilot": 2}[autopilot]      # AUTO.LOITER / ALT_HOLD
@@ -94,7 +96,7 @@ def test_gcs_mode_switch_daemon_yields(sitl, autopilot):
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_sigterm_requests_hold_or_land(sitl, autopilot):
-    m = start_mission(sitl, autopilot, f"{autopilot}-term", speedup=SPEEDUP, sets=SHORT)
+    m = start_mission(sitl, autopilot, f"{autopilot}-term", speedup=SPEEDUP[autopilot], sets=SHORT)
     _engaged(m)
     time.sleep(1.0)
     n = len(m.watcher.events)
@@ -112,7 +114,7 @@ def test_sigterm_requests_hold_or_land(sitl, autopilot):
 def test_link_outage_ends_in_a_safe_state(sitl, autopilot, record_property):
     # fc-linkem between the autopilot and the daemon: the whole link is gone for 3 s of wall time
     # (15 s of the autopilot's at 5x) from a moment well into the hover
-    m = start_mission(sitl, autopilot, f"{autopilot}-outage", speedup=SPEEDUP, sets=("trajectory.duration_s=41",),
+    m = start_mission(sitl, autopilot, f"{autopilot}-outage", speedup=SPEEDUP[autopilot], sets=("trajectory.duration_s=41",),
                       link_via=["--outage-on-signal", "3"])
     _engaged(m)
     time.sleep(1.0)
@@ -129,7 +131,7 @@ def test_link_outage_ends_in_a_safe_state(sitl, autopilot, record_property):
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_envelope_hands_control_back(sitl, autopilot):
-    m = start_mission(sitl, autopilot, f"{autopilot}-envelope", speedup=SPEEDUP,
+    m = start_mission(sitl, autopilot, f"{autopilot}-envelope", speedup=SPEEDUP[autopilot],
                       sets=("envelope.max_distance_m=2.0",))
     m.wait(180)
     reason = m.summary.get("reason", "")
