@@ -38,6 +38,7 @@ import ctypes
 import fcntl
 import os
 import re
+import shutil
 import signal
 import socket
 import struct
@@ -64,6 +65,9 @@ __all__ = ["ENV_PX4", "ENV_ARDUPILOT", "find_px4", "find_ardupilot", "Namespace"
 
 
 # ---------------------------------------------------------------- finding the builds
+AUTOPILOT_NICE = -10
+
+
 def _check_dir(env: str, needs: tuple[str, ...]) -> tuple[Path | None, str]:
     raw = os.environ.get(env, "").strip()
     if not raw:
@@ -260,10 +264,15 @@ class Namespace:
             pre.append(f"--wd={Path(cwd).resolve()}")
         return pre + ["--"] + list(cmd)
 
-    def spawn(self, cmd: list[str], name: str, env: dict | None = None, cwd: Path | None = None):
+    def spawn(self, cmd: list[str], name: str, env: dict | None = None, cwd: Path | None = None,
+              nice: int | None = None):
         """Start ``cmd`` inside the namespace as a ManagedProcess of the group (stdout/stderr in files
-        of the group's log folder)."""
-        return self.group.start(self.nsenter(cmd, cwd), name, env=env, cwd=cwd)
+        of the group's log folder); ``nice``: its niceness, set outside the user namespace (raising a
+        priority needs CAP_SYS_NICE there; GNU nice runs the command anyway when it may not)."""
+        full = self.nsenter(cmd, cwd)
+        if nice is not None and shutil.which("nice"):
+            full = ["nice", "-n", str(nice)] + full
+        return self.group.start(full, name, env=env, cwd=cwd)
 
     def call(self, fn, *args, **kw):
         """Run ``fn`` on a short-lived thread that joined the network namespace; return its result.
@@ -687,7 +696,10 @@ class _Sitl:
             self.ns.start()
         cmd, env = self.command()
         self.started_wall = time.monotonic()
-        self.proc = self.ns.spawn(cmd, self.kind, env=env, cwd=self.work)
+        # the autopilot is the vehicle's own computer: on a busy machine (the suite's other worker,
+        # another job) PX4 SIH starved of CPU loses its simulated sensors ("No valid data from
+        # Baro 0", then a blind-land failsafe) — it runs at a higher priority than the rest
+        self.proc = self.ns.spawn(cmd, self.kind, env=env, cwd=self.work, nice=AUTOPILOT_NICE)
         return self
 
     def spawn(self, cmd: list[str], name: str, env: dict | None = None, cwd: Path | None = None):
