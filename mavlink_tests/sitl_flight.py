@@ -144,10 +144,12 @@ def figures(m: Mission) -> dict:
     modes = m.modes()
     armed_at = next((b for b, _mode, armed in modes if armed), None)
     out["armed_boot_s"] = None if armed_at is None else armed_at / 1000.0
-    # the daemon's phases on the autopilot's clock: ready = the first arming request (prepare -> arm)
+    # the daemon's phases on the autopilot's clock: ready = the start-up checks passed (the phase
+    # after prepare: arm on PX4; on ArduPilot the GUIDED_NOGPS request comes before arming)
     ph = (m.summary.get("startup") or {}).get("phases") or []
     first = lambda name: next((t for t, p, *_ in ph if p == name), None)  # noqa: E731
-    out["ready_s"], out["engaged_s"], out["land_s"] = first("arm"), first("fly"), first("land")
+    after_prepare = next((t for t, p, *_ in ph if p not in ("connect", "prepare")), None)
+    out["ready_s"], out["engaged_s"], out["land_s"] = after_prepare, first("fly"), first("land")
     # the landing as the ground station saw it: the autopilot's landing mode until disarmed
     land_modes = ("AUTO.LAND", "LAND", "AUTO.RTL", "RTL")
     t_land = next((b for b, mode, armed in modes if b is not None and mode in land_modes and armed), None)
