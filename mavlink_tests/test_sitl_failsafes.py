@@ -23,9 +23,9 @@ from mavlink_tests.sitl_flight import mode_sequence, start_mission
 
 pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300)]
 
-# the speed-up each autopilot holds with both cores busy (and the suite's other worker): PX4 SIH at
-# 5x beside two busy loops lost its heartbeat for 3 s of its time and abandoned its own take-off
-SPEEDUP = {"px4": 3.0, "ardupilot": 5.0}
+# the speed-up of these flights: PX4 SIH at 3x lost its simulated baro and compass mid-flight in 2 of
+# 2 runs ("No valid data from Baro 0", blind land), at 5x in none of the idle runs
+SPEEDUP = {"px4": 5.0, "ardupilot": 5.0}
 CONTROL = {"px4": "OFFBOARD", "ardupilot": "GUIDED_NOGPS"}
 SAFE = {"px4": ("AUTO.LOITER", "AUTO.LAND", "AUTO.RTL", "POSCTL", "ALTCTL"), "ardupilot": ("LAND", "ALT_HOLD", "RTL")}
 SHORT = ("trajectory.duration_s=30",)        # the hover and a part of the square: enough for a fault

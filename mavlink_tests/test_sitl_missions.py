@@ -14,11 +14,12 @@ from mavlink_tests.sitl_flight import figures, mode_sequence, start_mission
 
 pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300)]
 
-# the speed-up each mode holds with both cores busy (and the suite's other worker): a stall of the
-# daemon at 5x is 5x longer in the autopilot's time, and in rates mode the held rate command
-# integrates through it (attitude mode holds an attitude); PX4 SIH is the hungrier of the two
-# (at 5x beside two busy loops it abandoned its own take-off; in rates mode at 3x it tipped 1.3 rad)
-SPEEDUP = {("px4", "attitude"): 3.0, ("ardupilot", "attitude"): 5.0, ("px4", "rates"): 2.0,
+# the speed-up of each mode: a stall of the daemon at 5x is 5x longer in the autopilot's time, and in
+# rates mode the held rate command integrates through it (attitude mode holds an attitude): rates at
+# 3x. (PX4 SIH at 3x in attitude mode lost its simulated baro and compass mid-flight in 2 of 2 runs;
+# at 5x in none of the idle runs; with both cores busy beside the suite's other worker PX4 SIH
+# misses at 5x too: README "Known limits".)
+SPEEDUP = {("px4", "attitude"): 5.0, ("ardupilot", "attitude"): 5.0, ("px4", "rates"): 3.0,
            ("ardupilot", "rates"): 3.0}
 # (PX4 shows AUTO.LOITER between its take-off and OFFBOARD for well under a second at 5x: a watcher
 # sampling 1 Hz heartbeats of the autopilot's clock on a busy machine may not see it)
