@@ -28,43 +28,6 @@ os.environ.setdefault("ARDUPILOT_SITL_DIR", str(Path.home() / ".cache" / "fc-sit
 FULL_WIND = {"SIM_WIND_SPD": 5, "SIM_WIND_DIR": 180, "SIM_WIND_TURB": 2, "SIM_WIND_T": 1}
 
 
-def record_truth(w, truth: list, home: dict) -> None:
-    """PX4 SIH's simulated truth through the ground-station watcher's own socket: PX4's GCS link
-    answers the address it heard from last, so a second socket asking on 18570 (as
-    fc_companion/bench_sitl.py's _record_truth does) loses its replies to the watcher's 10 Hz
-    SYSTEM_TIME requests. HIL_STATE_QUATERNION (115) at 20 Hz and HOME_POSITION (242) asked for
-    with the watcher's requests, and recorded by its receive thread. PX4 SIH sends the truth with
-    time_usec 0: each sample takes the newest autopilot time the watcher has seen (its 10 Hz
-    SYSTEM_TIME and the heartbeat-rate messages: up to ~0.1 s early)."""
-    import threading
-
-    from fc_common.mav import mavlink2 as M
-    from mavlink_tests.sitl import GcsWatcher
-    w.RECORDED = {**GcsWatcher.RECORDED, 115: "HIL_STATE_QUATERNION", 242: "HOME_POSITION"}
-    handle = w._handle
-
-    def on(msg, addr, wall):
-        tp = msg.get_type()
-        if tp == "HIL_STATE_QUATERNION":
-            # PX4 SIH sends time_usec 0: stamped with the autopilot's newest time_boot_ms seen instead
-            t = msg.time_usec / 1e6 if msg.time_usec else (w.last_boot_ms or 0) / 1000.0
-            truth.append((t, msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0))
-        elif tp == "HOME_POSITION":
-            home.update(lat=msg.latitude / 1e7, lon=msg.longitude / 1e7, alt=msg.altitude / 1000.0,
-                        local_ned=(msg.x, msg.y, msg.z))
-        handle(msg, addr, wall)
-    w._handle = on
-
-    def ask():
-        while not w._stop.is_set():
-            if w.peer is not None:
-                for mid, us in ((115, 50_000), (242, 500_000)):
-                    w.send(M.MAVLink_command_long_message(*w.target, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, us,
-                                                          0, 0, 0, 0, 0))
-            time.sleep(2.0)
-    threading.Thread(target=ask, daemon=True).start()
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("autopilot", choices=("px4", "ardupilot"))
@@ -76,7 +39,7 @@ def main(argv=None) -> int:
     ap.add_argument("--speedup", type=float, default=5.0)
     ap.add_argument("--timeout", type=float, default=300.0)
     args = ap.parse_args(argv)
-    from mavlink_tests.sitl_flight import PlainSitl, figures, start_mission
+    from mavlink_tests.sitl_flight import PlainSitl, figures, record_truth, start_mission
     out = Path(args.out).resolve()
     factory = PlainSitl(out)
     load0 = os.getloadavg()
