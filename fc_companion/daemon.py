@@ -579,6 +579,7 @@ class Daemon:
                            "mpc_failures": getattr(self.controller, "mpc_failures", 0),
                            "refused_frames": dict(self.link.refused),
                            "skipped_frames": self.link.skipped,
+                           "kernel_drops": self.link.kernel_drops,
                            "vehicle": dict(self.view.counters),
                            "sent": dict(self.link.sent), "received": dict(self.link.received)}
         return out

@@ -34,8 +34,16 @@ log = logging.getLogger(__name__)
 
 _TLOG_STAMP = struct.Struct(">Q")
 _TIMESPEC = struct.Struct("@qq")
+_U32 = struct.Struct("@I")
 # Linux SO_TIMESTAMPNS (== SCM_TIMESTAMPNS); Python's socket module does not export it
 SO_TIMESTAMPNS = 35
+# Linux SO_RXQ_OVFL: each datagram carries the socket's count of datagrams the kernel dropped because
+# the receive buffer was full (the daemon did not read in time); not exported by Python either
+SO_RXQ_OVFL = 40
+# receive buffer asked for (the kernel caps it at net.core.rmem_max): a SITL's onboard link at a 5x
+# speed-up fills 1 MiB in well under a second of a stalled reader, and what overflows is the newest
+# datagrams, heartbeats among them
+RCVBUF_BYTES = 8 << 20
 # Longest datagram parsed: a MAVLink 2 frame is at most 280 bytes and autopilots send one frame (or a
 # few) per datagram. Parsing costs ~0.23 ms per KB of junk here (a 64 KB datagram ~15 ms, more than
 # a 10 ms tick), so anything longer is refused unparsed and counted as ``oversized``.
@@ -62,7 +70,7 @@ class UdpTransport:
         kind, _, rest = url.partition(":")
         host, port = _host_port(rest)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         if kind == "udpin":
             self.sock.bind((host, port))
             self.peer: tuple[str, int] | None = None
@@ -78,6 +86,12 @@ class UdpTransport:
             self.kernel_stamps = True
         except OSError:                          # not Linux: stamped when read
             self.kernel_stamps = False
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+        except OSError:                          # not Linux: drops not reported
+            pass
+        # datagrams the kernel dropped on a full receive buffer (SO_RXQ_OVFL), since the socket opened
+        self.kernel_drops = 0
         self.baud = None
         self.handed_at: float | None = None
 
@@ -102,18 +116,22 @@ class UdpTransport:
         offset = None
         while True:
             try:
-                data, anc, _flags, addr = recvmsg(65535, 64)
+                data, anc, _flags, addr = recvmsg(65535, 96)
             except (BlockingIOError, InterruptedError):
                 return out
             except ConnectionRefusedError:
                 continue
             t_rx = None
             for level, kind, payload in anc:
-                if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(payload) >= 16:
+                if level != socket.SOL_SOCKET:
+                    continue
+                if kind == SO_TIMESTAMPNS and len(payload) >= 16:
                     if offset is None:           # realtime − monotonic, once per drain
                         offset = time.time() - time.monotonic()
                     sec, nsec = _TIMESPEC.unpack_from(payload)
                     t_rx = sec + nsec * 1e-9 - offset
+                elif kind == SO_RXQ_OVFL and len(payload) >= 4:
+                    self.kernel_drops = _U32.unpack_from(payload)[0]
             out.append((data, addr, t_rx))
 
     def set_peer(self, addr) -> None:
@@ -202,6 +220,9 @@ class MavLink:
         self.sent = Counter()
         self.received = Counter()
         self.send_failures = 0
+        self.kernel_drops = 0                # datagrams the kernel dropped (full receive buffer)
+        self._drops_unreported = 0
+        self._drops_logged_t = -1e18
         self.tlog = None
         # hot path (unsigned datagram links): the state messages in, the setpoints out, without
         # pymavlink's message objects and Python CRC (fc_common.fastmav; byte-identical)
@@ -299,6 +320,15 @@ class MavLink:
                 if self.tlog is not None:
                     self._tlog(bytes(m.get_msgbuf()))
                 out.append((m, t, addr))
+        drops = getattr(self.transport, "kernel_drops", 0)
+        if drops > self.kernel_drops:
+            self._drops_unreported += drops - self.kernel_drops
+            self.kernel_drops = drops
+        if self._drops_unreported and t_read - self._drops_logged_t >= 5.0:
+            log.warning("the kernel dropped %d datagrams from the autopilot (%d in all): the receive buffer "
+                        "was full, this process did not read for a while", self._drops_unreported, drops)
+            self._drops_unreported = 0
+            self._drops_logged_t = t_read
         return out
 
     def _parse_stream(self, data: bytes) -> list:

@@ -614,6 +614,30 @@ def test_startup_zero_timeout_waits_for_ever():
     assert d.phase in (Phase.STREAM, Phase.ENGAGE, Phase.FLY)
 
 
+def test_heartbeat_lost_while_preparing_waits_for_it_again():
+    # a companion booting with its autopilot: the heartbeat drops before anything was commanded
+    # (the autopilot restarting its MAVLink, our own process stalled long enough for the socket to
+    # overflow): wait for it again within the start-up timeout, do not exit "link lost"
+    d, ap, clock = make({"mission": {"startup_timeout_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 0.5, odometry=False)
+    assert d.phase == Phase.PREPARE
+    fly(d, ap, clock, 3.5, odometry=False, heartbeat=False)
+    assert d.exit_code is None and d.phase == Phase.CONNECT
+    assert not ap.commands(M.MAV_CMD_COMPONENT_ARM_DISARM) and not setpoints(ap)
+    fly(d, ap, clock, 2.0)
+    assert d.exit_code in (None, 0) and d.phase in (Phase.STREAM, Phase.ENGAGE, Phase.FLY, Phase.LAND, Phase.DONE)
+    assert setpoints(ap)
+
+
+def test_heartbeat_lost_while_preparing_and_not_back_ends_after_the_connect_timeout():
+    d, ap, clock = make({"mission": {"startup_timeout_s": 0.0}, "link": {"connect_timeout_s": 2.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 0.5, odometry=False)
+    fly(d, ap, clock, 6.0, odometry=False, heartbeat=False)
+    assert d.exit_code == 1 and "no autopilot heartbeat within 2 s" in d.exit_reason
+
+
 def test_streams_re_requested_until_they_come():
     d, ap, clock = make()
     ap.heartbeat()

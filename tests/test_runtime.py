@@ -1,6 +1,7 @@
 """The daemon's units alone: the autopilot clock, TIMESYNC, parameters, the envelope, readiness, and
 the kernel arrival stamps of the UDP link (answers computed by hand, not by the code under test)."""
 import math
+import logging
 import socket
 import time
 
@@ -178,6 +179,37 @@ def test_udp_arrival_stamped_by_the_kernel_not_by_the_read():
         _msg, t_rx, _addr = got[0]
         assert t_read - t_rx >= 0.005               # its age at the read: at least the busy time
         assert t_rx >= t_sent - 0.05                # and not absurdly early
+    finally:
+        tx.close()
+        link.close()
+
+
+def test_udp_datagrams_dropped_by_a_full_receive_buffer_are_counted_and_logged(caplog):
+    # a reader that stalls long enough for the socket to overflow loses the newest datagrams (the
+    # heartbeats among them): the kernel's drop count (SO_RXQ_OVFL) is carried, counted and logged
+    tr = UdpTransport("udpin:127.0.0.1:0")
+    if not tr.kernel_stamps:
+        tr.close()
+        pytest.skip("SO_RXQ_OVFL is Linux only")
+    tr.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)     # the kernel's minimum or so
+    link = MavLink("udpin:x", 1, 191, transport=tr)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        from fc_common.mav import new_mav
+        mav = new_mav(1, 1)
+        frame = mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav)
+        for _ in range(500):
+            tx.sendto(frame, tr.local_address)
+        got = link.receive()
+        assert 0 < len(got) < 500
+        # the kernel stamps its drop count on the datagrams queued after the overflow: the next one
+        tx.sendto(frame, tr.local_address)
+        with caplog.at_level(logging.WARNING, logger="fc_companion.link"):
+            assert len(link.receive()) == 1
+        assert link.kernel_drops == 500 - len(got)
+        assert any("kernel dropped" in r.getMessage() for r in caplog.records)
+        tx.sendto(frame, tr.local_address)          # cumulative: one more read, no more drops
+        assert len(link.receive()) == 1 and link.kernel_drops == 500 - len(got)
     finally:
         tx.close()
         link.close()

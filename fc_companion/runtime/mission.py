@@ -202,6 +202,14 @@ class Mission:
             self.on_signal(now)
             return
         hb_lost = v.known and d.age(v.hb_rx_s) > cfg.link.heartbeat_timeout_s
+        if hb_lost and ph == Phase.PREPARE:
+            # nothing commanded yet (not armed by us, no setpoint): a companion booting with its
+            # autopilot waits for it again, within the start-up timeout, instead of giving up
+            log.warning("autopilot heartbeat lost for %.1f s while preparing (nothing commanded yet): "
+                        "waiting for it again", d.age(v.hb_rx_s))
+            self._ready_since = None
+            self.set_phase(Phase.CONNECT, now, "heartbeat lost while preparing")
+            return
         if hb_lost and ph not in (Phase.CONNECT, Phase.LINK_LOST):
             self.last_link_trouble = now
             log.error("autopilot heartbeat lost for %.1f s: stop commanding, keep listening", d.age(v.hb_rx_s))
