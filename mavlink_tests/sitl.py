@@ -751,12 +751,23 @@ class Px4Sitl(_Sitl):
     kind = "px4"
     api_port = PX4_API_PORT
     gcs_port = PX4_GCS_PORT
+    # Parameters every run boots with (``params`` may override them).
+    # CBRK_BUZZER: the tone alarm off. With it on, PX4 SITL (this build, SIH, lockstep, 5x) lost its
+    # simulated baro, magnetometer and GPS right at arming in 2 of 8 flights on an idle machine (and
+    # more under load): after the arming tune, the interval-scheduled work items of hp_default and
+    # lp_default (sensor_baro_sim, sensor_mag_sim, sensor_gps_sim, one of battery/system_power
+    # simulator, load_mon, gyro_calibration) stop being triggered, all but one — the HRT call-out
+    # queue lost entries while the tone alarm scheduled its notes (hrt_call_at + ScheduleAt) — and
+    # PX4 then "blind lands" ("Preflight Fail: No valid data from Baro 0 / Compass 0"). With the
+    # buzzer's circuit breaker set (the tone alarm stops at its first run): 0 failures in 20 flights,
+    # 10 of them with both cores busy. Recorded in the README's "Known limits".
+    BOOT_PARAMS = {"CBRK_BUZZER": 782097}
 
     def __init__(self, group, run_dir: Path, px4_dir: Path, *, speed_factor: float = 1.0,
                  params: dict | None = None, model: str = "sihsim_quadx", **kw):
         super().__init__(group, run_dir, speedup=speed_factor, **kw)
         self.px4_dir = Path(px4_dir)
-        self.params = dict(params or {})
+        self.params = {**self.BOOT_PARAMS, **dict(params or {})}
         self.model = model
         self._watchers = []
 

@@ -38,6 +38,9 @@ def test_px4_twice_and_ardupilot_boot_cold_in_parallel_and_stop_cleanly(sitl, re
         assert (ev.data["autopilot"], ev.data["type"], ev.data["mode"], ev.data["armed"]) == (autopilot, 2, mode, False)
         # the autopilot's own clock (time_boot_ms) reaches the watcher and advances
         assert _wait_clock(w, 3000, 60), (name, w.last_boot_ms)
+    # every PX4 boots with the tone alarm's circuit breaker set (sitl.Px4Sitl.BOOT_PARAMS: the arming
+    # tune's note scheduling cost PX4 SITL its simulated sensors in a quarter of the flights)
+    assert all("CBRK_BUZZER: curr: 0 -> new: 782097" in r.stdout_text() for r in (a, b)), a.log_tail()
     # three namespaces, each holding its autopilot; PX4's fixed /tmp files are private to each
     inos = {r.ns.netns_ino for r in runs.values()}
     assert len(inos) == 3 and all(len(r.ns.members()) >= 2 for r in runs.values())
