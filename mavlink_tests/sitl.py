@@ -756,9 +756,9 @@ class Px4Sitl(_Sitl):
     # simulated baro, magnetometer and GPS right at arming in 2 of 8 flights on an idle machine (and
     # more under load): after the arming tune, the interval-scheduled work items of hp_default and
     # lp_default (sensor_baro_sim, sensor_mag_sim, sensor_gps_sim, one of battery/system_power
-    # simulator, load_mon, gyro_calibration) stop being triggered, all but one — the HRT call-out
-    # queue lost entries while the tone alarm scheduled its notes (hrt_call_at + ScheduleAt) — and
-    # PX4 then "blind lands" ("Preflight Fail: No valid data from Baro 0 / Compass 0"). With the
+    # simulator, load_mon, gyro_calibration) stop being triggered, all but one (as if the HRT
+    # call-out queue lost entries while the tone alarm scheduled its notes with hrt_call_at and
+    # ScheduleAt; the mechanism is not established, the trigger is), and PX4 then "blind lands" ("Preflight Fail: No valid data from Baro 0 / Compass 0"). With the
     # buzzer's circuit breaker set (the tone alarm stops at its first run): 0 failures in 20 flights,
     # 10 of them with both cores busy. Recorded in the README's "Known limits".
     BOOT_PARAMS = {"CBRK_BUZZER": 782097}
