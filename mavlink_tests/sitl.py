@@ -66,6 +66,49 @@ __all__ = ["ENV_PX4", "ENV_ARDUPILOT", "find_px4", "find_ardupilot", "Namespace"
 
 # ---------------------------------------------------------------- finding the builds
 AUTOPILOT_NICE = -10
+# the daemon's niceness in SITL flights: on a vehicle it has a computer of its own; here it shares
+# two cores with the autopilot, the suite's other worker and whatever else runs
+DAEMON_NICE = -5
+
+
+# ---------------------------------------------------------------- the machine's load
+# CPU pressure (the share of the last 10 s in which some runnable task waited for a core) at or
+# above which a SITL flight runs at half its nominal speed-up. Measured 2026-12-17 on this 2-core
+# machine: the suite on two workers alone ~A %, beside two busy loops ~B % (README "Real autopilots")
+BUSY_CPU_PRESSURE = 0.65
+
+
+def cpu_pressure() -> float | None:
+    """/proc/pressure/cpu "some avg10" as a fraction (None where the kernel has no PSI)."""
+    try:
+        for line in Path("/proc/pressure/cpu").read_text().splitlines():
+            if line.startswith("some "):
+                for kv in line.split()[1:]:
+                    k, _, v = kv.partition("=")
+                    if k == "avg10":
+                        return float(v) / 100.0
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+def load_speedup(nominal: float) -> tuple[float, str]:
+    """The speed-up a SITL flight runs at, and why: ``nominal`` on a machine with cores to spare,
+    half of it (at least 1) when the CPU is contended — a SITL at a speed-up needs that many times
+    its real-time CPU, and starved it sends in bursts (ArduPilot's heartbeat 4 s apart on its own
+    clock at 5x beside two busy loops). ``FC_SITL_SPEEDUP`` forces a value."""
+    forced = os.environ.get("FC_SITL_SPEEDUP")
+    if forced:
+        return float(forced), "FC_SITL_SPEEDUP"
+    p = cpu_pressure()
+    if p is not None:
+        busy, why = p >= BUSY_CPU_PRESSURE, f"CPU pressure {p:.0%} (10 s)"
+    else:
+        per_core = os.getloadavg()[0] / (os.cpu_count() or 1)
+        busy, why = per_core >= 1.5, f"load {per_core:.2f} per core (1 min)"
+    if busy:
+        return max(1.0, nominal / 2.0), f"{why}: busy, half the nominal {nominal:g}x"
+    return nominal, why
 
 
 def _check_dir(env: str, needs: tuple[str, ...]) -> tuple[Path | None, str]:
@@ -702,9 +745,10 @@ class _Sitl:
         self.proc = self.ns.spawn(cmd, self.kind, env=env, cwd=self.work, nice=AUTOPILOT_NICE)
         return self
 
-    def spawn(self, cmd: list[str], name: str, env: dict | None = None, cwd: Path | None = None):
+    def spawn(self, cmd: list[str], name: str, env: dict | None = None, cwd: Path | None = None,
+              nice: int | None = None):
         """Another process inside this SITL's namespace (the daemon, a client)."""
-        return self.ns.spawn(cmd, name, env=env, cwd=cwd or self.run_dir)
+        return self.ns.spawn(cmd, name, env=env, cwd=cwd or self.run_dir, nice=nice)
 
     def watcher(self, **kw) -> GcsWatcher:
         w = GcsWatcher(self.ns, self.gcs_port, **kw)

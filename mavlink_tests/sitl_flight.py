@@ -18,9 +18,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mavlink_tests.harness import REPO
+from mavlink_tests.sitl import DAEMON_NICE
 
 CONFIGS = {"px4": REPO / "configs" / "px4_sih.yaml", "ardupilot": REPO / "configs" / "ardupilot_sitl.yaml"}
 LINKEM_PORT = 14600            # inside the namespace: the daemon's side of fc-linkem
+
+
+# PX4 SITL's loss of its simulated sensors at arming (README "Known limits", an upstream defect of
+# this build): the tag that a failing SITL test's message carries when the autopilot's own log shows
+# it, on which — and on nothing else — the test is re-flown once, from a fresh boot
+# (pytest-rerunfailures ``only_rerun``; the rerun is counted in pytest's summary)
+PX4_SENSOR_LOSS = "PX4-SITL-SENSOR-LOSS"
+PX4_SENSOR_LOSS_SIGNS = ("Preflight Fail: No valid data from Baro", "Preflight Fail: No valid data from Compass")
+
+
+def px4_sensor_loss(run) -> bool:
+    """Did this PX4 run lose its simulated baro or compass after it was up?"""
+    if getattr(run, "kind", None) != "px4":
+        return False
+    text = run.stdout_text()
+    return any(sign in text for sign in PX4_SENSOR_LOSS_SIGNS)
 
 
 @dataclass
@@ -36,6 +53,8 @@ class Mission:
     summary: dict = field(default_factory=dict)
     rows: list = field(default_factory=list)
     wall_s: float = 0.0
+    speedup: float | None = None     # the autopilot's speed-up, and why (sitl.load_speedup)
+    speedup_why: str = ""
 
     def wait(self, timeout_s: float) -> "Mission":
         """Wait for the daemon to exit (killed after ``timeout_s``), then read its records."""
@@ -79,9 +98,11 @@ class Mission:
         """What a failing assertion shows: the daemon's stderr tail, the modes, the autopilot's log."""
         err = self.daemon.stderr_text()
         lines = [ln for ln in err.splitlines() if " DEBUG " not in ln][-40:]
-        return ("daemon rc %s: %s\n--- daemon\n%s\n--- modes %s\n--- %s\n%s" % (
-            self.rc, self.summary.get("reason"), "\n".join(lines), self.modes(), self.autopilot,
-            self.run.log_tail(30)))
+        tag = (f"{PX4_SENSOR_LOSS}: PX4 lost its simulated baro/compass (upstream; README Known limits)\n"
+               if px4_sensor_loss(self.run) else "")
+        return tag + ("daemon rc %s: %s\n--- speed-up %sx (%s)\n--- daemon\n%s\n--- modes %s\n--- %s\n%s" % (
+            self.rc, self.summary.get("reason"), self.speedup, self.speedup_why, "\n".join(lines), self.modes(),
+            self.autopilot, self.run.log_tail(30)))
 
 
 def daemon_command(autopilot: str, log_dir: Path, *, mode: str, port: int | None = None, sets=(),
@@ -96,10 +117,16 @@ def daemon_command(autopilot: str, log_dir: Path, *, mode: str, port: int | None
 
 def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", speedup: float = 5.0,
                   sets=(), params: dict | None = None, config: Path | None = None, link_via: list[str] | None = None,
-                  watcher_kw: dict | None = None, over_pty: int | None = None) -> Mission:
+                  watcher_kw: dict | None = None, over_pty: int | None = None, adapt_to_load: bool = False) -> Mission:
     """The autopilot and the daemon started at the same moment (a cold boot, as on a vehicle).
     ``over_pty``: ArduPilot's serial0 on a pty pair throttled to that baud rate, the daemon on the
-    other end (no ground-station port then: the watcher listens on an unused one)."""
+    other end (no ground-station port then: the watcher listens on an unused one). ``adapt_to_load``:
+    ``speedup`` is the nominal one, halved on a busy machine (sitl.load_speedup; the tests), else it
+    is used as given (the bench)."""
+    from mavlink_tests.sitl import load_speedup
+    why = "as given"
+    if adapt_to_load:
+        speedup, why = load_speedup(speedup)
     connect = None
     if over_pty is not None:
         run = sitl.ardupilot_over_pty(over_pty, name=name, speedup=speedup, params=params)
@@ -118,11 +145,12 @@ def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", sp
                             *link_via], "fc-linkem", cwd=REPO)
         port = LINKEM_PORT
     daemon = run.spawn(daemon_command(autopilot, log_dir, mode=mode, port=port, sets=sets, config=config,
-                                      connect=connect), "fc-companion", env={"PYTHONPATH": str(REPO)}, cwd=REPO)
+                                      connect=connect), "fc-companion", env={"PYTHONPATH": str(REPO)}, cwd=REPO,
+                       nice=DAEMON_NICE)
     kw = {"fast_heartbeat_hz": 10.0}
     kw.update(watcher_kw or {})
     w = run.watcher(**kw)
-    return Mission(autopilot, run, daemon, w, log_dir, time.monotonic(), linkem)
+    return Mission(autopilot, run, daemon, w, log_dir, time.monotonic(), linkem, speedup=speedup, speedup_why=why)
 
 
 def mode_sequence(modes, start_boot_ms: int | None = None) -> list[str]:

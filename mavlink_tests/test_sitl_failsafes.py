@@ -19,9 +19,10 @@ import time
 
 import pytest
 
-from mavlink_tests.sitl_flight import mode_sequence, start_mission
+from mavlink_tests.sitl_flight import PX4_SENSOR_LOSS, mode_sequence, start_mission
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300),
+              pytest.mark.flaky(reruns=1, only_rerun=[PX4_SENSOR_LOSS])]
 
 # the speed-up of these flights: PX4 SIH at 3x lost its simulated baro and compass mid-flight in 2 of
 # 2 runs ("No valid data from Baro 0", blind land), at 5x in none of the idle runs
@@ -44,7 +45,7 @@ def _engaged(m, timeout_s: float = 120.0):
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_daemon_sigkill_autopilot_takes_over(sitl, autopilot, record_property):
-    m = start_mission(sitl, autopilot, f"{autopilot}-kill", speedup=SPEEDUP[autopilot], sets=SHORT)
+    m = start_mission(sitl, autopilot, f"{autopilot}-kill", speedup=SPEEDUP[autopilot], adapt_to_load=True, sets=SHORT)
     _engaged(m)
     time.sleep(1.0)
     if autopilot == "px4":
@@ -79,7 +80,7 @@ def test_daemon_sigkill_autopilot_takes_over(sitl, autopilot, record_property):
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_gcs_mode_switch_daemon_yields(sitl, autopilot):
-    m = start_mission(sitl, autopilot, f"{autopilot}-gcs", speedup=SPEEDUP[autopilot], sets=SHORT)
+    m = start_mission(sitl, autopilot, f"{autopilot}-gcs", speedup=SPEEDUP[autopilot], adapt_to_load=True, sets=SHORT)
     _engaged(m)
     time.sleep(1.0)
     target = {"px4": (4 << 16) | (3 << 24), "ardupilot": 2}[autopilot]      # AUTO.LOITER / ALT_HOLD
@@ -96,7 +97,7 @@ def test_gcs_mode_switch_daemon_yields(sitl, autopilot):
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_sigterm_requests_hold_or_land(sitl, autopilot):
-    m = start_mission(sitl, autopilot, f"{autopilot}-term", speedup=SPEEDUP[autopilot], sets=SHORT)
+    m = start_mission(sitl, autopilot, f"{autopilot}-term", speedup=SPEEDUP[autopilot], adapt_to_load=True, sets=SHORT)
     _engaged(m)
     time.sleep(1.0)
     n = len(m.watcher.events)
@@ -114,7 +115,7 @@ def test_sigterm_requests_hold_or_land(sitl, autopilot):
 def test_link_outage_ends_in_a_safe_state(sitl, autopilot, record_property):
     # fc-linkem between the autopilot and the daemon: the whole link is gone for 3 s of wall time
     # (15 s of the autopilot's at 5x) from a moment well into the hover
-    m = start_mission(sitl, autopilot, f"{autopilot}-outage", speedup=SPEEDUP[autopilot], sets=("trajectory.duration_s=41",),
+    m = start_mission(sitl, autopilot, f"{autopilot}-outage", speedup=SPEEDUP[autopilot], adapt_to_load=True, sets=("trajectory.duration_s=41",),
                       link_via=["--outage-on-signal", "3"])
     _engaged(m)
     time.sleep(1.0)
@@ -131,7 +132,7 @@ def test_link_outage_ends_in_a_safe_state(sitl, autopilot, record_property):
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_envelope_hands_control_back(sitl, autopilot):
-    m = start_mission(sitl, autopilot, f"{autopilot}-envelope", speedup=SPEEDUP[autopilot],
+    m = start_mission(sitl, autopilot, f"{autopilot}-envelope", speedup=SPEEDUP[autopilot], adapt_to_load=True,
                       sets=("envelope.max_distance_m=2.0",))
     m.wait(180)
     reason = m.summary.get("reason", "")

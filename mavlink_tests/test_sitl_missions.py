@@ -10,9 +10,10 @@ import json
 
 import pytest
 
-from mavlink_tests.sitl_flight import figures, mode_sequence, start_mission
+from mavlink_tests.sitl_flight import PX4_SENSOR_LOSS, figures, mode_sequence, start_mission
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300),
+              pytest.mark.flaky(reruns=1, only_rerun=[PX4_SENSOR_LOSS])]
 
 # the speed-up of each mode: a stall of the daemon at 5x is 5x longer in the autopilot's time, and in
 # rates mode the held rate command integrates through it (attitude mode holds an attitude): rates at
@@ -30,8 +31,9 @@ EXPECTED = {"px4": ["AUTO.LOITER", "AUTO.TAKEOFF", "OFFBOARD", "AUTO.LAND"],
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 @pytest.mark.parametrize("mode", ["attitude", "rates"])
 def test_mission_from_cold_boot(sitl, autopilot, mode, record_property):
-    speedup = SPEEDUP[(autopilot, mode)]
-    m = start_mission(sitl, autopilot, f"{autopilot}-{mode}", mode=mode, speedup=speedup).wait(240)
+    m = start_mission(sitl, autopilot, f"{autopilot}-{mode}", mode=mode, speedup=SPEEDUP[(autopilot, mode)],
+                      adapt_to_load=True).wait(240)
+    speedup = m.speedup
     assert m.rc == 0 and m.summary.get("reason") == "mission flown; landed", m.explain()
     seq = mode_sequence(m.modes())
     # the autopilot's modes in order, as its ground station saw them (its own clock)
@@ -42,5 +44,6 @@ def test_mission_from_cold_boot(sitl, autopilot, mode, record_property):
     f = figures(m)
     record_property("figures", json.dumps(f, default=str))
     record_property("speedup", speedup)
+    record_property("speedup_why", m.speedup_why)
     print(f"\n{autopilot} {mode} x{speedup:g}:", json.dumps(f, default=str))
     assert f["square"]["rms_m"] < 1.0 and f["hover"]["rms_m"] < 1.0, f      # sanity, not quality

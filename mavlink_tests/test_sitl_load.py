@@ -1,0 +1,113 @@
+"""The SITL flights' speed-up follows the machine's load (mavlink_tests/sitl.py load_speedup): the
+nominal one with cores to spare, half of it when the CPU is contended, a forced one when asked."""
+from __future__ import annotations
+
+import pytest
+
+from mavlink_tests import sitl
+
+
+def test_nominal_speedup_on_a_quiet_machine_half_on_a_busy_one(monkeypatch):
+    monkeypatch.delenv("FC_SITL_SPEEDUP", raising=False)
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: 0.10)
+    s, why = sitl.load_speedup(5.0)
+    assert s == 5.0 and "10%" in why
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: sitl.BUSY_CPU_PRESSURE + 0.05)
+    s, why = sitl.load_speedup(5.0)
+    assert s == 2.5 and "busy" in why
+    assert sitl.load_speedup(1.5)[0] == 1.0            # never below real time
+
+
+def test_without_psi_the_load_average_decides(monkeypatch):
+    monkeypatch.delenv("FC_SITL_SPEEDUP", raising=False)
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: None)
+    monkeypatch.setattr(sitl.os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(sitl.os, "getloadavg", lambda: (4.0, 3.0, 2.0))
+    assert sitl.load_speedup(5.0)[0] == 2.5
+    monkeypatch.setattr(sitl.os, "getloadavg", lambda: (1.0, 1.0, 1.0))
+    assert sitl.load_speedup(5.0)[0] == 5.0
+
+
+def test_a_forced_speedup_wins(monkeypatch):
+    monkeypatch.setenv("FC_SITL_SPEEDUP", "2")
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: 0.99)
+    assert sitl.load_speedup(5.0) == (2.0, "FC_SITL_SPEEDUP")
+
+
+def test_cpu_pressure_reads_the_kernel_figure():
+    p = sitl.cpu_pressure()
+    if p is None:
+        pytest.skip("no /proc/pressure/cpu on this kernel")
+    assert 0.0 <= p <= 1.0
+
+
+# ---------------------------------------------------------------- PX4's sensor loss: re-flown once
+class _Run:
+    kind = "px4"
+
+    def __init__(self, text):
+        self.text = text
+
+    def stdout_text(self):
+        return self.text
+
+    def log_tail(self, n):
+        return self.text
+
+
+class _Proc:
+    def stderr_text(self):
+        return "mission end (exit 1): the autopilot abandoned its take-off and did not disarm"
+
+
+class _Watcher:
+    def modes(self):
+        return []
+
+
+def _mission(text):
+    from pathlib import Path
+
+    from mavlink_tests.sitl_flight import Mission
+    return Mission("px4", _Run(text), _Proc(), _Watcher(), Path("."), 0.0)
+
+
+def test_a_px4_sensor_loss_is_tagged_in_the_failure_message():
+    from mavlink_tests.sitl_flight import PX4_SENSOR_LOSS
+    lost = "INFO  [commander] Armed by external command\nWARN  [health_and_arming_checks] Preflight Fail: No valid data from Baro 0\n"
+    assert _mission(lost).explain().startswith(PX4_SENSOR_LOSS)
+    assert PX4_SENSOR_LOSS not in _mission("INFO  [commander] Armed by external command\n").explain()
+
+
+def test_only_a_tagged_failure_is_rerun_and_only_once(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import textwrap
+
+    from mavlink_tests.harness import REPO
+    (tmp_path / "test_scratch.py").write_text(textwrap.dedent('''
+        import pytest
+        from mavlink_tests.sitl_flight import PX4_SENSOR_LOSS
+        pytestmark = [pytest.mark.flaky(reruns=1, only_rerun=[PX4_SENSOR_LOSS])]
+        N = {"lost_once": 0, "lost_twice": 0, "other": 0}
+
+        def test_lost_once():
+            N["lost_once"] += 1
+            assert N["lost_once"] > 1, PX4_SENSOR_LOSS + ": PX4 lost its simulated baro/compass"
+
+        def test_lost_twice():
+            N["lost_twice"] += 1
+            assert False, PX4_SENSOR_LOSS + ": PX4 lost its simulated baro/compass"
+
+        def test_other_failure():
+            N["other"] += 1
+            assert False, "daemon rc 1: link lost; LAND requested"
+    '''))
+    env = {**os.environ, "PYTHONPATH": str(REPO), "CI": ""}
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist",
+                        "--rootdir", str(tmp_path), str(tmp_path)], capture_output=True, text=True, cwd=tmp_path,
+                       env=env, timeout=120)
+    tail = r.stdout.strip().splitlines()[-1]
+    # lost once: rerun, passes; lost twice: rerun once, fails; any other failure: never rerun
+    assert "2 failed, 1 passed, 2 rerun" in tail, r.stdout[-3000:]
