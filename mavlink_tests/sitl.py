@@ -74,8 +74,9 @@ DAEMON_NICE = -5
 # ---------------------------------------------------------------- the machine's load
 # CPU pressure (the share of the last 10 s in which some runnable task waited for a core) at or
 # above which a SITL flight runs at half its nominal speed-up. Measured 2026-12-17 on this 2-core
-# machine: the suite on two workers alone ~A %, beside two busy loops ~B % (README "Real autopilots")
-BUSY_CPU_PRESSURE = 0.65
+# machine, sampled every 5 s: the suite on two workers alone 7–60 % (the SITL flights saw 24–47 %);
+# two PX4 flights at once beside one busy loop 68–77 %
+BUSY_CPU_PRESSURE = 0.75
 
 
 def cpu_pressure() -> float | None:
