@@ -20,6 +20,7 @@ import json
 import logging
 import shutil
 import struct
+import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -67,8 +68,21 @@ class Linkem:
         return st
 
 
+def niced(cmd: list[str], nice: int | str | None) -> list[str]:
+    """``cmd`` at niceness ``nice`` (an int), or in the real-time round-robin class at priority N
+    (``"rr:N"``, chrt; as it is where chrt may not), or as it is (None)."""
+    if nice is None:
+        return list(cmd)
+    if isinstance(nice, str) and nice.startswith("rr:"):
+        prio = nice[3:]
+        if shutil.which("chrt") and subprocess.run(["chrt", "-r", prio, "true"], capture_output=True).returncode == 0:
+            return ["chrt", "-r", prio, *cmd]
+        return list(cmd)
+    return list(cmd) if not shutil.which("nice") else ["nice", "-n", str(nice), *cmd]
+
+
 def start_linkem(group: ProcessGroup, log_dir: Path, b_port: int, args: list[str] | tuple[str, ...] = (),
-                 seed: int = 7) -> Linkem:
+                 seed: int = 7, nice: int | None = None) -> Linkem:
     """fc-linkem with A ``udpin`` on a free port (the sim's API link points there) and B ``udpout``
     to the daemon's port; waits for its first stats file."""
     (a_port,) = free_udp_ports(1)
@@ -76,7 +90,7 @@ def start_linkem(group: ProcessGroup, log_dir: Path, b_port: int, args: list[str
     cmd = LINKEM + ["--a", f"udpin:127.0.0.1:{a_port}", "--b", f"udpout:127.0.0.1:{b_port}", "--seed", str(seed),
                     "--stats", str(stats), "--stats-interval", "0.5", *args]
     t0 = time.monotonic()
-    proc = group.start(cmd, "fc-linkem")
+    proc = group.start(niced(cmd, nice), "fc-linkem")
     deadline = t0 + 15.0
     while not stats.exists():
         if not proc.alive():
@@ -173,8 +187,10 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
                   daemon_overrides: dict | None = None, daemon_extra: list[str] | tuple[str, ...] = (),
                   linkem_args: list[str] | tuple[str, ...] | None = None, linkem_seed: int = 7,
                   gcs: bool = True, sim_signing_key: Path | None = None, sim_bind_port: int | None = None,
-                  sim_gcs_bind_port: int | None = None, name: str = "m") -> Mission:
-    """Start the daemon, (linkem,) and the sim; return at once (the caller drives the scenario)."""
+                  sim_gcs_bind_port: int | None = None, name: str = "m", nice: int | None = None) -> Mission:
+    """Start the daemon, (linkem,) and the sim; return at once (the caller drives the scenario).
+    ``nice``: their niceness (a real-time flight whose vehicle and companion would each have a
+    computer of their own, flown here beside the rest of the suite)."""
     tmp = Path(tmp)
     (daemon_port,) = free_udp_ports(1)
     gcs_client = MavClient() if gcs else None
@@ -185,10 +201,10 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
     lk = None
     target = daemon_port
     if linkem_args is not None:
-        lk = start_linkem(group, tmp / f"{name}-linkem", daemon_port, linkem_args, seed=linkem_seed)
+        lk = start_linkem(group, tmp / f"{name}-linkem", daemon_port, linkem_args, seed=linkem_seed, nice=nice)
         target = lk.a_port
-    daemon = group.start(daemon_command(daemon_port, ddir, mode=mode, lockstep=lockstep, config=cfg,
-                                        extra=["--trajectory", str(traj), *daemon_extra]), "fc-companion")
+    daemon = group.start(niced(daemon_command(daemon_port, ddir, mode=mode, lockstep=lockstep, config=cfg,
+                                              extra=["--trajectory", str(traj), *daemon_extra]), nice), "fc-companion")
     scmd = sim_command(target, gcs_client.port if gcs_client else None, config=sim_config, lockstep=lockstep,
                        log_dir=sdir, sets=tuple(sim_sets), signing_key=sim_signing_key)
     if sim_bind_port is not None:                  # a fixed local port (a restarted sim binds it again)
@@ -197,7 +213,7 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
     if sim_gcs_bind_port is not None and gcs_client is not None:
         i = scmd.index(f"gcs=127.0.0.1:{gcs_client.port}")
         scmd[i] += f",bind=127.0.0.1:{sim_gcs_bind_port}"
-    sim = group.start(scmd, "fc-sim")
+    sim = group.start(niced(scmd, nice), "fc-sim")
     return Mission(group, daemon, sim, daemon_port, target, gcs_client, ddir, sdir, scmd, lk, t0)
 
 

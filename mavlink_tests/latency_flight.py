@@ -75,6 +75,12 @@ class FlightFailed(RuntimeError):
     pass
 
 
+# the sim, fc-linkem and the daemon at niceness -5: a 100 Hz real-time torque loop over a 100 ms round
+# trip is the vehicle's and the companion's own computers in flight; beside two busy loops and the
+# suite's other worker at equal priority the torque flight tipped past 1 rad (2026-12-17)
+FLIGHT_NICE = -5
+
+
 def fly(group: ProcessGroup, tmp_path: Path, case: dict, name: str, delayed: bool) -> dict:
     """One real-time flight (through fc-linkem when ``delayed``); its ISE per channel, errors, RTT.
     Raises FlightFailed (with the daemon's last log lines) when the mission was not flown and landed."""
@@ -83,7 +89,7 @@ def fly(group: ProcessGroup, tmp_path: Path, case: dict, name: str, delayed: boo
     traj.write_text(case["traj"])
     m = start_mission(group, tmp_path, mode=case["mode"], sim_config=case["sim_config"], sim_sets=case["sim_sets"],
                       trajectory=traj, daemon_overrides=case["overrides"], linkem_args=DELAY if delayed else None,
-                      gcs=False, name=name)
+                      gcs=False, name=name, nice=FLIGHT_NICE)
     rc = m.wait_daemon(case["timeout"])
     st = m.linkem.stop() if m.linkem is not None else None
     m.stop_sim()

@@ -72,22 +72,26 @@ DAEMON_NICE = -5
 
 
 # ---------------------------------------------------------------- the machine's load
-# CPU pressure (the share of the last 10 s in which some runnable task waited for a core) at or
-# above which a SITL flight runs at half its nominal speed-up. Measured 2026-12-17 on this 2-core
-# machine, sampled every 5 s: the suite on two workers alone 7–60 % (the SITL flights saw 24–47 %);
-# two PX4 flights at once beside one busy loop 68–77 %
-BUSY_CPU_PRESSURE = 0.75
+# CPU pressure (/proc/pressure/cpu "some": the share of time in which some runnable task waited for a
+# core) at or above which a SITL flight runs at half its nominal speed-up: over the last minute, or
+# over the last 10 s. Measured 2026-12-17 on this 2-core machine, sampled every 5 s: the suite on two
+# workers alone 7–60 % over 10 s, at most 39 % over 60 s; beside two busy loops at least 66 % over
+# 10 s, 55 % over 60 s (with 5x flights then losing heartbeats, 3x rates flights leaving the envelope)
+BUSY_CPU_PRESSURE_60S = 0.45
+BUSY_CPU_PRESSURE_10S = 0.75
 
 
-def cpu_pressure() -> float | None:
-    """/proc/pressure/cpu "some avg10" as a fraction (None where the kernel has no PSI)."""
+def cpu_pressure() -> dict[str, float] | None:
+    """/proc/pressure/cpu "some" averages as fractions, {"avg10", "avg60"} (None without PSI)."""
     try:
         for line in Path("/proc/pressure/cpu").read_text().splitlines():
             if line.startswith("some "):
+                out = {}
                 for kv in line.split()[1:]:
                     k, _, v = kv.partition("=")
-                    if k == "avg10":
-                        return float(v) / 100.0
+                    if k in ("avg10", "avg60"):
+                        out[k] = float(v) / 100.0
+                return out if len(out) == 2 else None
     except (OSError, ValueError):
         return None
     return None
@@ -96,14 +100,16 @@ def cpu_pressure() -> float | None:
 def load_speedup(nominal: float) -> tuple[float, str]:
     """The speed-up a SITL flight runs at, and why: ``nominal`` on a machine with cores to spare,
     half of it (at least 1) when the CPU is contended — a SITL at a speed-up needs that many times
-    its real-time CPU, and starved it sends in bursts (ArduPilot's heartbeat 4 s apart on its own
-    clock at 5x beside two busy loops). ``FC_SITL_SPEEDUP`` forces a value."""
+    its real-time CPU, and starved it goes silent in bursts that its speed-up multiplies on its own
+    clock (beside two busy loops at 5x: heartbeats 3–4 s apart in autopilot time). ``FC_SITL_SPEEDUP``
+    forces a value."""
     forced = os.environ.get("FC_SITL_SPEEDUP")
     if forced:
         return float(forced), "FC_SITL_SPEEDUP"
     p = cpu_pressure()
     if p is not None:
-        busy, why = p >= BUSY_CPU_PRESSURE, f"CPU pressure {p:.0%} (10 s)"
+        busy = p["avg60"] >= BUSY_CPU_PRESSURE_60S or p["avg10"] >= BUSY_CPU_PRESSURE_10S
+        why = f"CPU pressure {p['avg60']:.0%} over 60 s, {p['avg10']:.0%} over 10 s"
     else:
         per_core = os.getloadavg()[0] / (os.cpu_count() or 1)
         busy, why = per_core >= 1.5, f"load {per_core:.2f} per core (1 min)"

@@ -9,12 +9,14 @@ from mavlink_tests import sitl
 
 def test_nominal_speedup_on_a_quiet_machine_half_on_a_busy_one(monkeypatch):
     monkeypatch.delenv("FC_SITL_SPEEDUP", raising=False)
-    monkeypatch.setattr(sitl, "cpu_pressure", lambda: 0.10)
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: {"avg10": 0.60, "avg60": 0.39})   # the suite alone
     s, why = sitl.load_speedup(5.0)
-    assert s == 5.0 and "10%" in why
-    monkeypatch.setattr(sitl, "cpu_pressure", lambda: sitl.BUSY_CPU_PRESSURE + 0.05)
+    assert s == 5.0 and "39% over 60 s" in why
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: {"avg10": 0.66, "avg60": 0.55})   # beside busy loops
     s, why = sitl.load_speedup(5.0)
     assert s == 2.5 and "busy" in why
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: {"avg10": 0.80, "avg60": 0.20})   # load just started
+    assert sitl.load_speedup(5.0)[0] == 2.5
     assert sitl.load_speedup(1.5)[0] == 1.0            # never below real time
 
 
@@ -30,7 +32,7 @@ def test_without_psi_the_load_average_decides(monkeypatch):
 
 def test_a_forced_speedup_wins(monkeypatch):
     monkeypatch.setenv("FC_SITL_SPEEDUP", "2")
-    monkeypatch.setattr(sitl, "cpu_pressure", lambda: 0.99)
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: {"avg10": 0.99, "avg60": 0.99})
     assert sitl.load_speedup(5.0) == (2.0, "FC_SITL_SPEEDUP")
 
 
@@ -38,7 +40,7 @@ def test_cpu_pressure_reads_the_kernel_figure():
     p = sitl.cpu_pressure()
     if p is None:
         pytest.skip("no /proc/pressure/cpu on this kernel")
-    assert 0.0 <= p <= 1.0
+    assert set(p) == {"avg10", "avg60"} and all(0.0 <= v <= 1.0 for v in p.values())
 
 
 # ---------------------------------------------------------------- PX4's sensor loss: re-flown once
