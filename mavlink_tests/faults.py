@@ -20,7 +20,6 @@ import json
 import logging
 import shutil
 import struct
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
@@ -68,17 +67,11 @@ class Linkem:
         return st
 
 
-def niced(cmd: list[str], nice: int | str | None) -> list[str]:
-    """``cmd`` at niceness ``nice`` (an int), or in the real-time round-robin class at priority N
-    (``"rr:N"``, chrt; as it is where chrt may not), or as it is (None)."""
-    if nice is None:
-        return list(cmd)
-    if isinstance(nice, str) and nice.startswith("rr:"):
-        prio = nice[3:]
-        if shutil.which("chrt") and subprocess.run(["chrt", "-r", prio, "true"], capture_output=True).returncode == 0:
-            return ["chrt", "-r", prio, *cmd]
-        return list(cmd)
-    return list(cmd) if not shutil.which("nice") else ["nice", "-n", str(nice), *cmd]
+def niced(cmd: list[str], nice: int | None) -> list[str]:
+    """``cmd`` at niceness ``nice`` (None: as it is). (SCHED_RR for the three processes of the
+    real-time latency flight was tried and made it worse: 1 of 3 idle torque flights in bounds,
+    against 3 of 3 at niceness -5 and 3 of 3 as they are.)"""
+    return list(cmd) if nice is None or not shutil.which("nice") else ["nice", "-n", str(nice), *cmd]
 
 
 def start_linkem(group: ProcessGroup, log_dir: Path, b_port: int, args: list[str] | tuple[str, ...] = (),
