@@ -180,10 +180,11 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
                   daemon_overrides: dict | None = None, daemon_extra: list[str] | tuple[str, ...] = (),
                   linkem_args: list[str] | tuple[str, ...] | None = None, linkem_seed: int = 7,
                   gcs: bool = True, sim_signing_key: Path | None = None, sim_bind_port: int | None = None,
-                  sim_gcs_bind_port: int | None = None, name: str = "m", nice: int | None = None) -> Mission:
+                  sim_gcs_bind_port: int | None = None, name: str = "m", nice: dict | None = None) -> Mission:
     """Start the daemon, (linkem,) and the sim; return at once (the caller drives the scenario).
-    ``nice``: their niceness (a real-time flight whose vehicle and companion would each have a
-    computer of their own, flown here beside the rest of the suite)."""
+    ``nice``: their niceness, {"sim": n, "linkem": n, "daemon": n} (a real-time flight whose vehicle,
+    link and companion would each have hardware of their own, flown here beside the rest of the suite)."""
+    nice = nice or {}
     tmp = Path(tmp)
     (daemon_port,) = free_udp_ports(1)
     gcs_client = MavClient() if gcs else None
@@ -194,10 +195,12 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
     lk = None
     target = daemon_port
     if linkem_args is not None:
-        lk = start_linkem(group, tmp / f"{name}-linkem", daemon_port, linkem_args, seed=linkem_seed, nice=nice)
+        lk = start_linkem(group, tmp / f"{name}-linkem", daemon_port, linkem_args, seed=linkem_seed,
+                          nice=nice.get("linkem"))
         target = lk.a_port
     daemon = group.start(niced(daemon_command(daemon_port, ddir, mode=mode, lockstep=lockstep, config=cfg,
-                                              extra=["--trajectory", str(traj), *daemon_extra]), nice), "fc-companion")
+                                              extra=["--trajectory", str(traj), *daemon_extra]), nice.get("daemon")),
+                         "fc-companion")
     scmd = sim_command(target, gcs_client.port if gcs_client else None, config=sim_config, lockstep=lockstep,
                        log_dir=sdir, sets=tuple(sim_sets), signing_key=sim_signing_key)
     if sim_bind_port is not None:                  # a fixed local port (a restarted sim binds it again)
@@ -206,7 +209,7 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
     if sim_gcs_bind_port is not None and gcs_client is not None:
         i = scmd.index(f"gcs=127.0.0.1:{gcs_client.port}")
         scmd[i] += f",bind=127.0.0.1:{sim_gcs_bind_port}"
-    sim = group.start(niced(scmd, nice), "fc-sim")
+    sim = group.start(niced(scmd, nice.get("sim")), "fc-sim")
     return Mission(group, daemon, sim, daemon_port, target, gcs_client, ddir, sdir, scmd, lk, t0)
 
 

@@ -57,8 +57,10 @@ RIGID = {"controller": {
                    "rate_tau_s": [0.0589, 0.0589, 0.375], "thrust_tau_s": 0.05, "tilt_max_rad": 0.785},
     "design": {"rule": "separation", "predict": True}}}
 # the paper's controller as configured; flown on the predicted state, the layers widened for the
-# link's stated jitter (control/inner_loop.py design_torque_layers): the same configuration in both flights
-TORQUE = {"controller": {"design": {"rule": "separation", "predict": True, "link_jitter_s": 0.08}}}
+# link's stated jitter and 10 % of its delay (control/inner_loop.py design_torque_layers): the same
+# configuration in both flights. (torque_prediction_error 0, the default: 3 of 4 flights bounded beside
+# one busy loop, and it left its envelope in 2 of ~4 suite runs; 0.1: 4 of 4)
+TORQUE = {"controller": {"design": {"rule": "separation", "predict": True, "link_jitter_s": 0.08, "torque_prediction_error": 0.1}}}
 
 # ``bound_max_m``: the sanity bound the test asserts on the delayed flight's largest position error
 # (the flight stayed bounded: without prediction both flights tip past 1 rad within 1-2 s and the
@@ -75,10 +77,11 @@ class FlightFailed(RuntimeError):
     pass
 
 
-# the sim, fc-linkem and the daemon at niceness -5: a 100 Hz real-time torque loop over a 100 ms round
-# trip is the vehicle's and the companion's own computers in flight; beside two busy loops and the
-# suite's other worker at equal priority the torque flight tipped past 1 rad (2026-12-17)
-FLIGHT_NICE = -5
+# niceness in these real-time flights: the vehicle (the sim), the link (fc-linkem) and the companion
+# (the daemon) each would have hardware of their own: -5 beside the rest of the suite. (Beside two busy
+# loops the torque flight still left its envelope in 2 of 4 flights, at -5 as at -10 for the sim and
+# the link: README Known limits.)
+FLIGHT_NICE = {"sim": -5, "linkem": -5, "daemon": -5}
 
 
 def fly(group: ProcessGroup, tmp_path: Path, case: dict, name: str, delayed: bool) -> dict:

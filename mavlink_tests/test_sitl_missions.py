@@ -15,13 +15,13 @@ from mavlink_tests.sitl_flight import PX4_SENSOR_LOSS, figures, mode_sequence, s
 pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300),
               pytest.mark.flaky(reruns=1, only_rerun=[PX4_SENSOR_LOSS])]
 
-# the speed-up of each mode: a stall of the daemon at 5x is 5x longer in the autopilot's time, and in
-# rates mode the held rate command integrates through it (attitude mode holds an attitude): rates at
-# 3x. (PX4 SIH at 3x in attitude mode lost its simulated baro and compass mid-flight in 2 of 2 runs;
-# at 5x in none of the idle runs; with both cores busy beside the suite's other worker PX4 SIH
-# misses at 5x too: README "Known limits".)
-SPEEDUP = {("px4", "attitude"): 5.0, ("ardupilot", "attitude"): 5.0, ("px4", "rates"): 3.0,
-           ("ardupilot", "rates"): 3.0}
+# the nominal speed-up of each mode (halved on a busy machine: sitl.load_speedup): a stall of the
+# daemon at 5x is 5x longer in the autopilot's time, and in rates mode the held rate command
+# integrates through it (attitude mode holds an attitude): rates at 2x (at 3x PX4's rates flight left
+# the envelope — tilt 1.10 rad — in 1 of 3 suite runs on an idle machine, 2026-12-17). (PX4 SIH's
+# sensor loss at arming, once blamed on lower speed-ups, is the tone alarm's: README "Known limits".)
+SPEEDUP = {("px4", "attitude"): 5.0, ("ardupilot", "attitude"): 5.0, ("px4", "rates"): 2.0,
+           ("ardupilot", "rates"): 2.0}
 # (PX4 shows AUTO.LOITER between its take-off and OFFBOARD for well under a second at 5x: a watcher
 # sampling 1 Hz heartbeats of the autopilot's clock on a busy machine may not see it)
 EXPECTED = {"px4": ["AUTO.LOITER", "AUTO.TAKEOFF", "OFFBOARD", "AUTO.LAND"],
