@@ -220,8 +220,7 @@ class MavLink:
         self.sent = Counter()
         self.received = Counter()
         self.send_failures = 0
-        self.kernel_drops = 0                # datagrams the kernel dropped (full receive buffer)
-        self._drops_unreported = 0
+        self._drops_logged = 0               # the transport's drop count when last logged
         self._drops_logged_t = -1e18
         self.tlog = None
         # hot path (unsigned datagram links): the state messages in, the setpoints out, without
@@ -320,16 +319,17 @@ class MavLink:
                 if self.tlog is not None:
                     self._tlog(bytes(m.get_msgbuf()))
                 out.append((m, t, addr))
-        drops = getattr(self.transport, "kernel_drops", 0)
-        if drops > self.kernel_drops:
-            self._drops_unreported += drops - self.kernel_drops
-            self.kernel_drops = drops
-        if self._drops_unreported and t_read - self._drops_logged_t >= 5.0:
+        drops = self.kernel_drops
+        if drops > self._drops_logged and t_read - self._drops_logged_t >= 5.0:
             log.warning("the kernel dropped %d datagrams from the autopilot (%d in all): the receive buffer "
-                        "was full, this process did not read for a while", self._drops_unreported, drops)
-            self._drops_unreported = 0
-            self._drops_logged_t = t_read
+                        "was full, this process did not read for a while", drops - self._drops_logged, drops)
+            self._drops_logged, self._drops_logged_t = drops, t_read
         return out
+
+    @property
+    def kernel_drops(self) -> int:
+        """Datagrams the kernel dropped on a full receive buffer (UDP on Linux; 0 elsewhere)."""
+        return getattr(self.transport, "kernel_drops", 0)
 
     def _parse_stream(self, data: bytes) -> list:
         out = []

@@ -29,7 +29,7 @@ import yaml
 
 from fc_companion.daemon import CSV_COLUMNS
 from mavlink_tests.flight import COMPANION, daemon_command, read_summary
-from mavlink_tests.harness import REPO, MavClient, ManagedProcess, ProcessGroup, free_udp_ports, sim_command
+from mavlink_tests.harness import REPO, MavClient, ManagedProcess, ProcessGroup, free_udp_ports, niced, sim_command
 
 _log = logging.getLogger(__name__)
 
@@ -65,13 +65,6 @@ class Linkem:
         st = self.stats()
         assert rc == 0 and st.get("final"), (rc, st, self.proc.stderr_text()[-2000:])
         return st
-
-
-def niced(cmd: list[str], nice: int | None) -> list[str]:
-    """``cmd`` at niceness ``nice`` (None: as it is). (SCHED_RR for the three processes of the
-    real-time latency flight was tried and made it worse: 1 of 3 idle torque flights in bounds,
-    against 3 of 3 at niceness -5 and 3 of 3 as they are.)"""
-    return list(cmd) if nice is None or not shutil.which("nice") else ["nice", "-n", str(nice), *cmd]
 
 
 def start_linkem(group: ProcessGroup, log_dir: Path, b_port: int, args: list[str] | tuple[str, ...] = (),

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -111,6 +112,12 @@ class ManagedProcess:
     def stderr_text(self) -> str:
         self._err.flush()
         return self.stderr_path.read_text(errors="replace")
+
+
+def niced(cmd: list[str], nice: int | None) -> list[str]:
+    """``cmd`` at niceness ``nice`` (None: as it is; raising a priority needs CAP_SYS_NICE, and GNU
+    nice runs the command anyway when it may not)."""
+    return list(cmd) if nice is None or not shutil.which("nice") else ["nice", "-n", str(nice), *cmd]
 
 
 class ProcessGroup:

@@ -49,6 +49,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mavlink_tests.harness import niced
+
 os.environ.setdefault("MAVLINK20", "1")
 
 ENV_PX4 = "PX4_SITL_DIR"
@@ -142,7 +144,6 @@ def find_ardupilot() -> tuple[Path | None, str]:
 
 def namespaces_available() -> tuple[bool, str]:
     """Can this machine make the namespaces (unshare, nsenter, user namespaces)?"""
-    import shutil
     for tool in ("unshare", "nsenter"):
         if shutil.which(tool) is None:
             return False, f"{tool} (util-linux) not found"
@@ -319,10 +320,7 @@ class Namespace:
         """Start ``cmd`` inside the namespace as a ManagedProcess of the group (stdout/stderr in files
         of the group's log folder); ``nice``: its niceness, set outside the user namespace (raising a
         priority needs CAP_SYS_NICE there; GNU nice runs the command anyway when it may not)."""
-        full = self.nsenter(cmd, cwd)
-        if nice is not None and shutil.which("nice"):
-            full = ["nice", "-n", str(nice)] + full
-        return self.group.start(full, name, env=env, cwd=cwd)
+        return self.group.start(niced(self.nsenter(cmd, cwd), nice), name, env=env, cwd=cwd)
 
     def call(self, fn, *args, **kw):
         """Run ``fn`` on a short-lived thread that joined the network namespace; return its result.

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mavlink_tests.harness import REPO
-from mavlink_tests.sitl import DAEMON_NICE
+from mavlink_tests.sitl import DAEMON_NICE, load_speedup
 
 CONFIGS = {"px4": REPO / "configs" / "px4_sih.yaml", "ardupilot": REPO / "configs" / "ardupilot_sitl.yaml"}
 LINKEM_PORT = 14600            # inside the namespace: the daemon's side of fc-linkem
@@ -123,7 +123,6 @@ def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", sp
     other end (no ground-station port then: the watcher listens on an unused one). ``adapt_to_load``:
     ``speedup`` is the nominal one, halved on a busy machine (sitl.load_speedup; the tests), else it
     is used as given (the bench)."""
-    from mavlink_tests.sitl import load_speedup
     why = "as given"
     if adapt_to_load:
         speedup, why = load_speedup(speedup)
