@@ -168,6 +168,9 @@ class FuzzyConfig:
     lambda_small: float = param(1.0, lo=0.01, hi=100.0, doc="peak of output set S")
     lambda_large: float = param(3.0, lo=0.01, hi=100.0, doc="peak of output set L")
     output_halfwidth: float = param(1.0, lo=1e-3, hi=100.0, doc="half-width of the S and L triangles")
+    output_scale: float = param(1.0, lo=0.01, hi=100.0,
+                                doc="λ_φ, λ_θ are the rule's output times this (the outer-loop design's scaling of "
+                                    "the paper's slopes in rates mode; the table is of the unscaled system)")
     table_points: int = param(801, lo=11, hi=100001, doc="points of the precomputed lookup table")
     universe_points: int = param(201, lo=11, hi=100001,
                                  doc="resolution of the scikit-fuzzy universes (the triangles' "

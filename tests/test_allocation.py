@@ -121,3 +121,28 @@ def test_bodyz_to_attitude_euler_angles_are_the_inversion_at_the_yaw_reference()
         ta = invert_thrust(ux, uy, uz, yaw, 1.0, G, 0.0, 1e3, 1.4)
         q = bodyz_to_attitude(ux, uy, uz + G, yaw)
         assert quat_to_euler(q) == pytest.approx((ta.roll_rad, ta.pitch_rad, yaw), abs=1e-9)
+
+
+@pytest.mark.parametrize("zeta", [0.7, 1.0, 1.5])
+def test_filter_ramp_advance_matches_fine_euler(zeta):
+    """advance_ramp (first-order hold of the input: the filter over a gap of the sample stream) is
+    the exact solution for an input ramping from r0 to r1 over dt."""
+    w, dt, r0, r1 = 50.0, 0.26, 0.04, 0.11
+    f = SecondOrderFilter(w, zeta)
+    f.reset(0.05, 0.2)
+    f.advance_ramp(r0, r1, dt)
+    x, v, h = 0.05, 0.2, 1e-6
+    n = int(round(dt / h))
+    for k in range(n):
+        r = r0 + (r1 - r0) * (k * h) / dt
+        a = w * w * (r - x) - 2 * zeta * w * v
+        x += v * h
+        v += a * h
+    assert f.x == pytest.approx(x, abs=2e-5) and f.v == pytest.approx(v, abs=2e-3)
+    # a constant input is the ordinary advance
+    g, g2 = SecondOrderFilter(w, zeta), SecondOrderFilter(w, zeta)
+    g.reset(0.1, -0.3)
+    g2.reset(0.1, -0.3)
+    g.advance_ramp(0.2, 0.2, 0.03)
+    g2.advance(0.2, 0.03)
+    assert (g.x, g.v) == pytest.approx((g2.x, g2.v), abs=1e-12)

@@ -7,6 +7,7 @@ import pytest
 
 from fc_companion.config import ControllerConfig, DesignConfig, InnerLoopConfig, load_mapping
 from fc_companion.control import inner_loop as il
+from fc_companion.types import Reference, VehicleState
 
 DT = 0.01
 
@@ -496,3 +497,69 @@ def test_a_rate_loop_model_takes_precedence_over_a_parameter_read_as_bandwidth()
     plain = make_controller(il.apply_design(dataclasses.replace(DESIGN, inner_loop=MODELS["sim"]), "rates", DT),
                             "mpfismc_bl", DT)
     assert plain.set_rate_loop_bandwidth((20.0, 20.0, 8.0)) is True and plain._wr == (20.0, 20.0, 8.0)
+
+
+def _rates_model(name):
+    return dataclasses.replace(MODELS[name], rate_tau_s={"px4_sih": (0.0589, 0.0589, 0.375),
+                                                         "ardupilot": (0.071, 0.069, 0.112)}[name])
+
+
+def test_rates_mode_designs_the_roll_and_pitch_laws_on_the_rate_loop():
+    """Rates mode: our own attitude loop (the paper's roll/pitch laws through the rate-level form) is
+    scaled like the translational surfaces (λ = a·λ₀, k_I = a²·k_I₀, the fuzzy slopes by the same a)
+    with the largest a ≥ 1 within the bounds on the rate-level model, at both fuzzy slopes and the
+    configured layer; yaw and the attitude-mode design are left as configured."""
+    m = _rates_model("px4_sih")
+    base = DESIGN
+    d = il.design_outer_loop(m, base, output_mode="rates", control_period_s=0.02, extra_delay_s=0.004)
+    a = d.fuzzy.output_scale
+    assert 1.5 < a < 10.0
+    lam0, ki0 = base.sliding.lam.as_tuple(), base.sliding.k_i.as_tuple()
+    assert d.sliding.lam.as_tuple()[3:5] == pytest.approx((a * lam0[3], a * lam0[4]))
+    assert d.sliding.k_i.as_tuple()[3:5] == pytest.approx((a * a * ki0[3], a * a * ki0[4]))
+    assert d.sliding.lam.as_tuple()[5] == lam0[5] and d.sliding.k_i.as_tuple()[5] == ki0[5]
+    assert d.sliding.beta.as_tuple()[3:] == base.sliding.beta.as_tuple()[3:]
+    D = il.rate_path_delay_s(m, (0, 1), 0.004, 0.02)
+    assert D == pytest.approx(0.100 - 0.0589 + 0.004 + 0.01)
+    path = il.Path(0.0, D, 0.0, 1.0, 1 / 0.0589)
+    kk = base.mpc.k_max.as_tuple()[3] / base.sliding.beta.as_tuple()[3]
+    ws = np.geomspace(1e-2, 1e3, 400)
+    for lam_f in (base.fuzzy.lambda_small, base.fuzzy.lambda_large):
+        mm = il._margins_vec(ws, a * lam_f, a * a * ki0[3], kk, path)
+        assert mm.max_sensitivity <= base.design.max_sensitivity + 1e-6
+        assert mm.phase_margin_deg >= base.design.phase_margin_deg - 1e-6
+    # the flown controller takes the scaled slopes: λ_φ = a·(the rule's output)
+    from fc_companion.control.mpfismc import MPFISMC
+    from fc_companion.control.fuzzy_slope import FuzzySlope
+    fz = FuzzySlope(base.fuzzy)
+    c = MPFISMC(d, 0.02, fuzzy=fz)
+    st = VehicleState(0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.0, 0.0, 0.0))
+    diag = c.update(0.0, st, Reference(0.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))).diag
+    assert diag.lam[3] == pytest.approx(a * fz(diag.error[3])) and diag.lam[3] > 1.5 * fz(diag.error[3])
+    # attitude mode: the rotational laws are the autopilot's, nothing of them is changed
+    att = il.design_outer_loop(m, base, output_mode="attitude", control_period_s=0.02, extra_delay_s=0.004)
+    assert att.fuzzy == base.fuzzy and att.sliding.lam.as_tuple()[3:] == lam0[3:]
+
+
+def test_rates_mode_keeps_the_papers_slopes_where_the_rate_loop_allows_no_faster():
+    """ArduPilot's rate loop at the configured layer (K = 10) already crosses over at the bound with
+    the paper's slopes: a = 1, nothing changed (never slower than the paper)."""
+    d = il.design_outer_loop(_rates_model("ardupilot"), DESIGN, output_mode="rates", control_period_s=0.02,
+                             extra_delay_s=0.004)
+    assert d.fuzzy.output_scale == 1.0
+    assert d.sliding.lam.as_tuple()[3:] == DESIGN.sliding.lam.as_tuple()[3:]
+    assert d.sliding.k_i.as_tuple()[3:] == DESIGN.sliding.k_i.as_tuple()[3:]
+
+
+def test_rate_level_path_model():
+    """θ̈/u = s·e^{−sD}/(s + ω_r(1 − e^{−sD})): with D = 0 the acceleration is realised exactly (the
+    first order with τ = 0); with a delay only 1/(1 + ω_r·D) of it at low frequency."""
+    ws = np.geomspace(1e-2, 1e3, 400)
+    a = il._margins_vec(ws, 3.0, 1.0, 10.0, il.Path(0.0, 0.0, 0.0, 1.0, 17.0))
+    b = il._margins_vec(ws, 3.0, 1.0, 10.0, il.Path(0.0, 0.0, 0.0, 1.0))
+    assert a == b
+    # low-frequency gain: |L| of the delayed form / |L| undelayed → 1/(1 + ω_r D)
+    w_r, D, w = 17.0, 0.05, 1e-3
+    s = 1j * w
+    acc = s * np.exp(-s * D) / (s + w_r * (1 - np.exp(-s * D)))
+    assert abs(acc) == pytest.approx(1.0 / (1.0 + w_r * D), rel=1e-3)

@@ -348,3 +348,38 @@ def test_surface_start_puts_every_channel_on_its_surface_at_the_first_tick(cfg, 
     c = MPFISMC(surf, 0.01, fuzzy=fuzzy)
     c.update(0.0, far, ref)
     assert c._I[3] == -cfg.sliding.integral_limit.phi
+
+
+def _gap_flight(cfg, fuzzy, gap_s, gap_handling=True):
+    """Rates mode at 50 Hz, the vehicle held at the origin while the reference walks away at 0.1 m/s
+    along y (the roll command ramps), then no new sample for ``gap_s``: the roll-rate commands of the
+    ticks before the gap, of the first sample after it, and the controller."""
+    c = MPFISMC(cfg, 0.02, fuzzy=fuzzy)
+    c.set_rate_loop_bandwidth((17.0, 17.0, 2.7))
+    if not gap_handling:
+        c._gap_s = math.inf            # every interval treated as jitter: the filter held over the gap
+
+    def tick(t):
+        ref = Reference(t, (0.0, 0.1 * t, 1.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.0))
+        return c.update(t, hover_state(t), ref).body_rate_rad_s[0]
+    before = [tick(0.02 * i) for i in range(50)]
+    after = tick(0.02 * 49 + gap_s)
+    return before, after, c
+
+
+def test_a_stall_of_the_sample_stream_does_not_kick_the_rate_command(cfg, fuzzy):
+    """After 0.26 s without a new sample (a stalled link or autopilot) the desired attitude has moved
+    on; the command filter is advanced over the gap with its input interpolated (first-order hold),
+    so the first new sample does not reach the filter as a step of ω_f²Δ feedforward — on PX4 SIH
+    that step commanded 3.5 rad/s of roll rate with the attitude error near zero (rates mode)."""
+    before, after, c = _gap_flight(cfg, fuzzy, 0.26)
+    before_off, after_off, held = _gap_flight(cfg, fuzzy, 0.26, gap_handling=False)
+    assert before_off == before                     # no gap yet: the same commands
+    kick, kick_off = abs(after - before[-1]), abs(after_off - before[-1])
+    assert kick_off > 4.0 * kick and kick_off > 1.0, (kick, kick_off)
+    # the filter left moving with the ramp of its input (held, it would have come to rest)
+    assert abs(c._filt[0].v) > 0.05 and abs(held._filt[0].v) < 0.01
+    # a short interval (jitter) is not a gap: the ordinary hold
+    b2, a2, _ = _gap_flight(cfg, fuzzy, 0.04)
+    b3, a3, _ = _gap_flight(cfg, fuzzy, 0.04, gap_handling=False)
+    assert a2 == a3

@@ -180,6 +180,18 @@ class SecondOrderFilter:
     def advance(self, r: float, dt: float) -> None:
         self.x, self.v = self.predict(r, dt)
 
+    def advance_ramp(self, r0: float, r1: float, dt: float) -> None:
+        """Advance over dt with the input ramping linearly from r0 to r1 (first-order hold), exactly:
+        the ramp r0 + ρt (ρ = (r1 − r0)/dt) is tracked at x_p = r − 2ζρ/ω, v_p = ρ, and the error
+        about it decays by the homogeneous transition."""
+        if not dt > 0.0:
+            return
+        rho = (r1 - r0) / dt
+        lag = 2.0 * self.zeta * rho / self.omega
+        p00, p01, p10, p11 = self._transition(dt)
+        ex, ev = self.x - (r0 - lag), self.v - rho
+        self.x, self.v = r1 - lag + p00 * ex + p01 * ev, rho + p10 * ex + p11 * ev
+
     def accel(self, r: float) -> float:
         """Instantaneous ẍ with input r."""
         w = self.omega

@@ -63,6 +63,11 @@ The first version of this rule fixed the crossover at 1/(2·T_eff) and slowed th
 to a 45° phase margin: on PX4 SIH it flew without the limit cycle but held position to 0.78 m RMS
 (hover) and 0.82 m (square), a position stiffness k_I + λK of 0.8 s⁻² where the PID has 2.1.
 
+In ``rates`` mode the attitude loop is ours: the roll and pitch laws (eq. 26–27) through the
+rate-level form over the autopilot's rate loop. Their surfaces are scaled by the same rule
+(``_design_rates_rotation``: λ = a·λ₀, k_I = a²·k_I₀, the fuzzy slopes' output by a; the largest
+a ≥ 1 within the bounds on the rate-level model, ``Path.rate_omega_rad_s``); yaw stays as configured.
+
 In ``torque`` mode there is no inner loop (the paper's own rotational laws fly the torques): the
 design changes nothing unless the controller flies on the predicted state over a link
 (``design.predict``: the torques in flight integrated through the rigid body); then, with a rule,
@@ -78,7 +83,7 @@ import math
 from dataclasses import dataclass
 from typing import Mapping, NamedTuple, Sequence
 
-from ..config import Channels, ControllerConfig, InnerLoopConfig
+from ..config import Channels, ControllerConfig, FuzzyConfig, InnerLoopConfig
 
 __all__ = ["FitResult", "fit_first_order_delay", "simulate_first_order_delay", "AxisCascade",
            "QuadAirframe", "cascade_step_response", "model_from_cascades", "sim_cascades", "px4_cascades",
@@ -356,13 +361,18 @@ class Lag(NamedTuple):
 
 
 class Path(NamedTuple):
-    """One translational channel's loop as the design sees it: the inner loop's first order τ, the
-    delay left in the loop (the model's delay and the link's, times prediction_error when the
-    controller flies on the predicted state, plus the hold's T/2), the command filter (0: none)."""
+    """One channel's loop as the design sees it: the inner loop's first order τ, the delay left in
+    the loop (the model's delay and the link's, times prediction_error when the controller flies on
+    the predicted state, plus the hold's T/2), the command filter (0: none). ``rate_omega_rad_s`` > 0:
+    a rotational channel in rates mode instead of the first order — the rate-level form
+    ω_c = ω_measured + u/ω_r over a rate loop ω̇ = ω_r(ω_c − ω) with the loop's delay D, whose
+    acceleration answers u as θ̈/u = s·e^{−sD}/(s + ω_r(1 − e^{−sD})) (the delayed ω in the command
+    leaves ω_r·D of rate feedback in the loop: at low frequency only 1/(1 + ω_r·D) of u is realised)."""
     tau_s: float
     delay_s: float
     filter_omega_rad_s: float
     filter_zeta: float
+    rate_omega_rad_s: float = 0.0
 
     def lag_s(self) -> float:
         """T_eff: τ + delay + the command filter's low-frequency delay 2ζ/ω_f."""
@@ -529,6 +539,11 @@ def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_
         list(mpc.k_max.as_tuple())
     kmin = mpc.k_min()
     caps = (g * math.tan(tilt), g * math.tan(tilt), lim.thrust_max_n / m - g)
+    rates = output_mode == "rates" and all(t > 0.0 for t in model.rate_tau_s)
+    fuzzy = base.fuzzy
+    if rates:
+        # rates mode: the attitude loop is our roll/pitch laws over the rate loop, designed for it
+        fuzzy = _design_rates_rotation(model, base, control_period_s, extra, lam, ki)
     for i in (0, 2):
         path = channel_path(model, trial, i, control_period_s, extra, predicted=pred)
         kmax[i] = max(kmin[i], min(kmax[i], caps[i]))
@@ -547,19 +562,77 @@ def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_
     ts = max(mpc.sample_time_s, periods * control_period_s)
     horizon_s = mpc.horizon * mpc.sample_time_s
     n_p = max(mpc.control_horizon, int(round(horizon_s / ts)))
+    if not rates:
+        # attitude mode: the autopilot's attitude loop replaces the rotational laws, left as configured
+        lam[3:], ki[3:], beta[3:], kmax[3:] = sl.lam.as_tuple()[3:], sl.k_i.as_tuple()[3:], \
+            sl.beta.as_tuple()[3:], mpc.k_max.as_tuple()[3:]
     new = dataclasses.replace(
         base,
-        sliding=dataclasses.replace(sl, lam=Channels.of(*lam[:3], *sl.lam.as_tuple()[3:]),
-                                    k_i=Channels.of(*ki[:3], *sl.k_i.as_tuple()[3:]),
-                                    beta=Channels.of(*beta[:3], *sl.beta.as_tuple()[3:])),
-        mpc=dataclasses.replace(mpc, k_max=Channels.of(*kmax[:3], *mpc.k_max.as_tuple()[3:]),
-                                sample_time_s=ts, horizon=n_p),
+        sliding=dataclasses.replace(sl, lam=Channels.of(*lam), k_i=Channels.of(*ki), beta=Channels.of(*beta)),
+        mpc=dataclasses.replace(mpc, k_max=Channels.of(*kmax), sample_time_s=ts, horizon=n_p),
         limits=dataclasses.replace(lim, tilt_max_rad=tilt),
         command_filter=dataclasses.replace(cf, omega_rad_s=omega_f),
+        fuzzy=fuzzy,
         design=dataclasses.replace(d, applied_for=output_mode, extra_delay_s=extra))
-    if output_mode == "rates" and all(t > 0.0 for t in model.rate_tau_s):
+    if rates:
         new = dataclasses.replace(new, rate_loop_bandwidth_rad_s=tuple(1.0 / t for t in model.rate_tau_s))
     return new
+
+
+def rate_path_delay_s(model: InnerLoopConfig, axes: Sequence[int], extra_delay_s: float, control_period_s: float) -> float:
+    """The delay of the rate-level loop (rates mode) over ``axes``: what of the attitude loop's
+    identified delay its rate loop's lag does not explain (the autopilot's pipeline: estimator,
+    scheduling, output), the link's delay and the hold's T/2."""
+    pipeline = max(max(0.0, model.delay_s[i] - model.rate_tau_s[i]) for i in axes)
+    return pipeline + extra_delay_s + 0.5 * control_period_s
+
+
+def _design_rates_rotation(model: InnerLoopConfig, base: ControllerConfig, control_period_s: float, extra: float,
+                           lam: list, ki: list) -> FuzzyConfig:
+    """Rates mode: the attitude loop is ours — the paper's roll and pitch laws (eq. 26–27) through the
+    rate-level form over the autopilot's rate loop. With the paper's λ = 1–3, k_I = 1 the law's own
+    (equivalent-control) part −λė − k_I·e decays an attitude error in about a second, and the
+    switching part k·sat(s/β) adds stiffness only while the MPC keeps k high: on PX4 SIH it chose
+    k ≈ 1.4 of 10 and the roll lagged its command by 0.4 rad at the square's corners (the rate-mode
+    missions flaky, 2 of 6 suite runs). The surfaces are scaled as the translational ones are — the
+    paper's shape, λ = a·λ₀ and k_I = a²·k_I₀, the fuzzy slopes λ_φ, λ_θ scaled by the same a — with
+    the largest a ≥ 1 (never slower than the paper) for which the loop on the rate-level model
+    (``Path.rate_omega_rad_s``) meets the design's bounds (M_s, PM, crossover ≤ ω_r/N and ≤ a tenth
+    of the sampling frequency) at the configured layer K = k_max/β, at both fuzzy slopes. Yaw is left
+    as configured. Updates lam, ki (indices 3, 4) in place; returns the fuzzy configuration with its
+    output scaled."""
+    import numpy as np
+    d = base.design
+    fz = base.fuzzy
+    sl, mpc = base.sliding, base.mpc
+    w_r = 1.0 / max(model.rate_tau_s[0], model.rate_tau_s[1])
+    path = Path(0.0, rate_path_delay_s(model, (0, 1), extra, control_period_s), 0.0, 1.0, w_r)
+    wc_max = min(w_r / d.separation, 2.0 * math.pi / (10.0 * control_period_s))
+    kk = min(mpc.k_max.as_tuple()[3] / sl.beta.as_tuple()[3], mpc.k_max.as_tuple()[4] / sl.beta.as_tuple()[4])
+    slopes = (fz.lambda_small * fz.output_scale, fz.lambda_large * fz.output_scale) if fz.enabled else (lam[3],)
+    ki0 = max(ki[3], ki[4])
+    ws = np.geomspace(1e-2, 1e3, 400)
+
+    def ok(a: float) -> bool:
+        for l0 in slopes:
+            m = _margins_vec(ws, a * l0, a * a * ki0, kk, path)
+            if not (m.max_sensitivity <= d.max_sensitivity and m.phase_margin_deg >= d.phase_margin_deg
+                    and m.crossover_rad_s <= wc_max):
+                return False
+        return a * max(slopes) <= wc_max / d.slope_separation or a == 1.0
+
+    a = 1.0
+    if ok(1.0):
+        hi = 2.0
+        while ok(hi) and hi < 64.0:
+            a, hi = hi, 2.0 * hi
+        for _ in range(20):
+            mid = 0.5 * (a + hi)
+            a, hi = (mid, hi) if ok(mid) else (a, mid)
+    for j in (3, 4):
+        lam[j] = lam[j] * a
+        ki[j] = ki[j] * a * a
+    return dataclasses.replace(fz, output_scale=fz.output_scale * a)
 
 
 def apply_design(cfg: ControllerConfig, output_mode: str, control_period_s: float,
@@ -616,7 +689,8 @@ def design_torque_layers(cfg: ControllerConfig, control_period_s: float, extra_d
         return lo, m_lo
     sl, mpc = cfg.sliding, cfg.mpc
     lam, ki, beta, kmax = list(sl.lam.as_tuple()), list(sl.k_i.as_tuple()), list(sl.beta.as_tuple()), mpc.k_max.as_tuple()
-    lam_rot = [cfg.fuzzy.lambda_large if cfg.fuzzy.enabled else lam[3], cfg.fuzzy.lambda_large if cfg.fuzzy.enabled
+    lam_l = cfg.fuzzy.lambda_large * cfg.fuzzy.output_scale
+    lam_rot = [lam_l if cfg.fuzzy.enabled else lam[3], lam_l if cfg.fuzzy.enabled
                else lam[4], lam[5]]
     rot_wc = []
     for j, i in enumerate((3, 4, 5)):
@@ -654,8 +728,12 @@ def _margins_vec(ws, lam: float, ki: float, kk: float, path: Path) -> Margins:
     on the frequency grid ``ws``."""
     import numpy as np
     s = 1j * ws
-    L = ((lam + kk) * s * s + (ki + lam * kk) * s + kk * ki) / s ** 3 * np.exp(-s * path.delay_s) \
-        / (path.tau_s * s + 1.0)
+    delay = np.exp(-s * path.delay_s)
+    if path.rate_omega_rad_s > 0.0:
+        acc = s * delay / (s + path.rate_omega_rad_s * (1.0 - delay))
+    else:
+        acc = delay / (path.tau_s * s + 1.0)
+    L = ((lam + kk) * s * s + (ki + lam * kk) * s + kk * ki) / s ** 3 * acc
     if path.filter_omega_rad_s > 0.0:
         w = path.filter_omega_rad_s
         L = L * (w * w / (s * s + 2.0 * path.filter_zeta * w * s + w * w))

@@ -61,6 +61,8 @@ class MPFISMC:
         self.cfg = cfg
         self.name = name or ("mpfismc_bl" if cfg.mpc.enabled or cfg.fuzzy.enabled else "ismc_bl")
         self.dt_nominal = control_period_s
+        # an interval longer than this between samples is a gap of the stream, not its jitter
+        self._gap_s = 2.5 * control_period_s
         sl = cfg.sliding
         self._lam = sl.lam.as_tuple()
         self._ki = sl.k_i.as_tuple()
@@ -93,6 +95,9 @@ class MPFISMC:
         self._dhat_ff = ff if cfg.mpc.enabled and any(w != 0.0 for w in ff) else None
         self._kmax_ff = cfg.mpc.k_max.as_tuple()
         self._fuzzy = None
+        # the design's scaling of the slopes (rates mode, control/inner_loop.py); Mamdani centroid
+        # scales with its output sets, so this is the scaled rule's output exactly
+        self._fuzzy_scale = cfg.fuzzy.output_scale
         if cfg.fuzzy.enabled:
             if fuzzy is None:
                 from .fuzzy_slope import FuzzySlope
@@ -208,6 +213,9 @@ class MPFISMC:
         # rotational errors need the filtered desired attitude: advance the filter over the last
         # interval with the raw command that was held during it (seeded on the first tick below).
         fphi, fth = self._filt
+        gap = not first and dt > self._gap_s
+        if gap:
+            before = (fphi.x, fphi.v, fth.x, fth.v, I[3], I[4], I[5])
         if not first:
             if dt > 0.0:
                 fphi.advance(self._raw_prev[0], dt)
@@ -243,6 +251,18 @@ class MPFISMC:
             raw_phi = rp + (slew if d > slew else (-slew if d < -slew else d))
             d = raw_theta - rt
             raw_theta = rt + (slew if d > slew else (-slew if d < -slew else d))
+        if gap:
+            # samples stopped for longer than the gap threshold (a stalled link or autopilot): the
+            # desired attitude moved on meanwhile, and the filter held at the last command converged to
+            # it and lost its rate, so the new command would reach it as a step (ω_f²Δ of feedforward
+            # acceleration: 3.5 rad/s of rate command on PX4 SIH for Δ = 0.07 rad after 0.26 s). The
+            # filter is advanced again over the gap with the command interpolated from the last to this
+            # one (first-order hold), and the rotational errors recomputed (README fidelity 19).
+            fphi.x, fphi.v, fth.x, fth.v, I[3], I[4], I[5] = before
+            rp, rt = self._raw_prev
+            fphi.advance_ramp(rp, raw_phi, dt)
+            fth.advance_ramp(rt, raw_theta, dt)
+            rot = self._rotational(dt, phi, theta, psi, dphi, dtheta, dpsi, ref)
         (sphi, sth, spsi), (sgphi, sgth, sgpsi), (ephi, eth, epsi), (dephi, deth, depsi), (lphi, lth) = rot
 
         # 3. desired attitude, rate and (mean) acceleration from the command filter
@@ -317,7 +337,8 @@ class MPFISMC:
         dephi, deth, depsi = dphi - fphi.v, dtheta - fth.v, dpsi - ref.yaw_rate_rad_s
         fz = self._fuzzy
         if fz is not None:
-            lphi, lth = fz(ephi), fz(eth)
+            sc = self._fuzzy_scale
+            lphi, lth = sc * fz(ephi), sc * fz(eth)
         else:
             lphi, lth = lam[3], lam[4]
         if dt > 0.0:
