@@ -205,10 +205,14 @@ class Daemon:
 
         def build():
             try:
-                # the design counts the link's delay: give TIMESYNC a moment to measure it
+                # the design counts the link's delay on the autopilot's clock: give TIMESYNC a moment
+                # to measure the round trip, and the autopilot clock its rate (the round trip is wall
+                # time: at a SITL's speed-up, or a sim at half real time, rtt × the default rate 1 was
+                # the wrong delay — 2× too long at 0.5×, the torque layers 7× too wide)
                 if self.cfg.controller.design.rule != "none" or self.cfg.controller.design.predict:
                     t_end = time.monotonic() + 3.0
-                    while self.timesync.rtt_s is None and time.monotonic() < t_end:
+                    while ((self.timesync.rtt_s is None or (self.use_apclock and not self.apclock.rate_measured))
+                           and time.monotonic() < t_end):
                         time.sleep(0.05)
                 self.build_controller()
             except Exception as exc:  # noqa: BLE001 - reported by PREPARE, not lost on a thread

@@ -173,7 +173,8 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
                   daemon_overrides: dict | None = None, daemon_extra: list[str] | tuple[str, ...] = (),
                   linkem_args: list[str] | tuple[str, ...] | None = None, linkem_seed: int = 7,
                   gcs: bool = True, sim_signing_key: Path | None = None, sim_bind_port: int | None = None,
-                  sim_gcs_bind_port: int | None = None, name: str = "m", nice: dict | None = None) -> Mission:
+                  sim_gcs_bind_port: int | None = None, name: str = "m", nice: dict | None = None,
+                  sim_speedup: float | None = None) -> Mission:
     """Start the daemon, (linkem,) and the sim; return at once (the caller drives the scenario).
     ``nice``: their niceness, {"sim": n, "linkem": n, "daemon": n} (a real-time flight whose vehicle,
     link and companion would each have hardware of their own, flown here beside the rest of the suite)."""
@@ -195,7 +196,7 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
                                               extra=["--trajectory", str(traj), *daemon_extra]), nice.get("daemon")),
                          "fc-companion")
     scmd = sim_command(target, gcs_client.port if gcs_client else None, config=sim_config, lockstep=lockstep,
-                       log_dir=sdir, sets=tuple(sim_sets), signing_key=sim_signing_key)
+                       log_dir=sdir, sets=tuple(sim_sets), signing_key=sim_signing_key, speedup=sim_speedup)
     if sim_bind_port is not None:                  # a fixed local port (a restarted sim binds it again)
         i = scmd.index(f"api=127.0.0.1:{target}")
         scmd[i] += f",bind=127.0.0.1:{sim_bind_port}"

@@ -31,7 +31,6 @@ _log = logging.getLogger(__name__)
 
 SIM_PX4 = REPO / "configs" / "sim_px4.yaml"
 CHANNELS = ("x", "y", "z", "phi", "theta", "psi")
-DELAY = ["--delay-ms", "50", "--jitter-ms", "20"]
 TARGET_RATIO = 2.0          # issue 10: total ISE and each channel's within 2x of the undelayed flight
 
 SQUARE = """kind: waypoints
@@ -84,15 +83,40 @@ class FlightFailed(RuntimeError):
 FLIGHT_NICE = {"sim": -5, "linkem": -5, "daemon": -5}
 
 
-def fly(group: ProcessGroup, tmp_path: Path, case: dict, name: str, delayed: bool) -> dict:
-    """One real-time flight (through fc-linkem when ``delayed``); its ISE per channel, errors, RTT.
-    Raises FlightFailed (with the daemon's last log lines) when the mission was not flown and landed."""
+def load_time_factor() -> tuple[float, str]:
+    """The real-time factor the test's flights run at, and why: 1 (real time) on a machine with cores
+    to spare, 0.5 when the CPU is contended (mavlink_tests/sitl.py machine_busy). Beside two busy
+    loops the scheduler's latency — tens of ms at a time, which no niceness removed — is a stall of
+    the torque law on the vehicle's clock, and the flight left its envelope in about half the runs; at
+    half speed the same stall is half as long on the vehicle's clock, and the link's delay is doubled
+    in wall time (``delay_args``) so that on the vehicle's clock — where the daemon runs (loop.clock
+    autopilot) — the flight is the same one. ``FC_LATENCY_TIME_FACTOR`` forces a value."""
+    import os
+    from mavlink_tests.sitl import machine_busy
+    forced = os.environ.get("FC_LATENCY_TIME_FACTOR")
+    if forced:
+        return float(forced), "FC_LATENCY_TIME_FACTOR"
+    busy, why = machine_busy()
+    return (0.5, f"{why}: busy, half real time") if busy else (1.0, why)
+
+
+def delay_args(time_factor: float) -> list[str]:
+    """fc-linkem's delay (wall time) for 50 ± 20 ms each way on the vehicle's clock."""
+    return ["--delay-ms", f"{50.0 / time_factor:g}", "--jitter-ms", f"{20.0 / time_factor:g}"]
+
+
+def fly(group: ProcessGroup, tmp_path: Path, case: dict, name: str, delayed: bool, time_factor: float = 1.0) -> dict:
+    """One real-time flight (through fc-linkem when ``delayed``) at ``time_factor`` × real time (the
+    sim's --speedup; the link's delay scaled to stay 50 ± 20 ms of the sim's clock); its ISE per
+    channel, errors, TIMESYNC's round trip (on the sim's clock: the wall figure × time_factor). Raises FlightFailed (with the daemon's last log lines)
+    when the mission was not flown and landed."""
     tmp_path = Path(tmp_path)
     traj = tmp_path / f"{name}-traj.yaml"
     traj.write_text(case["traj"])
     m = start_mission(group, tmp_path, mode=case["mode"], sim_config=case["sim_config"], sim_sets=case["sim_sets"],
-                      trajectory=traj, daemon_overrides=case["overrides"], linkem_args=DELAY if delayed else None,
-                      gcs=False, name=name, nice=FLIGHT_NICE)
+                      trajectory=traj, daemon_overrides=case["overrides"],
+                      linkem_args=delay_args(time_factor) if delayed else None,
+                      gcs=False, name=name, nice=FLIGHT_NICE, sim_speedup=None if time_factor == 1.0 else time_factor)
     rc = m.wait_daemon(case["timeout"])
     st = m.linkem.stop() if m.linkem is not None else None
     m.stop_sim()
@@ -103,7 +127,8 @@ def fly(group: ProcessGroup, tmp_path: Path, case: dict, name: str, delayed: boo
     ise = s["flight"]["whole_run"]["ise"]
     out = {"ise": {c: ise[c] for c in CHANNELS}, "total": sum(ise[c] for c in CHANNELS),
            "rms_m": s["flight"].get("position_error_rms_m"), "max_m": s["flight"].get("position_error_max_m"),
-           "rtt_ms": s["loop"].get("link_rtt_ms")}
+           "rtt_ms": None if s["loop"].get("link_rtt_ms") is None else s["loop"]["link_rtt_ms"] * time_factor,
+           "time_factor": time_factor}
     if st is not None:
         out["delayed"] = {d: st[d]["delayed"] for d in ("a_to_b", "b_to_a")}
         out["forwarded"] = {d: st[d]["forwarded"] for d in ("a_to_b", "b_to_a")}

@@ -99,6 +99,17 @@ def cpu_pressure() -> dict[str, float] | None:
     return None
 
 
+def machine_busy() -> tuple[bool, str]:
+    """Whether the CPU is contended (CPU pressure ≥ 45 % over 60 s or ≥ 75 % over 10 s; without PSI,
+    a load above 1.5 per core), and the figures that say so."""
+    p = cpu_pressure()
+    if p is not None:
+        busy = p["avg60"] >= BUSY_CPU_PRESSURE_60S or p["avg10"] >= BUSY_CPU_PRESSURE_10S
+        return busy, f"CPU pressure {p['avg60']:.0%} over 60 s, {p['avg10']:.0%} over 10 s"
+    per_core = os.getloadavg()[0] / (os.cpu_count() or 1)
+    return per_core >= 1.5, f"load {per_core:.2f} per core (1 min)"
+
+
 def load_speedup(nominal: float) -> tuple[float, str]:
     """The speed-up a SITL flight runs at, and why: ``nominal`` on a machine with cores to spare,
     half of it (at least 1) when the CPU is contended — a SITL at a speed-up needs that many times
@@ -108,13 +119,7 @@ def load_speedup(nominal: float) -> tuple[float, str]:
     forced = os.environ.get("FC_SITL_SPEEDUP")
     if forced:
         return float(forced), "FC_SITL_SPEEDUP"
-    p = cpu_pressure()
-    if p is not None:
-        busy = p["avg60"] >= BUSY_CPU_PRESSURE_60S or p["avg10"] >= BUSY_CPU_PRESSURE_10S
-        why = f"CPU pressure {p['avg60']:.0%} over 60 s, {p['avg10']:.0%} over 10 s"
-    else:
-        per_core = os.getloadavg()[0] / (os.cpu_count() or 1)
-        busy, why = per_core >= 1.5, f"load {per_core:.2f} per core (1 min)"
+    busy, why = machine_busy()
     if busy:
         return max(1.0, nominal / 2.0), f"{why}: busy, half the nominal {nominal:g}x"
     return nominal, why

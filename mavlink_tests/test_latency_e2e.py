@@ -5,7 +5,9 @@ the link really was delayed (every datagram through the emulator's delay, TIMESY
 ≥ 70 ms) and the delayed flight stayed bounded (its largest position error under the case's sanity
 bound; without prediction both tip past 1 rad within 1-2 s and the envelope hands back). The ISE
 ratios against the same flight without the emulator (issue 10's target: within 2×) depend on the
-machine's load in real time: ``fc-companion bench --latency`` flies both and reports them."""
+machine's load in real time: ``fc-companion bench --latency`` flies both and reports them. On a busy
+machine the flights run at half real time with the link's delay doubled in wall time (the same flight
+on the sim's clock, on which the daemon runs): ``latency_flight.load_time_factor``."""
 from __future__ import annotations
 
 import json
@@ -13,7 +15,7 @@ import logging
 
 import pytest
 
-from mavlink_tests.latency_flight import CASES, fly
+from mavlink_tests.latency_flight import CASES, fly, load_time_factor
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 _log = logging.getLogger(__name__)
@@ -23,9 +25,13 @@ _log = logging.getLogger(__name__)
 @pytest.mark.parametrize("name", list(CASES))
 def test_latency_compensated_flight_stays_bounded(procs, tmp_path, name, record_property):
     case = CASES[name]
-    late = fly(procs, tmp_path, case, f"{name}-delayed", delayed=True)
+    # real time, or half of it on a busy machine (the link's delay scaled: the same flight on the
+    # sim's clock, a scheduler stall half as long on it): latency_flight.load_time_factor
+    factor, why = load_time_factor()
+    late = fly(procs, tmp_path, case, f"{name}-delayed", delayed=True, time_factor=factor)
     record_property(name, json.dumps(late))
-    print(f"\n{name}: {json.dumps(late)}")
+    record_property("time_factor_why", why)
+    print(f"\n{name} at {factor:g}x real time ({why}): {json.dumps(late)}")
     # every datagram went through the emulator's delay, and TIMESYNC's round trip says so
     assert all(late["delayed"][d] == late["forwarded"][d] > 100 for d in ("a_to_b", "b_to_a")), late
     assert late["rtt_ms"] is not None and late["rtt_ms"] >= 70.0, late

@@ -44,6 +44,18 @@ def test_clock_before_any_stamp_runs_at_the_default_rate():
     c = AutopilotClock(default_rate=1.0)
     t0 = c.now(7.0)
     assert c.now(9.5) - t0 == pytest.approx(2.5)
+    assert not c.rate_measured
+
+
+def test_clock_says_when_its_rate_is_measured():
+    """The daemon waits for it before designing the controller (the link's delay on the autopilot's
+    clock is the round trip × the rate)."""
+    c = AutopilotClock(min_baseline_s=0.5)
+    for i in range(50):                          # 0.49 s of wall at 0.5x: not yet
+        c.observe(0.005 * i, 20.0 + 0.01 * i)
+        assert not c.rate_measured and c.rate == 1.0
+    c.observe(0.005 * 50, 20.0 + 0.5)
+    assert c.rate_measured and c.rate == pytest.approx(0.5)
 
 
 def test_timesync_round_trip_is_the_median_and_foreign_answers_are_ignored():

@@ -73,6 +73,12 @@ class AutopilotClock:
     def synced(self) -> bool:
         return bool(self._samples)
 
+    @property
+    def rate_measured(self) -> bool:
+        """The rate comes from stamps over at least ``min_baseline_s`` (not the default)."""
+        s = self._samples
+        return len(s) >= 2 and s[-1][0] - s[0][0] >= self.min_baseline_s
+
     def now(self, mono_s: float) -> float:
         """The autopilot's time now (s since its boot), never decreasing."""
         s = self._samples
