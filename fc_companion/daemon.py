@@ -152,6 +152,20 @@ class Daemon:
             return math.inf
         return (self.mono - rx_mono) * self.clock_rate
 
+    def heartbeat_age(self) -> float:
+        """Since the autopilot's last heartbeat, in mission-clock seconds. On the autopilot's clock
+        (real time, ``loop.clock: autopilot``) the smaller of the wall time since it arrived × the
+        clock's rate and what the autopilot's own stamps say its clock advanced meanwhile: an
+        autopilot starved for a moment (a SITL on a loaded machine: 1.2 s of wall at 2.5x, its
+        odometry flowing again before its next 1 Hz heartbeat) has not lost its link, and a link that
+        is down delivers no stamps either, so an outage counts as before."""
+        v = self.view
+        wall = self.age(v.hb_rx_s)
+        if not self.use_apclock:
+            return wall
+        own = v.heartbeat_age_autopilot(self.mono)
+        return wall if own is None else min(wall, own)
+
     def state_age(self) -> float:
         s = self.view.sample
         return math.inf if s is None else self.age(s.rx_s)

@@ -137,6 +137,16 @@ class VehicleView:
     def heartbeat_age(self, now: float) -> float:
         return math.inf if self.hb_rx_s is None else now - self.hb_rx_s
 
+    def heartbeat_age_autopilot(self, mono_s: float) -> float | None:
+        """How far the autopilot's own clock (its stamps, extrapolated only since the newest one
+        arrived) has advanced since its last heartbeat; None without stamps on both sides (or across
+        a reboot of the clock)."""
+        c, hb = self.clock, getattr(self, "hb_autopilot", None)
+        if c is None or hb is None or hb[0] != c.generation:
+            return None
+        now = c.stamped_now(mono_s)
+        return None if now is None else max(0.0, now - hb[1])
+
     def state_age(self, now: float) -> float:
         return math.inf if self.sample is None else now - self.sample.rx_s
 
@@ -168,6 +178,10 @@ class VehicleView:
 
     def _on_HEARTBEAT(self, m, rx, addr):
         self.hb_rx_s = rx
+        c = self.clock
+        # the autopilot's own time at this heartbeat: its newest stamp then (not extrapolated: a
+        # heartbeat that arrives while the autopilot's clock is stalled is not ahead of its stamps)
+        self.hb_autopilot = None if c is None or not c.synced else (c.generation, c.newest_stamp)
         self.hb_count += 1
         changed = (m.base_mode, m.custom_mode) != (self.base_mode, self.custom_mode) or self.hb_count == 1
         self.base_mode, self.custom_mode, self.system_status = m.base_mode, m.custom_mode, m.system_status

@@ -737,3 +737,35 @@ def test_timeouts_follow_the_autopilot_clock_at_a_speedup():
         clock.advance(0.01)
         d.tick(clock())
     assert d.phase == Phase.STALE
+
+
+def test_a_starved_autopilot_has_not_lost_its_link():
+    """A SITL starved for a moment on a loaded machine: nothing arrives for 1.5 s of wall while its
+    own clock (its stamps) barely moves, then its odometry flows again before its next heartbeat. On
+    the wall clock × its measured rate that is a 3 s heartbeat loss; on its own clock it is not
+    (PX4 SIH at 2.5x beside two busy loops: 56 ms of its time in 1.45 s of wall). A link that is
+    down delivers no stamps either: 3 s of silence is still a lost link."""
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}, "failsafe": {"stale_state_s": 0.5, "stale_grace_s": 5.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 3.0)
+    assert d.phase == Phase.FLY
+    # starved: 1.5 s of wall with no message and the autopilot's clock stopped
+    for _ in range(150):
+        clock.advance(0.01)
+        d.tick(clock())
+    # back: odometry again (its clock moves on from where it stopped), the heartbeat 0.4 s later
+    for i in range(40):
+        clock.advance(0.01)
+        ap.t_ms += 10
+        ap.odometry(ap.t_ms, (0.0, 0.0, 1.0))
+        d.tick(clock())
+    assert d.phase in (Phase.FLY, Phase.STALE) and d.exit_code is None, (d.phase, d.exit_reason)
+    fly(d, ap, clock, 1.0)
+    assert d.phase == Phase.FLY and d.exit_code is None
+    # a link down: nothing arrives while the autopilot's time runs on (its clock's measured rate is
+    # still below 1 after the starvation: 6 s of wall)
+    for _ in range(600):
+        clock.advance(0.01)
+        ap.t_ms += 10
+        d.tick(clock())
+    assert d.phase == Phase.LINK_LOST or d.exit_code is not None

@@ -181,16 +181,21 @@ def test_udp_arrival_stamped_by_the_kernel_not_by_the_read():
     try:
         from fc_common.mav import new_mav
         mav = new_mav(1, 1)
+        import select
+        t_before = time.monotonic()
         tx.sendto(mav.heartbeat_encode(2, 12, 0, 0, 4).pack(mav), tr.local_address)
-        t_sent = time.monotonic()
-        while time.monotonic() - t_sent < 0.005:    # the tick is busy for 5 ms
+        # landed: in the socket's queue (on a loaded machine the kernel may deliver a loopback
+        # datagram late, in ksoftirqd; its stamp is its delivery)
+        assert select.select([tr.sock], [], [], 5.0)[0]
+        t_landed = time.monotonic()
+        while time.monotonic() - t_landed < 0.005:  # the tick is busy for 5 ms
             pass
         got = link.receive()
         t_read = time.monotonic()
         assert len(got) == 1
         _msg, t_rx, _addr = got[0]
         assert t_read - t_rx >= 0.005               # its age at the read: at least the busy time
-        assert t_rx >= t_sent - 0.05                # and not absurdly early
+        assert t_before - 0.05 <= t_rx <= t_landed + 0.05    # stamped when it landed, not absurdly early
     finally:
         tx.close()
         link.close()

@@ -36,6 +36,7 @@ class AutopilotClock:
 
     def reset(self) -> None:
         """Forget everything (the autopilot rebooted: its time starts again from zero)."""
+        self.generation = getattr(self, "generation", -1) + 1   # counts resets: stamps of before are void
         self._samples: deque[tuple[float, float]] = deque()   # (mono, autopilot s), increasing
         self._rate = self.default_rate
         self._origin: tuple[float, float] | None = None       # (mono, autopilot s) before any stamp
@@ -93,6 +94,22 @@ class AutopilotClock:
             t = self._last_now
         self._last_now = t
         return t
+
+    @property
+    def newest_stamp(self) -> float | None:
+        """The newest autopilot time received (s), None before any."""
+        return self._samples[-1][1] if self._samples else None
+
+    def stamped_now(self, mono_s: float) -> float | None:
+        """The autopilot's time from its newest stamp, extrapolated only over the wall time since that
+        stamp arrived (no hold, no smoothing); None before any stamp. An interval between two of
+        these readings is what the autopilot's own clock advanced — a stall of the autopilot (its
+        clock stopped, its messages late) is not counted as its time while its stamps say otherwise."""
+        s = self._samples
+        if not s:
+            return None
+        m, a = s[-1]
+        return a + (mono_s - m) * self._rate
 
     def wall_s(self, autopilot_dt_s: float) -> float:
         """Wall seconds for an interval of autopilot time (sleeping until an autopilot deadline)."""

@@ -201,18 +201,18 @@ class Mission:
         if self.signal is not None:
             self.on_signal(now)
             return
-        hb_lost = v.known and d.age(v.hb_rx_s) > cfg.link.heartbeat_timeout_s
+        hb_lost = v.known and d.heartbeat_age() > cfg.link.heartbeat_timeout_s
         if hb_lost and ph == Phase.PREPARE:
             # nothing commanded yet (not armed by us, no setpoint): a companion booting with its
             # autopilot waits for it again, within the start-up timeout, instead of giving up
             log.warning("autopilot heartbeat lost for %.1f s while preparing (nothing commanded yet): "
-                        "waiting for it again", d.age(v.hb_rx_s))
+                        "waiting for it again", d.heartbeat_age())
             self._ready_since = None
             self.set_phase(Phase.CONNECT, now, "heartbeat lost while preparing")
             return
         if hb_lost and ph not in (Phase.CONNECT, Phase.LINK_LOST):
             self.last_link_trouble = now
-            log.error("autopilot heartbeat lost for %.1f s: stop commanding, keep listening", d.age(v.hb_rx_s))
+            log.error("autopilot heartbeat lost for %.1f s: stop commanding, keep listening", d.heartbeat_age())
             self.set_phase(Phase.LINK_LOST, now, "heartbeat lost")
             return
         getattr(self, "_ph_" + ph.value)(now, events)
@@ -237,7 +237,7 @@ class Mission:
 
     def _ph_connect(self, now, events):
         v = self.d.view
-        if v.known and self.d.age(v.hb_rx_s) < self.cfg.link.heartbeat_timeout_s:
+        if v.known and self.d.heartbeat_age() < self.cfg.link.heartbeat_timeout_s:
             log.info("autopilot sysid %d compid %d, mode %s, %s", v.target_system, v.target_component, v.mode,
                      "armed" if v.armed else "disarmed")
             if self.start_t is None:
@@ -780,7 +780,7 @@ class Mission:
 
     def _ph_link_lost(self, now, events):
         d, v = self.d, self.d.view
-        if d.age(v.hb_rx_s) < 1.0 and self.mode_settled(now):
+        if d.heartbeat_age() < 1.0 and self.mode_settled(now):
             log.info("autopilot heartbeat back (mode %s)", v.mode)
             if self.in_control_mode() and self.cfg.failsafe.after_link_loss == "resume":
                 self.set_phase(Phase.FLY, now, "still in control mode")
