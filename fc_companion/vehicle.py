@@ -86,6 +86,7 @@ class VehicleView:
         self.reboot_backstep_ms = int(reboot_backstep_s * 1000)
         self.state_source = state_source
         self.hb_rx_s: float | None = None
+        self.hb_autopilot: tuple[int, float | None] | None = None   # (clock generation, its newest stamp) at it
         self.hb_count = 0
         self.base_mode = 0
         self.custom_mode = 0
@@ -141,8 +142,8 @@ class VehicleView:
         """How far the autopilot's own clock (its stamps, extrapolated only since the newest one
         arrived) has advanced since its last heartbeat; None without stamps on both sides (or across
         a reboot of the clock)."""
-        c, hb = self.clock, getattr(self, "hb_autopilot", None)
-        if c is None or hb is None or hb[0] != c.generation:
+        c, hb = self.clock, self.hb_autopilot
+        if c is None or hb is None or hb[1] is None or hb[0] != c.generation:
             return None
         now = c.stamped_now(mono_s)
         return None if now is None else max(0.0, now - hb[1])
