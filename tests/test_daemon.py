@@ -254,6 +254,30 @@ def test_ground_station_switch_after_a_brief_stall_is_not_a_link_failsafe():
     assert d.exit_code == 1 and "pilot or a ground station" in d.exit_reason, d.exit_reason
 
 
+def test_ground_station_switch_after_the_autopilot_was_starved_is_not_a_link_failsafe():
+    """PX4 SIH at 2.5x beside two busy loops: 0.74 s of wall without a state while its own clock
+    advanced 16 ms (the process starved: its clock stops with its messages). On the wall clock × its
+    rate that was 1.5 s of stale state, "link trouble", and a ground station's mode switch right
+    after it was taken for PX4's offboard-loss failsafe. The autopilot's own stamps measure the gap:
+    no link trouble, the switch is the ground station's. (A gap that is long on its clock too still
+    is: test_autopilot_failsafe_after_outage_then_land.)"""
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}, "failsafe": {"stale_grace_s": 5.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 3.0)
+    assert d.phase == Phase.FLY
+    for _ in range(120):                                      # 1.2 s of wall: nothing, its clock stopped
+        clock.advance(0.01)
+        d.tick(clock())
+    assert d.phase == Phase.STALE
+    ap.t_ms += 16
+    fly(d, ap, clock, 0.5)                                    # back, its clock moving on from where it was
+    assert d.phase == Phase.FLY
+    ap.custom_mode = HOLD
+    ap.heartbeat()
+    fly(d, ap, clock, 1.0, stop_on_exit=False)
+    assert d.exit_code == 1 and "pilot or a ground station" in d.exit_reason, d.exit_reason
+
+
 def test_autopilot_failsafe_after_outage_then_land():
     d, ap, clock = make({"trajectory": {"duration_s": 30.0},
                          "failsafe": {"after_link_loss": "land", "link_trouble_min_s": 0.3}})

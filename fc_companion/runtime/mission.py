@@ -77,6 +77,7 @@ class Mission:
         self.engage_t: float | None = None
         self.fly_t_offset = 0.0
         self.stale_since: float | None = None
+        self.stale_stamp_ms: int | None = None      # the last sample's stamp when the state went stale
         self.consecutive_errors = 0
         self.signal: int | None = None
         self.engage_ack_hb: int | None = None
@@ -624,6 +625,7 @@ class Mission:
             # shorter episode (a stall of this process under load: 0.55 s of autopilot time at a
             # 5x speed-up) is the pilot's or a ground station's
             self.stale_since = now
+            self.stale_stamp_ms = v.sample.stamp_ms if v.sample is not None else None
             log.warning("state stale (%.0f ms): level hover for %.2f s", d.state_age() * 1e3, fs.stale_grace_s)
             self.set_phase(Phase.STALE, now, "stale state")
             return
@@ -685,8 +687,17 @@ class Mission:
                 self.left_control_mode(now)
             return
         if d.state_age() <= fs.stale_state_s:
-            log.info("state fresh again after %.0f ms", (now - self.stale_since) * 1e3)
-            if now - self.stale_since + fs.stale_state_s >= fs.link_trouble_min_s:
+            episode = now - self.stale_since + fs.stale_state_s
+            # what the autopilot's own clock says the gap was (its samples' stamps): a SITL starved on
+            # a loaded machine stops its clock with its messages (PX4 SIH at 2.5x: 16 ms of its time in
+            # 0.74 s of wall) — nothing happened to the vehicle, that is no link trouble
+            s_new, s_old = d.view.sample, self.stale_stamp_ms
+            own = None if s_new is None or s_old is None else (s_new.stamp_ms - s_old) / 1000.0
+            if own is not None and 0.0 <= own < episode:
+                episode = own
+            log.info("state fresh again after %.0f ms (%.0f ms of the autopilot's clock between its samples)",
+                     (now - self.stale_since) * 1e3, episode * 1e3)
+            if episode >= fs.link_trouble_min_s:
                 self.last_link_trouble = now      # long enough for the autopilot's own loss timeout
             self.set_phase(Phase.FLY, now, "state fresh")
             return
