@@ -89,8 +89,13 @@ def test_gcs_mode_switch_daemon_yields(sitl, autopilot):
     assert ack is not None and ack.data["result"] == 0, m.explain()
     m.wait(60)
     assert m.rc == 1 and "pilot or a ground station" in m.summary.get("reason", ""), m.explain()
-    after = mode_sequence([x for x in m.modes()][-(len(m.watcher.events) - n):]) if n else []
-    assert CONTROL[autopilot] not in after[1:], (after, m.explain())       # never taken back
+    # the modes the ground station saw from the switch on (the watcher's heartbeat events after it:
+    # slicing m.modes() by the count of all events since took in modes from before the switch)
+    after = mode_sequence([(e.boot_ms, e.data["mode"], e.data["armed"]) for e in m.watcher.events[n:]
+                           if e.kind == "heartbeat"])
+    left = next((i for i, mode in enumerate(after) if mode != CONTROL[autopilot]), None)
+    assert left is not None, (after, m.explain())                          # the switch was seen
+    assert CONTROL[autopilot] not in after[left:], (after, m.explain())    # never taken back
     sent = m.summary["counters"]["sent"]
     assert sent.get("COMMAND_LONG", 0) >= 1
 
