@@ -135,9 +135,6 @@ class VehicleView:
     def mode(self) -> str:
         return mode_name(self.autopilot, self.custom_mode)
 
-    def heartbeat_age(self, now: float) -> float:
-        return math.inf if self.hb_rx_s is None else now - self.hb_rx_s
-
     def heartbeat_age_autopilot(self, mono_s: float) -> float | None:
         """How far the autopilot's own clock (its stamps, extrapolated only since the newest one
         arrived) has advanced since its last heartbeat; None without stamps on both sides (or across

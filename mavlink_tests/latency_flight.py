@@ -22,10 +22,12 @@ tick (daemon ``_link_delay``). Real-time flights on a shared machine: the ratios
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 from mavlink_tests.faults import FAST_LAND, SIM_PAPER, check_records, start_mission
 from mavlink_tests.harness import REPO, ProcessGroup
+from mavlink_tests.sitl import machine_busy
 
 _log = logging.getLogger(__name__)
 
@@ -91,8 +93,6 @@ def load_time_factor() -> tuple[float, str]:
     half speed the same stall is half as long on the vehicle's clock, and the link's delay is doubled
     in wall time (``delay_args``) so that on the vehicle's clock — where the daemon runs (loop.clock
     autopilot) — the flight is the same one. ``FC_LATENCY_TIME_FACTOR`` forces a value."""
-    import os
-    from mavlink_tests.sitl import machine_busy
     forced = os.environ.get("FC_LATENCY_TIME_FACTOR")
     if forced:
         return float(forced), "FC_LATENCY_TIME_FACTOR"

@@ -562,10 +562,7 @@ def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_
     ts = max(mpc.sample_time_s, periods * control_period_s)
     horizon_s = mpc.horizon * mpc.sample_time_s
     n_p = max(mpc.control_horizon, int(round(horizon_s / ts)))
-    if not rates:
-        # attitude mode: the autopilot's attitude loop replaces the rotational laws, left as configured
-        lam[3:], ki[3:], beta[3:], kmax[3:] = sl.lam.as_tuple()[3:], sl.k_i.as_tuple()[3:], \
-            sl.beta.as_tuple()[3:], mpc.k_max.as_tuple()[3:]
+    # (rotational entries 3–5: as configured unless rates mode scaled roll/pitch above)
     new = dataclasses.replace(
         base,
         sliding=dataclasses.replace(sl, lam=Channels.of(*lam), k_i=Channels.of(*ki), beta=Channels.of(*beta)),

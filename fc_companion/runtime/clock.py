@@ -32,11 +32,12 @@ class AutopilotClock:
         self.min_baseline_s = min_baseline_s
         self.default_rate = default_rate
         self.rate_bounds = rate_bounds
+        self.generation = -1                 # counts resets: stamps of before are void
         self.reset()
 
     def reset(self) -> None:
         """Forget everything (the autopilot rebooted: its time starts again from zero)."""
-        self.generation = getattr(self, "generation", -1) + 1   # counts resets: stamps of before are void
+        self.generation += 1
         self._samples: deque[tuple[float, float]] = deque()   # (mono, autopilot s), increasing
         self._rate = self.default_rate
         self._origin: tuple[float, float] | None = None       # (mono, autopilot s) before any stamp
