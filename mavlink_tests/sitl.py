@@ -36,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import fcntl
+import math
 import os
 import re
 import shutil
@@ -559,7 +560,7 @@ class GcsWatcher:
         tb = getattr(m, "time_boot_ms", None)
         with self._cond:
             if tb is not None and comp == self.target[1]:
-                self.last_boot_ms = int(tb)
+                self.last_boot_ms = newest_boot_ms(self.last_boot_ms, int(tb))
                 self.clock.add(wall, int(tb))
             if mid == 0 and comp == self.target[1]:
                 if self.peer is None or self.peer != addr:
@@ -705,6 +706,15 @@ class GcsWatcher:
 # message ids carrying time_boot_ms (what the watcher parses for the clock)
 _HAS_BOOT_MS = {2: True, 24: False, 30: True, 31: True, 32: True, 33: True, 62: True, 65: True, 74: False,
                 83: True, 85: True, 36: False}
+
+
+def newest_boot_ms(last: int | None, tb: int) -> int:
+    """The autopilot's clock as the newest time_boot_ms seen: some messages carry an older sample's
+    time (PX4 sends one at 1 Hz 180 ms behind its clock), which must not step it back; a stamp far
+    behind (> 5 s) is a reboot and starts the clock again."""
+    if last is None or tb >= last or tb < last - 5000:
+        return tb
+    return last
 
 
 def _udp_bound(port: int, host: str = "127.0.0.1") -> socket.socket:
@@ -1014,6 +1024,7 @@ class StreamProbe:
         self.boot_span: dict[str, list] = {}
         self.raw_counts: dict[int, int] = {}
         self.raw_span: dict[int, list] = {}
+        self.raw_stamps: dict[int, list] = {}
         self.log: list = []
         self.clock = ClockSamples()
         self.last_boot_ms: int | None = None
@@ -1037,6 +1048,7 @@ class StreamProbe:
                     sp = self.raw_span.setdefault(msgid, [self.last_boot_ms, self.last_boot_ms, 0])
                     sp[1] = self.last_boot_ms
                     sp[2] += 1
+                    self.raw_stamps.setdefault(msgid, []).append(self.last_boot_ms)
         return self.parser.parse(data)
 
     def pump(self, seconds: float, on=None) -> None:
@@ -1056,7 +1068,7 @@ class StreamProbe:
         self.counts[tp] = self.counts.get(tp, 0) + 1
         tb = getattr(m, "time_boot_ms", None)
         if tb is not None and m.get_srcComponent() == 1:
-            self.last_boot_ms = int(tb)
+            self.last_boot_ms = newest_boot_ms(self.last_boot_ms, int(tb))
             self.clock.add(now, int(tb))
         self.first_wall.setdefault(tp, now - self.t0)
         if self.last_boot_ms is not None:
@@ -1109,6 +1121,7 @@ class StreamProbe:
     def reset_rates(self) -> None:
         self.boot_span.clear()
         self.raw_span.clear()
+        self.raw_stamps.clear()
 
     def rates_per_boot_s(self, min_count: int = 3) -> dict[str, float]:
         """Messages per second of the autopilot's clock, per type name (first to last sighting)."""
@@ -1118,8 +1131,43 @@ class StreamProbe:
         """The same per message id (from the frame headers: also ids pymavlink does not know)."""
         return _span_rates(self.raw_span, min_count)
 
+    def raw_stream_rates(self, min_count: int = 4) -> dict[int, float]:
+        """The rate of each stream while it flows, per message id, on the autopilot's clock (see
+        ``flowing_rates``): a stream that skips a slot (PX4 sends SYS_STATUS only when vehicle_status,
+        cpuload or battery_status has been updated since the last one: a starved PX4 misses some of
+        its 5 Hz slots) keeps its rate, where count / span falls."""
+        return flowing_rates(self.raw_stamps, min_count)
 
-_Api = StreamProbe          # the probes' name for it
+
+def flowing_rates(stamps_ms: dict, min_count: int = 4, window_ms: float = 200.0) -> dict:
+    """Per key: frames per second of the clock whose stamps (ms) are given, as k / the median span of
+    k successive intervals, k the fewest that cover ``window_ms`` at the median interval. The median
+    leaves out the slots a sender skipped (a span with a skip is long: at most k x the skipped
+    fraction of the spans have one); the k intervals average out the stamps' jitter (a stamp is the
+    last clock reading seen on arrival: a 100 Hz stream's intervals read 4 to 16 ms). Keys with
+    fewer than ``min_count`` stamps get no figure."""
+    out = {}
+    for key, st in stamps_ms.items():
+        if len(st) < min_count:
+            continue
+        pos = [b - a for a, b in zip(st, st[1:]) if b > a]
+        if not pos:
+            continue
+        k = max(1, math.ceil(window_ms / _median(pos)))
+        if len(st) <= k:
+            if st[-1] > st[0]:
+                out[key] = (len(st) - 1) / ((st[-1] - st[0]) / 1000.0)
+            continue
+        span = _median([st[i + k] - st[i] for i in range(len(st) - k)])
+        if span > 0:
+            out[key] = k / (span / 1000.0)
+    return out
+
+
+def _median(xs: list) -> float:
+    xs = sorted(xs)
+    n = len(xs)
+    return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
 
 
 def _span_rates(spans: dict, min_count: int) -> dict:

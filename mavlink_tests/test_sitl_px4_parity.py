@@ -9,8 +9,11 @@ same client code on PX4 SIH's API port (14540, in its namespace) and on fc-sim's
 * parameters the same way: INT32 values bytewise in param_value (MAV_SYS_ID = 01 00 00 00), REAL32
   floats, a REAL32 write of an INT32 parameter ignored, a bytewise INT32 write echoed.
 
-PX4 runs at PX4_SIM_SPEED_FACTOR 1 and fc-sim at --speedup 1; rates are counted on each autopilot's
-own clock (time_boot_ms), so a loaded machine does not move them."""
+PX4 runs at PX4_SIM_SPEED_FACTOR 1 and fc-sim at --speedup 1; a stream's rate is 1 / the median interval
+between its frames on each autopilot's own clock (time_boot_ms), so a loaded machine does not move it:
+a starved PX4 skips slots of some streams (SYS_STATUS goes out only when vehicle_status, cpuload or
+battery_status was updated since the last one: 4.1 Hz by count / span beside two busy loops, its
+configured 5 Hz by the median). The count / span figures are recorded too."""
 from __future__ import annotations
 
 import struct
@@ -109,11 +112,14 @@ def test_api_streams_start_up_and_parameters_match_px4(sitl, procs, tmp_path, re
         for p in (px4, simp):
             p.reset_rates()
         _pump_both((px4, simp), WINDOW_S)
-        rp, rs = px4.raw_rates_per_boot_s(), simp.raw_rates_per_boot_s()
+        rp, rs = px4.raw_stream_rates(), simp.raw_stream_rates()
         seen_px4 = {i for i in px4.raw_counts if i not in NOT_STREAMS}
         seen_sim = {i for i in simp.raw_counts if i not in NOT_STREAMS}
         record_property("rates_px4", {k: round(v, 2) for k, v in sorted(rp.items())})
         record_property("rates_sim", {k: round(v, 2) for k, v in sorted(rs.items())})
+        for name, p in (("px4", px4), ("sim", simp)):
+            record_property(f"count_rates_{name}",
+                            {k: round(v, 2) for k, v in sorted(p.raw_rates_per_boot_s().items())})
         assert seen_sim <= seen_px4, ("the sim streams what PX4 does not", seen_sim - seen_px4)
         assert seen_px4 - seen_sim <= set(NOT_MODELLED), ("PX4 streams what the sim neither models nor lists",
                                                           seen_px4 - seen_sim - set(NOT_MODELLED))
