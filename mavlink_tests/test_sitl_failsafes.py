@@ -19,10 +19,11 @@ import time
 
 import pytest
 
-from mavlink_tests.sitl_flight import PX4_SENSOR_LOSS, mode_sequence, start_mission
+from mavlink_tests.markers import REFLOWN_ON_PX4_SENSOR_LOSS
+from mavlink_tests.sitl_flight import mode_sequence, start_mission
 
 pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300),
-              pytest.mark.flaky(reruns=1, only_rerun=[PX4_SENSOR_LOSS])]
+              REFLOWN_ON_PX4_SENSOR_LOSS]
 
 # the speed-up of these flights: PX4 SIH at 3x lost its simulated baro and compass mid-flight in 2 of
 # 2 runs ("No valid data from Baro 0", blind land), at 5x in none of the idle runs

@@ -81,7 +81,7 @@ def test_a_px4_sensor_loss_is_tagged_in_the_failure_message():
     assert PX4_SENSOR_LOSS not in _mission("INFO  [commander] Armed by external command\n").explain()
 
 
-def test_only_a_tagged_failure_is_rerun_and_only_once(tmp_path):
+def test_only_a_tagged_failure_is_rerun_and_at_most_twice(tmp_path):
     import os
     import subprocess
     import sys
@@ -90,9 +90,10 @@ def test_only_a_tagged_failure_is_rerun_and_only_once(tmp_path):
     from mavlink_tests.harness import REPO
     (tmp_path / "test_scratch.py").write_text(textwrap.dedent('''
         import pytest
+        from mavlink_tests.markers import REFLOWN_ON_PX4_SENSOR_LOSS
         from mavlink_tests.sitl_flight import PX4_SENSOR_LOSS
-        pytestmark = [pytest.mark.flaky(reruns=1, only_rerun=[PX4_SENSOR_LOSS])]
-        N = {"lost_once": 0, "lost_twice": 0, "other": 0}
+        pytestmark = [REFLOWN_ON_PX4_SENSOR_LOSS]
+        N = {"lost_once": 0, "lost_twice": 0, "lost_always": 0, "other": 0}
 
         def test_lost_once():
             N["lost_once"] += 1
@@ -100,6 +101,10 @@ def test_only_a_tagged_failure_is_rerun_and_only_once(tmp_path):
 
         def test_lost_twice():
             N["lost_twice"] += 1
+            assert N["lost_twice"] > 2, PX4_SENSOR_LOSS + ": PX4 lost its simulated baro/compass"
+
+        def test_lost_always():
+            N["lost_always"] += 1
             assert False, PX4_SENSOR_LOSS + ": PX4 lost its simulated baro/compass"
 
         def test_other_failure():
@@ -111,5 +116,6 @@ def test_only_a_tagged_failure_is_rerun_and_only_once(tmp_path):
                         "--rootdir", str(tmp_path), str(tmp_path)], capture_output=True, text=True, cwd=tmp_path,
                        env=env, timeout=120)
     tail = r.stdout.strip().splitlines()[-1]
-    # lost once: rerun, passes; lost twice: rerun once, fails; any other failure: never rerun
-    assert "2 failed, 1 passed, 2 rerun" in tail, r.stdout[-3000:]
+    # lost once: re-flown, passes; lost twice: re-flown twice, passes; lost every time: re-flown
+    # twice, fails; any other failure: never re-flown
+    assert "2 failed, 2 passed, 5 rerun" in tail, r.stdout[-3000:]

@@ -10,10 +10,11 @@ import json
 
 import pytest
 
-from mavlink_tests.sitl_flight import PX4_SENSOR_LOSS, figures, mode_sequence, start_mission
+from mavlink_tests.markers import REFLOWN_ON_PX4_SENSOR_LOSS
+from mavlink_tests.sitl_flight import figures, mode_sequence, start_mission
 
 pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300),
-              pytest.mark.flaky(reruns=1, only_rerun=[PX4_SENSOR_LOSS])]
+              REFLOWN_ON_PX4_SENSOR_LOSS]
 
 # the nominal speed-up of each mode (halved on a busy machine: sitl.load_speedup): a stall of the
 # daemon at 5x is 5x longer in the autopilot's time, and in rates mode the held rate command
