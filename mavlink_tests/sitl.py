@@ -42,6 +42,7 @@ import re
 import shutil
 import signal
 import socket
+import statistics
 import struct
 import subprocess
 import sys
@@ -1153,21 +1154,16 @@ def flowing_rates(stamps_ms: dict, min_count: int = 4, window_ms: float = 200.0)
         pos = [b - a for a, b in zip(st, st[1:]) if b > a]
         if not pos:
             continue
-        k = max(1, math.ceil(window_ms / _median(pos)))
+        k = max(1, math.ceil(window_ms / statistics.median(pos)))
         if len(st) <= k:
             if st[-1] > st[0]:
                 out[key] = (len(st) - 1) / ((st[-1] - st[0]) / 1000.0)
             continue
-        span = _median([st[i + k] - st[i] for i in range(len(st) - k)])
+        span = statistics.median([st[i + k] - st[i] for i in range(len(st) - k)])
         if span > 0:
             out[key] = k / (span / 1000.0)
     return out
 
-
-def _median(xs: list) -> float:
-    xs = sorted(xs)
-    n = len(xs)
-    return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
 
 
 def _span_rates(spans: dict, min_count: int) -> dict:
