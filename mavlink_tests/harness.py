@@ -106,11 +106,13 @@ class ManagedProcess:
         return self.proc.returncode
 
     def stdout_text(self) -> str:
-        self._out.flush()
+        if not self._out.closed:            # closed once the process was stopped: all on disk
+            self._out.flush()
         return self.stdout_path.read_text(errors="replace")
 
     def stderr_text(self) -> str:
-        self._err.flush()
+        if not self._err.closed:
+            self._err.flush()
         return self.stderr_path.read_text(errors="replace")
 
 

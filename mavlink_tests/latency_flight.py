@@ -92,7 +92,8 @@ def load_time_factor() -> tuple[float, str]:
     the torque law on the vehicle's clock, and the flight left its envelope in about half the runs; at
     half speed the same stall is half as long on the vehicle's clock, and the link's delay is doubled
     in wall time (``delay_args``) so that on the vehicle's clock — where the daemon runs (loop.clock
-    autopilot) — the flight is the same one. ``FC_LATENCY_TIME_FACTOR`` forces a value."""
+    autopilot) — the flight is the same one, and so is the wait for it (``fly``).
+    ``FC_LATENCY_TIME_FACTOR`` forces a value."""
     forced = os.environ.get("FC_LATENCY_TIME_FACTOR")
     if forced:
         return float(forced), "FC_LATENCY_TIME_FACTOR"
@@ -117,7 +118,7 @@ def fly(group: ProcessGroup, tmp_path: Path, case: dict, name: str, delayed: boo
                       trajectory=traj, daemon_overrides=case["overrides"],
                       linkem_args=delay_args(time_factor) if delayed else None,
                       gcs=False, name=name, nice=FLIGHT_NICE, sim_speedup=None if time_factor == 1.0 else time_factor)
-    rc = m.wait_daemon(case["timeout"])
+    rc = m.wait_daemon(case["timeout"] / time_factor)      # the case's wait is on the vehicle's clock
     st = m.linkem.stop() if m.linkem is not None else None
     m.stop_sim()
     s = m.daemon_summary()

@@ -4,12 +4,14 @@ scripted autopilot whose clock runs in its messages' time_boot_ms."""
 from __future__ import annotations
 
 import socket
+import sys
+import time
 
 import pytest
 
 from fc_common.mav import mavlink2 as M
 from fc_common.mav import new_mav
-from mavlink_tests.harness import free_udp_port
+from mavlink_tests.harness import ManagedProcess, free_udp_port
 from mavlink_tests.sitl import StreamProbe, flowing_rates, newest_boot_ms
 
 
@@ -57,3 +59,17 @@ def test_the_probe_clock_does_not_step_back_on_an_older_sample_but_restarts_on_a
     assert newest_boot_ms(14_192, 14_012) == 14_192          # PX4's 1 Hz message 180 ms behind
     assert newest_boot_ms(14_192, 14_200) == 14_200
     assert newest_boot_ms(60_000, 1_200) == 1_200            # a reboot
+
+
+def test_a_stopped_process_still_shows_its_output(tmp_path):
+    """What a failing flight shows is read after the process was stopped (its files closed): the
+    latency test's FlightFailed lost its daemon log to "flush of closed file" when the wait timed out."""
+    p = ManagedProcess([sys.executable, "-c", "import sys, time; print('out'); print('err', file=sys.stderr); "
+                        "sys.stdout.flush(); sys.stderr.flush(); time.sleep(30)"], "sleeper", tmp_path)
+    try:
+        deadline = time.monotonic() + 10
+        while "err" not in p.stderr_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        p.stop()
+    assert "err" in p.stderr_text() and "out" in p.stdout_text()

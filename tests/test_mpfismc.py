@@ -379,7 +379,9 @@ def test_a_stall_of_the_sample_stream_does_not_kick_the_rate_command(cfg, fuzzy)
     assert kick_off > 4.0 * kick and kick_off > 1.0, (kick, kick_off)
     # the filter left moving with the ramp of its input (held, it would have come to rest)
     assert abs(c._filt[0].v) > 0.05 and abs(held._filt[0].v) < 0.01
-    # a short interval (jitter) is not a gap: the ordinary hold
-    b2, a2, _ = _gap_flight(cfg, fuzzy, 0.04)
-    b3, a3, _ = _gap_flight(cfg, fuzzy, 0.04, gap_handling=False)
-    assert a2 == a3
+    # a short interval (jitter) is not a gap: the ordinary hold, also over 3 periods (0.06 s < 0.1 s:
+    # a jittery link's refused samples leave such intervals)
+    for short_s in (0.04, 0.06):
+        b2, a2, _ = _gap_flight(cfg, fuzzy, short_s)
+        b3, a3, _ = _gap_flight(cfg, fuzzy, short_s, gap_handling=False)
+        assert a2 == a3, short_s

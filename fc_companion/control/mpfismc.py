@@ -48,6 +48,9 @@ def check_inputs(t: float, state: VehicleState, ref: Reference) -> None:
         raise ValueError("non-finite state or reference: command refused, controller unchanged")
 
 
+# the shortest interval between samples taken for a gap of the stream (README fidelity 19)
+GAP_MIN_S = 0.1
+
 class MPFISMC:
     """The paper's controller. With ``cfg.mpc.enabled`` and ``cfg.fuzzy.enabled`` false it is the
     fixed-gain ISMC-BL baseline (gains ``cfg.sliding.k_fixed``, slopes ``cfg.sliding.lam``)."""
@@ -61,8 +64,12 @@ class MPFISMC:
         self.cfg = cfg
         self.name = name or ("mpfismc_bl" if cfg.mpc.enabled or cfg.fuzzy.enabled else "ismc_bl")
         self.dt_nominal = control_period_s
-        # an interval longer than this between samples is a gap of the stream, not its jitter
-        self._gap_s = 2.5 * control_period_s
+        # an interval longer than this between samples is a gap of the stream (a stalled link or
+        # autopilot: PX4 SIH 0.26-0.36 s), not its jitter. The floor keeps a link's jitter out: at
+        # 50 +/- 20 ms each way (fc-linkem) samples refused as out of order leave intervals of 20-60
+        # ms, and with the first-order hold over those the paper's torque flight rang up in y
+        # (3.3-3.65 m in 4 of 5 flights at half real time; 0.86 m with such intervals held)
+        self._gap_s = max(2.5 * control_period_s, GAP_MIN_S)
         sl = cfg.sliding
         self._lam = sl.lam.as_tuple()
         self._ki = sl.k_i.as_tuple()
