@@ -106,8 +106,12 @@ def test_attitude_rate_and_torque_steps_tracked(procs, tmp_path):
 
 
 def _scripted_run(procs, path, seed: int):
+    # the sim waits for every echo (lockstep.timeout_s 30 s, not 0.25): deterministic lockstep is the
+    # property here, and a client starved for 0.25 s on a busy machine would let the sim step alone
+    # (its timeout fallback: tested below)
     sim = start_sim(procs, path, lockstep=True, seed=seed,
-                    sets=AIR + ("disturbances.dryden.enabled=true", "disturbances.dryden.intensity=moderate"))
+                    sets=AIR + ("disturbances.dryden.enabled=true", "disturbances.dryden.intensity=moderate",
+                                "lockstep.timeout_s=30"))
     c = sim.api
     hover = _hover(c)
 
@@ -119,6 +123,7 @@ def _scripted_run(procs, path, seed: int):
     fly_lockstep(c, 3.0, policy, engage_at_s=0.2)
     time.sleep(0.3)
     assert sim.stop() == 0
+    assert sim.summary()["lockstep_stats"]["missed_steps"] == 0
     return (path / "truth.csv").read_bytes()
 
 
