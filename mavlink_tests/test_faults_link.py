@@ -135,7 +135,10 @@ def test_outage_autopilot_failsafe_then_land_or_resume(procs, tmp_path, after, r
     s = m.daemon_summary()
     log_text = m.daemon_log()
     out = {d: st[d]["dropped_outage"] for d in ("a_to_b", "b_to_a")}
-    assert out["a_to_b"] >= 150 and out["b_to_a"] >= 40, st    # 2 s of 100 Hz states; setpoints until the failsafe
+    # 2 s of 100 Hz states, and the daemon's setpoints until its own stale failsafe, cut: how many of
+    # those it sent in the outage is its tick rate meanwhile (75-78 idle, 38 beside two busy loops),
+    # not the property; that none got through is (the sim's failsafe ~1 s after its last one, below)
+    assert out["a_to_b"] >= 150 and out["b_to_a"] > 0, st
     frames = sim_tlog(m.sim_dir / "sim.tlog")
     truth = truth_rows(m.sim_dir / "truth.csv")
     changes = mode_changes(truth)
