@@ -171,7 +171,9 @@ def test_outage_autopilot_failsafe_then_land_or_resume(procs, tmp_path, after, r
         offb = [t for t, mn, sb in reqs if (mn, sb) == (6, 0)]
         assert len(offb) == 1, reqs                       # re-engaged once, through the lifecycle:
         t_off = offb[0]
-        assert sum(1 for t in sps if t_off - 0.55 <= t < t_off) >= 40   # setpoints streamed before asking
+        # setpoints streamed before asking (PX4 wants a stream, > 2 Hz, before OFFBOARD): 55 in the
+        # 0.55 s idle; the count is the daemon's tick rate, so the bound is PX4's rule with a margin
+        assert sum(1 for t in sps if t_off - 0.55 <= t < t_off) >= 5
         assert [c[1:] for c in changes] == [("HOLD", "OFFBOARD"), ("OFFBOARD", "HOLD"), ("HOLD", "OFFBOARD"),
                                             ("OFFBOARD", "LAND"), ("LAND", "HOLD")], changes
         assert s["flight"]["t_end_s"] >= 9.9                # the trajectory time went on to its end
