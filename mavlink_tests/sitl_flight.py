@@ -27,8 +27,9 @@ LINKEM_PORT = 14600            # inside the namespace: the daemon's side of fc-l
 # PX4 SITL's loss of its simulated sensors at arming (README "Known limits", an upstream defect of
 # this build): the tag that a failing SITL test's message carries when the autopilot's own log shows
 # it, on which — and on nothing else — the test is re-flown, each time from a fresh boot, at most
-# PX4_SENSOR_LOSS_REFLIGHTS times (mavlink_tests/markers.py; pytest-rerunfailures ``only_rerun``; reruns are counted in pytest's
-# summary). Two: it came on a flight and on its one re-flight in a row (idle, 2026-12-17).
+# PX4_SENSOR_LOSS_REFLIGHTS times (mavlink_tests/markers.py; pytest-rerunfailures ``only_rerun``;
+# reruns are counted in pytest's summary). Two: it came on a flight and on its one re-flight in a
+# row (idle, 2026-12-17).
 PX4_SENSOR_LOSS = "PX4-SITL-SENSOR-LOSS"
 PX4_SENSOR_LOSS_REFLIGHTS = 2
 PX4_SENSOR_LOSS_SIGNS = ("Preflight Fail: No valid data from Baro", "Preflight Fail: No valid data from Compass")

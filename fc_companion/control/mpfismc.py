@@ -51,6 +51,7 @@ def check_inputs(t: float, state: VehicleState, ref: Reference) -> None:
 # the shortest interval between samples taken for a gap of the stream (README fidelity 19)
 GAP_MIN_S = 0.1
 
+
 class MPFISMC:
     """The paper's controller. With ``cfg.mpc.enabled`` and ``cfg.fuzzy.enabled`` false it is the
     fixed-gain ISMC-BL baseline (gains ``cfg.sliding.k_fixed``, slopes ``cfg.sliding.lam``)."""
