@@ -85,9 +85,18 @@ class FlightFailed(RuntimeError):
 FLIGHT_NICE = {"sim": -5, "linkem": -5, "daemon": -5}
 
 
+# CPU pressure (60 s, 10 s) from which the latency flights run at half real time: lower than the SITL
+# flights' (45 %, 75 %), the torque flight at real time being the suite's most timing-sensitive one.
+# Idle suite runs read 14-23 % at these tests, busy ones 40-82 %: in busy run c2 the torque flight
+# found the pressure under 45 % / 75 % (the attitude flight just before it: 47 % / 66 %), flew at
+# real time beside the busy loops and tipped past 1 rad.
+LATENCY_BUSY_PRESSURE = (0.30, 0.50)
+
+
 def load_time_factor() -> tuple[float, str]:
     """The real-time factor the test's flights run at, and why: 1 (real time) on a machine with cores
-    to spare, 0.5 when the CPU is contended (mavlink_tests/sitl.py machine_busy). Beside two busy
+    to spare, 0.5 when the CPU is contended (mavlink_tests/sitl.py machine_busy, at
+    LATENCY_BUSY_PRESSURE). Beside two busy
     loops the scheduler's latency — tens of ms at a time, which no niceness removed — is a stall of
     the torque law on the vehicle's clock, and the flight left its envelope in about half the runs; at
     half speed the same stall is half as long on the vehicle's clock, and the link's delay is doubled
@@ -97,7 +106,7 @@ def load_time_factor() -> tuple[float, str]:
     forced = os.environ.get("FC_LATENCY_TIME_FACTOR")
     if forced:
         return float(forced), "FC_LATENCY_TIME_FACTOR"
-    busy, why = machine_busy()
+    busy, why = machine_busy(*LATENCY_BUSY_PRESSURE)
     return (0.5, f"{why}: busy, half real time") if busy else (1.0, why)
 
 

@@ -101,12 +101,12 @@ def cpu_pressure() -> dict[str, float] | None:
     return None
 
 
-def machine_busy() -> tuple[bool, str]:
-    """Whether the CPU is contended (CPU pressure ≥ 45 % over 60 s or ≥ 75 % over 10 s; without PSI,
-    a load above 1.5 per core), and the figures that say so."""
+def machine_busy(p60: float = BUSY_CPU_PRESSURE_60S, p10: float = BUSY_CPU_PRESSURE_10S) -> tuple[bool, str]:
+    """Whether the CPU is contended (CPU pressure ≥ ``p60`` over 60 s or ≥ ``p10`` over 10 s, by
+    default 45 % and 75 %; without PSI, a load above 1.5 per core), and the figures that say so."""
     p = cpu_pressure()
     if p is not None:
-        busy = p["avg60"] >= BUSY_CPU_PRESSURE_60S or p["avg10"] >= BUSY_CPU_PRESSURE_10S
+        busy = p["avg60"] >= p60 or p["avg10"] >= p10
         return busy, f"CPU pressure {p['avg60']:.0%} over 60 s, {p['avg10']:.0%} over 10 s"
     per_core = os.getloadavg()[0] / (os.cpu_count() or 1)
     return per_core >= 1.5, f"load {per_core:.2f} per core (1 min)"

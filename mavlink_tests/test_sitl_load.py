@@ -119,3 +119,14 @@ def test_only_a_tagged_failure_is_rerun_and_at_most_twice(tmp_path):
     # lost once: re-flown, passes; lost twice: re-flown twice, passes; lost every time: re-flown
     # twice, fails; any other failure: never re-flown
     assert "2 failed, 2 passed, 5 rerun" in tail, r.stdout[-3000:]
+
+
+def test_latency_flights_halve_their_speed_at_a_lower_pressure_than_the_sitl_flights(monkeypatch):
+    from mavlink_tests import latency_flight
+    monkeypatch.delenv("FC_LATENCY_TIME_FACTOR", raising=False)
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: {"avg10": 0.60, "avg60": 0.40})   # busy loops, a lull
+    assert sitl.load_speedup(5.0)[0] == 5.0                  # not busy by the SITL flights' rule
+    f, why = latency_flight.load_time_factor()
+    assert f == 0.5 and "busy" in why                        # but the torque flight's
+    monkeypatch.setattr(sitl, "cpu_pressure", lambda: {"avg10": 0.21, "avg60": 0.18})   # an idle suite
+    assert latency_flight.load_time_factor()[0] == 1.0
