@@ -91,23 +91,27 @@ FLIGHT_NICE = {"sim": -5, "linkem": -5, "daemon": -5}
 # found the pressure under 45 % / 75 % (the attitude flight just before it: 47 % / 66 %), flew at
 # real time beside the busy loops and tipped past 1 rad.
 LATENCY_BUSY_PRESSURE = (0.30, 0.50)
+# the factor then: a quarter. At half real time the torque flight still tipped past 1 rad in a busy
+# suite run (2026-12-17, after the gap rule's fix; 4 of 4 within 0.87 m beside two busy loops alone);
+# at a quarter, 2 of 2 within 1.44 m at 82 % CPU pressure
+BUSY_TIME_FACTOR = 0.25
 
 
 def load_time_factor() -> tuple[float, str]:
     """The real-time factor the test's flights run at, and why: 1 (real time) on a machine with cores
-    to spare, 0.5 when the CPU is contended (mavlink_tests/sitl.py machine_busy, at
+    to spare, BUSY_TIME_FACTOR when the CPU is contended (mavlink_tests/sitl.py machine_busy, at
     LATENCY_BUSY_PRESSURE). Beside two busy
     loops the scheduler's latency — tens of ms at a time, which no niceness removed — is a stall of
-    the torque law on the vehicle's clock, and the flight left its envelope in about half the runs; at
-    half speed the same stall is half as long on the vehicle's clock, and the link's delay is doubled
-    in wall time (``delay_args``) so that on the vehicle's clock — where the daemon runs (loop.clock
+    the torque law on the vehicle's clock, and the flight left its envelope in about half the runs;
+    slowed down, the same stall is that much shorter on the vehicle's clock, and the link's delay is
+    scaled in wall time (``delay_args``) so that on the vehicle's clock — where the daemon runs (loop.clock
     autopilot) — the flight is the same one, and so is the wait for it (``fly``).
     ``FC_LATENCY_TIME_FACTOR`` forces a value."""
     forced = os.environ.get("FC_LATENCY_TIME_FACTOR")
     if forced:
         return float(forced), "FC_LATENCY_TIME_FACTOR"
     busy, why = machine_busy(*LATENCY_BUSY_PRESSURE)
-    return (0.5, f"{why}: busy, half real time") if busy else (1.0, why)
+    return (BUSY_TIME_FACTOR, f"{why}: busy, {BUSY_TIME_FACTOR:g}x real time") if busy else (1.0, why)
 
 
 def delay_args(time_factor: float) -> list[str]:

@@ -6,8 +6,8 @@ the link really was delayed (every datagram through the emulator's delay, TIMESY
 bound; without prediction both tip past 1 rad within 1-2 s and the envelope hands back). The ISE
 ratios against the same flight without the emulator (issue 10's target: within 2×) depend on the
 machine's load in real time: ``fc-companion bench --latency`` flies both and reports them. On a busy
-machine the flights run at half real time with the link's delay doubled in wall time (the same flight
-on the sim's clock, on which the daemon runs): ``latency_flight.load_time_factor``."""
+machine the flights run at a quarter of real time with the link's delay scaled in wall time (the same
+flight on the sim's clock, on which the daemon runs): ``latency_flight.load_time_factor``."""
 from __future__ import annotations
 
 import json
@@ -21,12 +21,12 @@ pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 _log = logging.getLogger(__name__)
 
 
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(700)      # a quarter of real time on a busy machine
 @pytest.mark.parametrize("name", list(CASES))
 def test_latency_compensated_flight_stays_bounded(procs, tmp_path, name, record_property):
     case = CASES[name]
-    # real time, or half of it on a busy machine (the link's delay scaled: the same flight on the
-    # sim's clock, a scheduler stall half as long on it): latency_flight.load_time_factor
+    # real time, or a quarter of it on a busy machine (the link's delay scaled: the same flight on
+    # the sim's clock, a scheduler stall a quarter as long on it): latency_flight.load_time_factor
     factor, why = load_time_factor()
     late = fly(procs, tmp_path, case, f"{name}-delayed", delayed=True, time_factor=factor)
     record_property(name, json.dumps(late))

@@ -127,6 +127,6 @@ def test_latency_flights_halve_their_speed_at_a_lower_pressure_than_the_sitl_fli
     monkeypatch.setattr(sitl, "cpu_pressure", lambda: {"avg10": 0.60, "avg60": 0.40})   # busy loops, a lull
     assert sitl.load_speedup(5.0)[0] == 5.0                  # not busy by the SITL flights' rule
     f, why = latency_flight.load_time_factor()
-    assert f == 0.5 and "busy" in why                        # but the torque flight's
+    assert f == latency_flight.BUSY_TIME_FACTOR == 0.25 and "busy" in why                        # but the torque flight's
     monkeypatch.setattr(sitl, "cpu_pressure", lambda: {"avg10": 0.21, "avg60": 0.18})   # an idle suite
     assert latency_flight.load_time_factor()[0] == 1.0
