@@ -1024,8 +1024,7 @@ class StreamProbe:
         self.counts: dict[str, int] = {}
         self.boot_span: dict[str, list] = {}
         self.raw_counts: dict[int, int] = {}
-        self.raw_span: dict[int, list] = {}
-        self.raw_stamps: dict[int, list] = {}
+        self.raw_stamps: dict[int, list] = {}      # per message id: the clock at each frame
         self.log: list = []
         self.clock = ClockSamples()
         self.last_boot_ms: int | None = None
@@ -1046,9 +1045,6 @@ class StreamProbe:
             if sysid == self.target:
                 self.raw_counts[msgid] = self.raw_counts.get(msgid, 0) + 1
                 if self.last_boot_ms is not None:
-                    sp = self.raw_span.setdefault(msgid, [self.last_boot_ms, self.last_boot_ms, 0])
-                    sp[1] = self.last_boot_ms
-                    sp[2] += 1
                     self.raw_stamps.setdefault(msgid, []).append(self.last_boot_ms)
         return self.parser.parse(data)
 
@@ -1121,7 +1117,6 @@ class StreamProbe:
     # -- figures
     def reset_rates(self) -> None:
         self.boot_span.clear()
-        self.raw_span.clear()
         self.raw_stamps.clear()
 
     def rates_per_boot_s(self, min_count: int = 3) -> dict[str, float]:
@@ -1130,7 +1125,7 @@ class StreamProbe:
 
     def raw_rates_per_boot_s(self, min_count: int = 3) -> dict[int, float]:
         """The same per message id (from the frame headers: also ids pymavlink does not know)."""
-        return _span_rates(self.raw_span, min_count)
+        return _span_rates({k: (st[0], st[-1], len(st)) for k, st in self.raw_stamps.items()}, min_count)
 
     def raw_stream_rates(self, min_count: int = 4) -> dict[int, float]:
         """The rate of each stream while it flows, per message id, on the autopilot's clock (see
