@@ -11,6 +11,7 @@ daemon (its own arguments, e.g. an outage), inside the namespace too.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -41,6 +42,28 @@ def px4_sensor_loss(run) -> bool:
         return False
     text = run.stdout_text()
     return any(sign in text for sign in PX4_SENSOR_LOSS_SIGNS)
+
+
+def px4_sensor_loss_tag(run) -> str:
+    """The tag's line for a failure message, or "" when the run's log does not show the loss."""
+    return (f"{PX4_SENSOR_LOSS}: PX4 lost its simulated baro/compass (upstream; README Known limits)\n"
+            if px4_sensor_loss(run) else "")
+
+
+@contextlib.contextmanager
+def tagged_on_px4_sensor_loss(run):
+    """For a test that talks to PX4 without a Mission (whose explain() tags it): an assertion failing
+    inside, while PX4's own log shows the sensor loss, fails again with the tag in front (so it is
+    re-flown under REFLOWN_ON_PX4_SENSOR_LOSS); any other failure passes through unchanged. After an
+    arm and disarm the loss shows in the streams: SYS_STATUS at vehicle_status's 2 Hz, GPS_RAW_INT at
+    1 Hz, no SCALED_PRESSURE (CI, 2026-12-17; reproduced in 1 of 12 parity runs two at a time)."""
+    try:
+        yield
+    except AssertionError as e:
+        tag = px4_sensor_loss_tag(run)
+        if not tag:
+            raise
+        raise AssertionError(tag + str(e)) from e
 
 
 @dataclass
@@ -101,9 +124,7 @@ class Mission:
         """What a failing assertion shows: the daemon's stderr tail, the modes, the autopilot's log."""
         err = self.daemon.stderr_text()
         lines = [ln for ln in err.splitlines() if " DEBUG " not in ln][-40:]
-        tag = (f"{PX4_SENSOR_LOSS}: PX4 lost its simulated baro/compass (upstream; README Known limits)\n"
-               if px4_sensor_loss(self.run) else "")
-        return tag + ("daemon rc %s: %s\n--- speed-up %sx (%s)\n--- daemon\n%s\n--- modes %s\n--- %s\n%s" % (
+        return px4_sensor_loss_tag(self.run) + ("daemon rc %s: %s\n--- speed-up %sx (%s)\n--- daemon\n%s\n--- modes %s\n--- %s\n%s" % (
             self.rc, self.summary.get("reason"), self.speedup, self.speedup_why, "\n".join(lines), self.modes(),
             self.autopilot, self.run.log_tail(30)))
 

@@ -81,6 +81,28 @@ def test_a_px4_sensor_loss_is_tagged_in_the_failure_message():
     assert PX4_SENSOR_LOSS not in _mission("INFO  [commander] Armed by external command\n").explain()
 
 
+def test_a_px4_test_without_a_mission_is_tagged_only_on_the_loss():
+    """The parity test arms PX4 itself: its assertion fails with the tag in front when, and only when,
+    PX4's log shows the loss; other exceptions are never touched."""
+    from mavlink_tests.sitl_flight import PX4_SENSOR_LOSS, tagged_on_px4_sensor_loss
+    lost = _Run("INFO  [commander] Disarmed by external command\n"
+                "WARN  [health_and_arming_checks] Preflight Fail: No valid data from Compass 0\n")
+    with pytest.raises(AssertionError) as e:
+        with tagged_on_px4_sensor_loss(lost):
+            assert False, "rates differ"
+    assert str(e.value).startswith(PX4_SENSOR_LOSS) and "rates differ" in str(e.value)
+    with pytest.raises(AssertionError) as e:
+        with tagged_on_px4_sensor_loss(_Run("INFO  [commander] Disarmed by external command\n")):
+            assert False, "rates differ"
+    assert PX4_SENSOR_LOSS not in str(e.value)
+    with pytest.raises(TimeoutError) as e:
+        with tagged_on_px4_sensor_loss(lost):
+            raise TimeoutError("no heartbeat")
+    assert PX4_SENSOR_LOSS not in str(e.value)
+    with tagged_on_px4_sensor_loss(lost):
+        pass
+
+
 def test_only_a_tagged_failure_is_rerun_and_at_most_twice(tmp_path):
     import os
     import subprocess

@@ -25,9 +25,13 @@ import pytest
 from fc_common.mav import mavlink2 as M
 from fc_common.params import encode_param_value
 from mavlink_tests.harness import free_udp_port
+from mavlink_tests.markers import REFLOWN_ON_PX4_SENSOR_LOSS
 from mavlink_tests.sitl import PREARM_BIT, PX4_API_PORT, StreamProbe
+from mavlink_tests.sitl_flight import tagged_on_px4_sensor_loss
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(240)]
+# the test arms and disarms PX4: its upstream sensor loss at arming can come (README Known limits)
+pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(240),
+              REFLOWN_ON_PX4_SENSOR_LOSS]
 
 # PX4's onboard-link messages the sim does not send, and why
 NOT_MODELLED = {
@@ -74,63 +78,64 @@ def test_api_streams_start_up_and_parameters_match_px4(sitl, procs, tmp_path, re
     port = free_udp_port()
     simp = StreamProbe(port)
     try:
-        # each one's start-up probed from its own boot (the sim started only when PX4's is done: on a
-        # loaded machine PX4's can take longer than the sim's 4 s refusal window)
-        got = {"px4": _start_up(px4, 60)}
-        procs.start([sys.executable, "-m", "sim.cli", "--link", f"udpout:127.0.0.1:{port}", "--log-dir",
-                     str(tmp_path / "sim"), "--log-level", "warning"], "fc-sim")
-        got["sim"] = _start_up(simp, 60)
-        for name, g in got.items():
-            assert g["first_arm"] == M.MAV_RESULT_TEMPORARILY_REJECTED, (name, g)
-            st = g["first_status"]
-            assert not st.onboard_control_sensors_present & PREARM_BIT, name
-            assert not st.onboard_control_sensors_enabled & PREARM_BIT, name
-            assert not st.onboard_control_sensors_health & PREARM_BIT, name
-            assert g["healthy"] is not None and g["armed"] == M.MAV_RESULT_ACCEPTED, (name, g)
-            assert g["disarmed"] == M.MAV_RESULT_ACCEPTED, (name, g)
-        # parameters: types and bytes
-        params = {}
-        for name, p in (("px4", px4), ("sim", simp)):
-            params[name] = {n: p.param_get(n) for n in ("MAV_SYS_ID", "COM_OBL_RC_ACT", "COM_OF_LOSS_T",
-                                                         "MPC_THR_HOVER", "MIS_TAKEOFF_ALT")}
-        for n in ("MAV_SYS_ID", "COM_OBL_RC_ACT", "COM_OF_LOSS_T", "MPC_THR_HOVER", "MIS_TAKEOFF_ALT"):
-            (tp, raw, val), (ts, raws, vals) = params["px4"][n], params["sim"][n]
-            assert tp == ts, (n, tp, ts)
-            if tp == M.MAV_PARAM_TYPE_INT32:
-                assert raw == struct.pack("<i", int(val)) and raws == struct.pack("<i", int(vals)), n
-            else:
-                assert tp == M.MAV_PARAM_TYPE_REAL32 and raw == struct.pack("<f", val), n
-        assert params["px4"]["MAV_SYS_ID"][1] == params["sim"]["MAV_SYS_ID"][1] == b"\x01\x00\x00\x00"
-        for name, p in (("px4", px4), ("sim", simp)):
-            p.send(M.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", 4.0, M.MAV_PARAM_TYPE_REAL32))
-            echo = p.wait("PARAM_VALUE", 2.0, cond=lambda m: "COM_OBL_RC_ACT" in str(m.param_id))
-            assert echo is None, (name, "a REAL32 write of an INT32 parameter must be ignored")
-            p.send(M.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", encode_param_value(4, 6, True), 6))
-            echo = p.wait("PARAM_VALUE", 3.0, cond=lambda m: "COM_OBL_RC_ACT" in str(m.param_id))
-            assert echo is not None and struct.pack("<f", echo.param_value) == struct.pack("<i", 4), name
-        # streams: ids and rates over the same window, each on its own clock
-        for p in (px4, simp):
-            p.reset_rates()
-        _pump_both((px4, simp), WINDOW_S)
-        rp, rs = px4.raw_stream_rates(), simp.raw_stream_rates()
-        seen_px4 = {i for i in px4.raw_counts if i not in NOT_STREAMS}
-        seen_sim = {i for i in simp.raw_counts if i not in NOT_STREAMS}
-        record_property("rates_px4", {k: round(v, 2) for k, v in sorted(rp.items())})
-        record_property("rates_sim", {k: round(v, 2) for k, v in sorted(rs.items())})
-        for name, p in (("px4", px4), ("sim", simp)):
-            record_property(f"count_rates_{name}",
-                            {k: round(v, 2) for k, v in sorted(p.raw_rates_per_boot_s().items())})
-        assert seen_sim <= seen_px4, ("the sim streams what PX4 does not", seen_sim - seen_px4)
-        assert seen_px4 - seen_sim <= set(NOT_MODELLED), ("PX4 streams what the sim neither models nor lists",
-                                                          seen_px4 - seen_sim - set(NOT_MODELLED))
-        assert set(CORE.values()) <= seen_sim
-        bad = {}
-        for mid in seen_sim:
-            if mid not in rp or mid not in rs:
-                bad[mid] = (rp.get(mid), rs.get(mid))
-            elif abs(rs[mid] - rp[mid]) > 0.2 * rp[mid]:
-                bad[mid] = (round(rp[mid], 2), round(rs[mid], 2))
-        assert not bad, ("rates differ by more than 20 % (px4, sim)", bad)
+        with tagged_on_px4_sensor_loss(px4_run):
+            # each one's start-up probed from its own boot (the sim started only when PX4's is done: on a
+            # loaded machine PX4's can take longer than the sim's 4 s refusal window)
+            got = {"px4": _start_up(px4, 60)}
+            procs.start([sys.executable, "-m", "sim.cli", "--link", f"udpout:127.0.0.1:{port}", "--log-dir",
+                         str(tmp_path / "sim"), "--log-level", "warning"], "fc-sim")
+            got["sim"] = _start_up(simp, 60)
+            for name, g in got.items():
+                assert g["first_arm"] == M.MAV_RESULT_TEMPORARILY_REJECTED, (name, g)
+                st = g["first_status"]
+                assert not st.onboard_control_sensors_present & PREARM_BIT, name
+                assert not st.onboard_control_sensors_enabled & PREARM_BIT, name
+                assert not st.onboard_control_sensors_health & PREARM_BIT, name
+                assert g["healthy"] is not None and g["armed"] == M.MAV_RESULT_ACCEPTED, (name, g)
+                assert g["disarmed"] == M.MAV_RESULT_ACCEPTED, (name, g)
+            # parameters: types and bytes
+            params = {}
+            for name, p in (("px4", px4), ("sim", simp)):
+                params[name] = {n: p.param_get(n) for n in ("MAV_SYS_ID", "COM_OBL_RC_ACT", "COM_OF_LOSS_T",
+                                                             "MPC_THR_HOVER", "MIS_TAKEOFF_ALT")}
+            for n in ("MAV_SYS_ID", "COM_OBL_RC_ACT", "COM_OF_LOSS_T", "MPC_THR_HOVER", "MIS_TAKEOFF_ALT"):
+                (tp, raw, val), (ts, raws, vals) = params["px4"][n], params["sim"][n]
+                assert tp == ts, (n, tp, ts)
+                if tp == M.MAV_PARAM_TYPE_INT32:
+                    assert raw == struct.pack("<i", int(val)) and raws == struct.pack("<i", int(vals)), n
+                else:
+                    assert tp == M.MAV_PARAM_TYPE_REAL32 and raw == struct.pack("<f", val), n
+            assert params["px4"]["MAV_SYS_ID"][1] == params["sim"]["MAV_SYS_ID"][1] == b"\x01\x00\x00\x00"
+            for name, p in (("px4", px4), ("sim", simp)):
+                p.send(M.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", 4.0, M.MAV_PARAM_TYPE_REAL32))
+                echo = p.wait("PARAM_VALUE", 2.0, cond=lambda m: "COM_OBL_RC_ACT" in str(m.param_id))
+                assert echo is None, (name, "a REAL32 write of an INT32 parameter must be ignored")
+                p.send(M.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", encode_param_value(4, 6, True), 6))
+                echo = p.wait("PARAM_VALUE", 3.0, cond=lambda m: "COM_OBL_RC_ACT" in str(m.param_id))
+                assert echo is not None and struct.pack("<f", echo.param_value) == struct.pack("<i", 4), name
+            # streams: ids and rates over the same window, each on its own clock
+            for p in (px4, simp):
+                p.reset_rates()
+            _pump_both((px4, simp), WINDOW_S)
+            rp, rs = px4.raw_stream_rates(), simp.raw_stream_rates()
+            seen_px4 = {i for i in px4.raw_counts if i not in NOT_STREAMS}
+            seen_sim = {i for i in simp.raw_counts if i not in NOT_STREAMS}
+            record_property("rates_px4", {k: round(v, 2) for k, v in sorted(rp.items())})
+            record_property("rates_sim", {k: round(v, 2) for k, v in sorted(rs.items())})
+            for name, p in (("px4", px4), ("sim", simp)):
+                record_property(f"count_rates_{name}",
+                                {k: round(v, 2) for k, v in sorted(p.raw_rates_per_boot_s().items())})
+            assert seen_sim <= seen_px4, ("the sim streams what PX4 does not", seen_sim - seen_px4)
+            assert seen_px4 - seen_sim <= set(NOT_MODELLED), ("PX4 streams what the sim neither models nor lists",
+                                                              seen_px4 - seen_sim - set(NOT_MODELLED))
+            assert set(CORE.values()) <= seen_sim
+            bad = {}
+            for mid in seen_sim:
+                if mid not in rp or mid not in rs:
+                    bad[mid] = (rp.get(mid), rs.get(mid))
+                elif abs(rs[mid] - rp[mid]) > 0.2 * rp[mid]:
+                    bad[mid] = (round(rp[mid], 2), round(rs[mid], 2))
+            assert not bad, ("rates differ by more than 20 % (px4, sim)", bad)
     finally:
         px4.close()
         simp.close()
