@@ -165,7 +165,10 @@ def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", sp
     if link_via is not None:
         linkem = run.spawn([sys.executable, "-m", "sim.linkem", "--a", f"udpin:127.0.0.1:{run.api_port}",
                             "--b", f"udpout:127.0.0.1:{LINKEM_PORT}", "--stats", str(run.run_dir / "linkem.json"),
-                            *link_via], "fc-linkem", cwd=REPO)
+                            *link_via], "fc-linkem", cwd=REPO, nice=DAEMON_NICE)
+        # the link emulator stands for the radio between them: at the daemon's priority (as the
+        # latency flights run it, latency_flight.FLIGHT_NICE), not at the busy loops' — starved, it
+        # would add its own queueing delay to the link it emulates
         port = LINKEM_PORT
     daemon = run.spawn(daemon_command(autopilot, log_dir, mode=mode, port=port, sets=sets, config=config,
                                       connect=connect), "fc-companion", env={"PYTHONPATH": str(REPO)}, cwd=REPO,

@@ -13,6 +13,7 @@ daemon started together, faster than real time:
 Times are compared on the autopilot's own clock (time_boot_ms as its ground station saw it)."""
 from __future__ import annotations
 
+import os
 import signal
 import struct
 import time
@@ -123,6 +124,8 @@ def test_link_outage_ends_in_a_safe_state(sitl, autopilot, record_property):
     # (15 s of the autopilot's at 5x) from a moment well into the hover
     m = start_mission(sitl, autopilot, f"{autopilot}-outage", speedup=SPEEDUP[autopilot], adapt_to_load=True, sets=("trajectory.duration_s=41",),
                       link_via=["--outage-on-signal", "3"])
+    # the emulated link runs at the daemon's priority (a busy machine must not starve the "radio")
+    assert os.getpriority(os.PRIO_PROCESS, m.linkem.pid) == os.getpriority(os.PRIO_PROCESS, m.daemon.pid)
     _engaged(m)
     time.sleep(1.0)
     m.linkem.signal(signal.SIGUSR1)
