@@ -98,15 +98,14 @@ BUSY_TIME_FACTOR = 0.25
 
 
 def load_time_factor() -> tuple[float, str]:
-    """The real-time factor the test's flights run at, and why: 1 (real time) on a machine with cores
-    to spare, BUSY_TIME_FACTOR when the CPU is contended (mavlink_tests/sitl.py machine_busy, at
-    LATENCY_BUSY_PRESSURE). Beside two busy
-    loops the scheduler's latency — tens of ms at a time, which no niceness removed — is a stall of
-    the torque law on the vehicle's clock, and the flight left its envelope in about half the runs;
-    slowed down, the same stall is that much shorter on the vehicle's clock, and the link's delay is
-    scaled in wall time (``delay_args``) so that on the vehicle's clock — where the daemon runs (loop.clock
-    autopilot) — the flight is the same one, and so is the wait for it (``fly``).
-    ``FC_LATENCY_TIME_FACTOR`` forces a value."""
+    """The real-time factor the test's flights run at, and why: 1 (real time) on a machine with cores to
+    spare, BUSY_TIME_FACTOR when the CPU is contended (mavlink_tests/sitl.py machine_busy, at
+    LATENCY_BUSY_PRESSURE). Beside two busy loops the scheduler's latency — tens of ms at a time, which
+    no niceness removed — is a stall of the torque law on the vehicle's clock, and the flight left its
+    envelope in about half the runs; slowed down, the same stall is that much shorter on the vehicle's
+    clock, and the link's delay is scaled in wall time (``delay_args``) so that on the vehicle's clock —
+    where the daemon runs (loop.clock autopilot) — the flight is the same one, and so is the wait for it
+    (``fly``). ``FC_LATENCY_TIME_FACTOR`` forces a value."""
     forced = os.environ.get("FC_LATENCY_TIME_FACTOR")
     if forced:
         return float(forced), "FC_LATENCY_TIME_FACTOR"

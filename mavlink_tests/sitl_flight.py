@@ -124,9 +124,10 @@ class Mission:
         """What a failing assertion shows: the daemon's stderr tail, the modes, the autopilot's log."""
         err = self.daemon.stderr_text()
         lines = [ln for ln in err.splitlines() if " DEBUG " not in ln][-40:]
-        return px4_sensor_loss_tag(self.run) + ("daemon rc %s: %s\n--- speed-up %sx (%s)\n--- daemon\n%s\n--- modes %s\n--- %s\n%s" % (
+        body = "daemon rc %s: %s\n--- speed-up %sx (%s)\n--- daemon\n%s\n--- modes %s\n--- %s\n%s" % (
             self.rc, self.summary.get("reason"), self.speedup, self.speedup_why, "\n".join(lines), self.modes(),
-            self.autopilot, self.run.log_tail(30)))
+            self.autopilot, self.run.log_tail(30))
+        return px4_sensor_loss_tag(self.run) + body
 
 
 def daemon_command(autopilot: str, log_dir: Path, *, mode: str, port: int | None = None, sets=(),

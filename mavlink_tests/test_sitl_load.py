@@ -143,7 +143,7 @@ def test_only_a_tagged_failure_is_rerun_and_at_most_twice(tmp_path):
     assert "2 failed, 2 passed, 5 rerun" in tail, r.stdout[-3000:]
 
 
-def test_latency_flights_halve_their_speed_at_a_lower_pressure_than_the_sitl_flights(monkeypatch):
+def test_latency_flights_slow_down_at_a_lower_pressure_than_the_sitl_flights(monkeypatch):
     from mavlink_tests import latency_flight
     monkeypatch.delenv("FC_LATENCY_TIME_FACTOR", raising=False)
     monkeypatch.setattr(sitl, "cpu_pressure", lambda: {"avg10": 0.60, "avg60": 0.40})   # busy loops, a lull
