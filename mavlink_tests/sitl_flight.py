@@ -166,7 +166,11 @@ def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", sp
     if link_via is not None:
         linkem = run.spawn([sys.executable, "-m", "sim.linkem", "--a", f"udpin:127.0.0.1:{run.api_port}",
                             "--b", f"udpout:127.0.0.1:{LINKEM_PORT}", "--stats", str(run.run_dir / "linkem.json"),
-                            *link_via], "fc-linkem", cwd=REPO, nice=DAEMON_NICE)
+                            "--stats-interval", "3600", *link_via], "fc-linkem", cwd=REPO, nice=DAEMON_NICE)
+        # its stats file only at start and exit: fc-linkem rewrites it (mkstemp + rename) inside its
+        # forwarding loop, and a rename on a disk busy with the suite's other writes blocked it for
+        # ~0.5 s once a second (ArduPilot's samples in 0.53-0.57 s bursts, 1 s apart, the outage
+        # flight's state stale in the climb at 5x; idle run k1, 2026-12-18)
         # the link emulator stands for the radio between them: at the daemon's priority (as the
         # latency flights run it, latency_flight.FLIGHT_NICE), not at the busy loops' — starved, it
         # would add its own queueing delay to the link it emulates

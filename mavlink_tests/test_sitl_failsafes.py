@@ -124,9 +124,10 @@ def test_link_outage_ends_in_a_safe_state(sitl, autopilot, record_property):
     # (15 s of the autopilot's at 5x) from a moment well into the hover
     m = start_mission(sitl, autopilot, f"{autopilot}-outage", speedup=SPEEDUP[autopilot], adapt_to_load=True, sets=("trajectory.duration_s=41",),
                       link_via=["--outage-on-signal", "3"])
-    # the emulated link runs at the daemon's priority (a busy machine must not starve the "radio")
-    assert os.getpriority(os.PRIO_PROCESS, m.linkem.pid) == os.getpriority(os.PRIO_PROCESS, m.daemon.pid)
     _engaged(m)
+    # the emulated link runs at the daemon's priority (a busy machine must not starve the "radio");
+    # read once both are flying (right after the spawn, `nice` may not have run yet)
+    assert os.getpriority(os.PRIO_PROCESS, m.linkem.pid) == os.getpriority(os.PRIO_PROCESS, m.daemon.pid)
     time.sleep(1.0)
     m.linkem.signal(signal.SIGUSR1)
     m.wait(180)
