@@ -516,6 +516,18 @@ class LinkConfig:
     stream_budget_fraction: float = param(0.5, lo=0.05, hi=1.0,
                                           doc="serial links: fraction of the baud rate the state stream may use "
                                               "(the control rate is capped to fit)")
+    stream_rate_min_fraction: float = param(
+        0.8, lo=0.0, hi=1.0,
+        doc="each state message (ODOMETRY, or ATTITUDE_QUATERNION and LOCAL_POSITION_NED apart) must come at this "
+            "fraction of the control rate or more, on the autopilot's clock (the controller ticks on each state: "
+            "its sample period is what the outer-loop design's hold and crossover bounds assume); below it the "
+            "daemon warns and asks again; 0: not checked")
+    stream_rate_window_s: float = param(1.0, lo=0.1, hi=30.0, unit="s",
+                                        doc="the delivered rate is measured over this much of the autopilot's clock")
+    stream_rate_timeout_s: float = param(
+        5.0, lo=0.5, hi=600.0, unit="s",
+        doc="a state message still below the rate after being asked again for this long: refuse to start "
+            "before arming (exit 1, nothing armed), hand control back in flight (failsafe.action)")
 
 
 @dataclass(frozen=True)

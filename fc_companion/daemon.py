@@ -42,6 +42,7 @@ from .runtime.mission import (ECHO_ONLY_PHASES, EXIT_ABORTED, EXIT_CONFIG, EXIT_
 from .runtime.output import Output
 from .runtime.params import ParamManager
 from .runtime.readiness import Readiness, effective_rate_hz
+from .runtime.stream_rates import StreamRates
 from .runtime.state_file import VehicleState
 from .runtime.records import CSV_COLUMNS, Records
 from .datatypes import Command, Reference
@@ -92,8 +93,12 @@ class Daemon:
         self.timesync = TimeSync()
         self.commands = CommandQueue(lc.command_timeout_s, lc.command_retries)
         self.params = ParamManager(self.view, self._send_param_read, self._send_param_set)
+        self.stream_rates = StreamRates(lc.stream_rate_window_s)
+        self.view.rates = self.stream_rates          # every new state stamp counted (O(1))
         self.readiness = Readiness(self.view, lc.state_source, self.rate_hz, self._send_interval,
-                                   report_every_s=cfg.mission.report_every_s)
+                                   report_every_s=cfg.mission.report_every_s, send_data_stream=self._send_data_stream,
+                                   rates=self.stream_rates, min_rate_fraction=lc.stream_rate_min_fraction,
+                                   rate_timeout_s=lc.stream_rate_timeout_s)
         c = cfg.controller
         self.output = Output(self.link, cfg.output.mode, c.mass_kg, c.gravity_m_s2, cfg.output.hover_thrust,
                              tuple(cfg.output.torque_max_nm))
@@ -101,7 +106,8 @@ class Daemon:
         self.records = Records()
         self.stats = FlightStats()
         self.controllers = ControllerHost(cfg, self.period, self.timesync, self.apclock, self.use_apclock,
-                                          lambda: self.clock_rate, instance=controller)
+                                          lambda: self.clock_rate, instance=controller,
+                                          sample_rate=self.readiness.design_rate_hz)
         self.mission = Mission(MissionParts(cfg, self.dialect, self.view, self.commands, self.params,
                                             self.readiness, self.envelope, self.output, self.mission_clock,
                                             self.controllers, self.send_due_commands,
@@ -175,6 +181,15 @@ class Daemon:
         ts, tc = self._target()
         self.link.send(self.link.mav.command_long_encode(ts, tc, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
                                                          interval_us, 0, 0, 0, 0, 0))
+
+    def _send_data_stream(self, stream_id: int, hz: float, msg_id: int) -> None:
+        """REQUEST_DATA_STREAM for the group that carries ``msg_id`` (the way a router resets it, the
+        way to get it back); the group's other members the daemon had asked off, off again."""
+        ts, tc = self._target()
+        self.link.send(self.link.mav.request_data_stream_encode(ts, tc, stream_id, max(1, int(round(hz))), 1))
+        for mid in self.dialect.data_streams.get(stream_id, ()):
+            if mid != msg_id and mid in self._asked_off:
+                self._send_interval(mid, -1)
 
     def _send_param_read(self, name: str) -> None:
         ts, tc = self._target()
@@ -502,6 +517,9 @@ class Daemon:
         out["startup"] = {"ready_s": None, "timeline": [list(x) for x in m.timeline],
                           "phases": [list(x) for x in m.phases],
                           "arm_refusals": m.arm_refusals}
+        out["state_rates"] = {"messages": self.readiness.rate_summary(),
+                              "needed_hz": round(self.readiness.needed_hz, 2),
+                              "design_rate_hz": self.controllers.design_rate_hz}
         out["envelope"] = self.envelope.limits()
         out["params_changed"] = {k: list(v) for k, v in self.params.changed().items()}
         out["counters"] = {"controller_errors": self.stats.controller_errors,

@@ -88,6 +88,7 @@ class VehicleView:
         self._pos = None               # (stamp_ms, pos, vel, rx)
         self._last_ms: dict[str, int] = {}   # newest autopilot time per stamped message type
         self.saw_odometry = False
+        self.rates = None              # runtime.stream_rates.StreamRates fed with every new state stamp (or None)
         self.counters = Counter()
         self.peer = None               # address of the autopilot's last heartbeat
 
@@ -231,6 +232,8 @@ class VehicleView:
         last = self._last_ms.get(tp)
         if last is None or stamp_ms > last:
             self._last_ms[tp] = stamp_ms
+            if self.rates is not None:
+                self.rates.observe(tp, stamp_ms * 1e-3)
             return "new"
         if stamp_ms == last:
             return "same"
@@ -257,6 +260,8 @@ class VehicleView:
     def _reboot(self) -> list[str]:
         self.counters["reboots"] += 1
         self._last_ms.clear()
+        if self.rates is not None:
+            self.rates.reset()
         self.sample = None
         self._att = self._pos = None
         self.landed_state = 0

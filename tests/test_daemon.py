@@ -46,7 +46,9 @@ class StubController:
 
 def make(overrides=None, controller=None, autopilot=None, key_file=""):
     base = {"trajectory": {"kind": "hover", "duration_s": 1.0, "hover": {"pos_m": [0, 0, 1]}},
-            "loop": {"rate_hz": 100, "calibrate_timer_s": 0.0}, "mission": {"ready_hold_s": 0.0}}
+            "loop": {"rate_hz": 100, "calibrate_timer_s": 0.0}, "mission": {"ready_hold_s": 0.0},
+            # the delivered rate measured over 0.2 s (a start-up waits for one window of it)
+            "link": {"stream_rate_window_s": 0.2}}
     for k, v in (overrides or {}).items():
         base.setdefault(k, {}).update(v) if isinstance(v, dict) else base.__setitem__(k, v)
     cfg = load_mapping(CompanionConfig, base, "test.yaml")
@@ -758,7 +760,8 @@ def test_estimator_reset_re_anchors_the_reference():
 def test_timeouts_follow_the_autopilot_clock_at_a_speedup():
     """A SITL at 5x: 50 ms of autopilot time per 10 ms of wall. The 0.2 s stale-state limit is
     autopilot time: 40 ms of wall without states, not 200."""
-    d, ap, clock = make({"trajectory": {"duration_s": 60.0}})
+    # (one ODOMETRY per 50 ms of its clock: 20 Hz of it, which the rate check would refuse: off here)
+    d, ap, clock = make({"trajectory": {"duration_s": 60.0}, "link": {"stream_rate_min_fraction": 0.0}})
     ap.heartbeat()
     for _ in range(300):                                     # 3 s wall = 15 s autopilot
         clock.advance(0.01)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+from fc_common.mav import mavlink2 as M
 from fc_common.modes import COPTER_MODE_NUMBERS, copter_mode_name
 
 from .base import Dialect
@@ -23,6 +24,12 @@ class ArduPilot(Dialect):
     companion_loss_params = ("FS_GCS_ENABLE",)
     # FS_GCS_ENABLE: what the GCS failsafe (the companion's heartbeats counted) does
     GCS_FS_MODES = {1: ("RTL",), 3: ("SMART_RTL", "RTL"), 4: ("SMART_RTL", "LAND"), 5: ("LAND",)}
+    # Copter 4.7's stream groups (GCS_Mavlink.cpp STREAM_*_msgs) that carry what the daemon reads:
+    # a REQUEST_DATA_STREAM (MAVProxy's, every 15 s) resets each member's interval to its rate.
+    # ATTITUDE_QUATERNION is in none (a router leaves it alone); ODOMETRY is refused altogether.
+    data_streams = {M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                                 M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+                    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,)}
 
     def mode_name(self, custom_mode: int) -> str:
         return copter_mode_name(custom_mode)

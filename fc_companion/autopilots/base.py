@@ -39,6 +39,9 @@ class Dialect:
     companion_loss_params: tuple[str, ...] = ()
     # streams asked for once (an autopilot without them refuses; the daemon does without)
     optional_streams: tuple[tuple[int, str, int], ...] = ()
+    # REQUEST_DATA_STREAM's stream groups the autopilot honours: stream id -> the message ids it
+    # sets (a router's request resets them; the daemon asks for its group again when one starves)
+    data_streams: dict[int, tuple[int, ...]] = {}
 
     def __init__(self, profile):
         self.profile = profile
@@ -78,6 +81,14 @@ class Dialect:
         """The custom modes the autopilot's own failsafe leaves the vehicle in when its companion
         falls silent (from ``companion_loss_params``; empty where unknown)."""
         return set()
+
+    def data_stream_of(self, msg_id: int) -> int | None:
+        """The REQUEST_DATA_STREAM group that carries ``msg_id``, or None (none does, or the
+        autopilot ignores REQUEST_DATA_STREAM)."""
+        for sid, members in self.data_streams.items():
+            if msg_id in members:
+                return sid
+        return None
 
     # ------------------------------------------------------------------ commands and parameters
     def takeoff_params(self, alt_m: float) -> tuple[float, ...]:

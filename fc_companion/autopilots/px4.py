@@ -21,6 +21,9 @@ class Px4(Dialect):
     fence_params = ("GF_ACTION", "GF_MAX_HOR_DIST", "GF_MAX_VER_DIST")
     companion_loss_params = ("COM_OBL_RC_ACT",)
     optional_streams = ((M.MAVLINK_MSG_ID_ESTIMATOR_STATUS, "ESTIMATOR_STATUS", 500_000),)
+    # no stream groups: PX4's mavlink_receiver has no REQUEST_DATA_STREAM handler (a router's
+    # request changes nothing; SET_MESSAGE_INTERVAL is the one way)
+    data_streams: dict[int, tuple[int, ...]] = {}
 
     def mode_name(self, custom_mode: int) -> str:
         return px4_mode_name(custom_mode)

@@ -24,7 +24,8 @@ def _r(v) -> list[float]:
 
 
 class ControllerHost:
-    def __init__(self, cfg, period_s: float, timesync, apclock, use_apclock: bool, rate, instance=None):
+    def __init__(self, cfg, period_s: float, timesync, apclock, use_apclock: bool, rate, instance=None,
+                 sample_rate=None):
         self.cfg = cfg
         self.period_s = period_s
         self.timesync = timesync                # its round trip: the link's delay in the design
@@ -32,6 +33,8 @@ class ControllerHost:
         self.use_apclock = use_apclock
         self.rate = rate                        # () -> the autopilot clock's rate (mission s per wall s)
         self.instance = instance
+        self.sample_rate = sample_rate          # () -> the rate the state is delivered at (Hz), or None
+        self.design_rate_hz: float | None = None   # the sample rate the outer loop was designed for
         self.designed = None                    # the settings the design rule chose (or the configured)
         self.error: Exception | None = None
         self._builder: threading.Thread | None = None
@@ -63,7 +66,16 @@ class ControllerHost:
         rtt = self.timesync.rtt_s
         # the same delay the predictor is told each tick (the daemon's _link_delay): the round trip
         extra = None if rtt is None else rtt * self.rate()
-        designed = apply_design(c, self.cfg.output.mode, self.period_s, extra_delay_s=extra)
+        # the design's sample period (its hold's T/2, its crossover bound): the control period, or
+        # the period of the state as it is delivered when that is longer (the loop ticks on each state)
+        period = self.period_s
+        hz = self.sample_rate() if self.sample_rate is not None else None
+        if hz is not None and hz > 0 and 1.0 / hz > 1.001 * period:
+            log.info("the outer loop designed for the state as delivered: %.1f Hz (control rate %g Hz)", hz,
+                     1.0 / self.period_s)
+            period = 1.0 / hz
+        self.design_rate_hz = round(1.0 / period, 2)
+        designed = apply_design(c, self.cfg.output.mode, period, extra_delay_s=extra)
         if designed is not c:
             log.info("outer loop designed for the inner loop (%s): lambda %s, k_i %s, beta %s, k_max %s, tilt %.3f rad, "
                      "MPC T_s %.3f s", c.inner_loop.source or "controller.inner_loop",

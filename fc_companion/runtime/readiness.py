@@ -15,7 +15,10 @@ from __future__ import annotations
 
 import logging
 
+from collections import Counter
+
 from ..link import M
+from .stream_rates import StreamRates
 
 EST_POS_HORIZ_ABS = 16          # ESTIMATOR_STATUS: absolute horizontal position (GPS)
 
@@ -51,7 +54,8 @@ class Readiness:
     """Tracks the streams and answers "what is still missing?"."""
 
     def __init__(self, view, state_source: str, rate_hz: float, send_interval,
-                 request_every_s: float = 2.0, report_every_s: float = 5.0):
+                 request_every_s: float = 2.0, report_every_s: float = 5.0, send_data_stream=None,
+                 rates: StreamRates | None = None, min_rate_fraction: float = 0.8, rate_timeout_s: float = 5.0):
         self.view = view
         self.state_source = state_source
         self.rate_hz = rate_hz
@@ -65,6 +69,17 @@ class Readiness:
         self._last_report: float | None = None
         self._waiting: set[str] = set()             # what the last report waited for
         self._said: dict[str, float] = {}           # line -> when it was last logged
+        # the delivered rates (runtime/stream_rates.py): what the design needs, and what is asked
+        # again when a state message comes slower
+        self.rates = rates if rates is not None else StreamRates()
+        self.send_data_stream = send_data_stream    # f(stream id, Hz, msg id): REQUEST_DATA_STREAM
+        self.min_rate_fraction = min_rate_fraction
+        self.rate_timeout_s = rate_timeout_s
+        self.slow_lines: list[str] = []              # what is below, as start-up's "waiting for" lines
+        self.slow_episodes: Counter = Counter()     # message -> times it fell below
+        self.re_requests: Counter = Counter()       # message -> times it was asked for again
+        self._slow_since: dict[str, float] = {}
+        self._reasked: dict[str, float] = {}
 
     # ------------------------------------------------------------------ streams
     def seen(self, msg_type: str, now: float) -> None:
@@ -111,6 +126,97 @@ class Readiness:
                 self._asked[msg_id] = now
                 self.send_interval(msg_id, iv)
 
+    # ------------------------------------------------------------------ delivered rates
+    def state_messages(self) -> list[str]:
+        """The messages the vehicle state is made of now."""
+        return ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"] if self._use_att_pos else ["ODOMETRY"]
+
+    @property
+    def needed_hz(self) -> float:
+        """The slowest a state message may come: ``link.stream_rate_min_fraction`` of the control
+        rate (with phase lock the controller ticks on each new state: its sample period, the one
+        the outer-loop design's hold and crossover bounds assume)."""
+        return self.min_rate_fraction * self.rate_hz
+
+    def design_rate_hz(self) -> float:
+        """The rate the controller's samples come at: the control rate, or the slowest state
+        message's delivered rate when that is below it."""
+        got = [self.rates.rate(n) for n in self.state_messages()]
+        got = [g for g in got if g is not None]
+        return min([self.rate_hz, *got])
+
+    def rates_unmeasured(self) -> list[str]:
+        """State messages without a full window of their rate yet (start-up waits for one)."""
+        if self.min_rate_fraction <= 0:
+            return []
+        return [n for n in self.state_messages() if n in self.last_rx and self.rates.rate(n) is None]
+
+    def rate_cause(self, name: str) -> str:
+        need = self.needed_hz
+        flowing = [(n, r) for n in self.state_messages() if n != name
+                   for r in (self.rates.rate(n),) if r is not None and r >= need]
+        router = ("a router's stream-rate request (REQUEST_DATA_STREAM sets an autopilot's stream groups: for "
+                  "MAVProxy its --streamrate option, 4 Hz by default; --streamrate -1 leaves the rates alone)")
+        if flowing:
+            n, r = flowing[0]
+            return f"{router}, as {n} still comes at {r:.0f} Hz; or the link's bandwidth"
+        return f"the link's bandwidth, or {router}"
+
+    def rate_text(self, name: str, hz: float) -> str:
+        return (f"{name} delivered at {hz:.1f} Hz of the autopilot's clock, below the {self.needed_hz:.0f} Hz the "
+                f"control design needs (wanted {self.rate_hz:g} Hz); likely cause: {self.rate_cause(name)}")
+
+    def check_rates(self, now: float) -> str | None:
+        """Each state message's delivered rate against what the design needs: one that falls below
+        is said (a warning naming it, its rate and the likely cause) and asked for again at once, both
+        ways (SET_MESSAGE_INTERVAL; and the stream group that carries it where the dialect has
+        groups: REQUEST_DATA_STREAM), then every ``request_every_s`` while it stays below. Returns
+        the reason when one stayed below for ``rate_timeout_s`` after being asked again (start-up
+        refuses, a flight hands back), else None; ``slow_lines`` says what is below."""
+        self.slow_lines = []
+        if self.min_rate_fraction <= 0:
+            return None
+        need = self.needed_hz
+        expired = None
+        for name in self.state_messages():
+            hz = self.rates.rate(name)
+            since = self._slow_since.get(name)
+            if hz is None or hz >= need:
+                if since is not None and hz is not None:
+                    log.info("%s delivered at %.1f Hz again (%.1f s below %.0f Hz)", name, hz, now - since, need)
+                    del self._slow_since[name]
+                continue
+            if since is None:
+                since = self._slow_since[name] = now
+                self.slow_episodes[name] += 1
+                log.warning("%s: asking for it again", self.rate_text(name, hz))
+                self._reask(name, now)
+            elif now - self._reasked.get(name, -1e18) >= self.request_every_s:
+                self._reask(name, now)
+            self.slow_lines.append(f"waiting for {name} at {need:.0f} Hz or more: {hz:.1f} Hz delivered")
+            if expired is None and now - since >= self.rate_timeout_s:
+                expired = f"{self.rate_text(name, hz)}; still below {now - since:.0f} s after asking for it again"
+        return expired
+
+    def _reask(self, name: str, now: float) -> None:
+        msg_id = getattr(M, "MAVLINK_MSG_ID_" + name)
+        self._reasked[name] = now
+        self.re_requests[name] += 1
+        hz = self.rate_hz
+        group = self.view.dialect.data_stream_of(msg_id)
+        if group is not None and self.send_data_stream is not None:
+            self.send_data_stream(group, hz, msg_id)
+        self._asked[msg_id] = now
+        self.send_interval(msg_id, int(round(1e6 / hz)))
+
+    def rate_summary(self) -> dict:
+        out = {}
+        for name in self.rates.names():
+            st = self.rates.stats(name) or {}
+            out[name] = {**st, "wanted_hz": self.rate_hz, "needed_hz": round(self.needed_hz, 2),
+                         "below_episodes": self.slow_episodes[name], "re_requests": self.re_requests[name]}
+        return out
+
     # ------------------------------------------------------------------ what is missing
     def missing(self, now: float, state_fresh: bool, params_missing: list[str], need_prearm: bool,
                 need_global: bool = False) -> list[str]:
@@ -128,6 +234,10 @@ class Readiness:
             else:
                 out.append("waiting for ODOMETRY: no state yet" if "ODOMETRY" not in self.last_rx
                            else "waiting for a fresh ODOMETRY")
+        else:
+            out += self.slow_lines
+            out += [f"waiting for a full {self.rates.window_s:g} s of {n} to measure its rate"
+                    for n in self.rates_unmeasured()]
         if params_missing:
             out.append("waiting for parameters " + ", ".join(params_missing))
         if v.sensors_ok is None:

@@ -41,6 +41,9 @@ class Phase(enum.Enum):
 # an autopilot mode: preparing, arming, taking off, landing, in its failsafe)
 ECHO_ONLY_PHASES = (Phase.PREPARE, Phase.ARM, Phase.TAKEOFF, Phase.LAND, Phase.FAILSAFE)
 STREAMING_PHASES = (Phase.STREAM, Phase.ENGAGE, Phase.FLY, Phase.STALE)
+# phases in which the state's delivered rate is checked (readiness.check_rates): from start-up's
+# preparation to the end of the flight
+RATE_CHECKED_PHASES = (Phase.PREPARE, Phase.ARM, Phase.TAKEOFF, Phase.STREAM, Phase.ENGAGE, Phase.FLY, Phase.STALE)
 
 
 @dataclass
@@ -200,4 +203,9 @@ class MissionCore:
             log.error("autopilot heartbeat lost for %.1f s: stop commanding, keep listening", self.clock.heartbeat_age())
             self.set_phase(Phase.LINK_LOST, now, "heartbeat lost")
             return
+        if ph in RATE_CHECKED_PHASES:
+            starved = self.readiness.check_rates(now)
+            if starved is not None:
+                self.stream_starved(now, starved)
+                return
         self._handlers[ph](now, events)

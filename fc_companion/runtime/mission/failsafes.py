@@ -51,6 +51,15 @@ class Failsafes:
         else:
             self.set_phase(Phase.FAILSAFE, now, why)
 
+    def stream_starved(self, now: float, why: str) -> None:
+        """A state message stayed below the rate the design needs after being asked for again
+        (readiness.check_rates): before anything is armed, refuse to start (nothing armed, exit 1);
+        once armed or flying, hand control back with the reason."""
+        if not self.view.armed and self.engage_t is None:
+            self.exit(EXIT_ABORTED, f"not starting: {why}; nothing armed", now)
+        else:
+            self.hand_back(now, why, self.cfg.failsafe.action)
+
     def _in_stale(self, now, events):
         fs = self.cfg.failsafe
         if not self.in_control_mode():
