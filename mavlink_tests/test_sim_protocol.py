@@ -2,6 +2,7 @@
 stream rates, offboard gating and loss failsafe, missions, timesync."""
 from __future__ import annotations
 
+import json
 import struct
 import time
 
@@ -235,21 +236,54 @@ def test_missions_timesync_system_time(procs, tmp_path):
     assert hp.latitude == round(47.397742e7) and hp.altitude == 488000
 
 
-def test_request_data_stream_and_several_ground_stations(procs, tmp_path):
+def _rate(client, name: str, seconds: float = 1.0) -> float:
+    client.drain()
+    return sum(1 for m in client.collect(seconds) if m.get_type() == name) / seconds
+
+
+def test_request_data_stream_ignored_like_px4_and_several_ground_stations(procs, tmp_path):
+    """PX4 has no REQUEST_DATA_STREAM handler (src/modules/mavlink/mavlink_receiver.cpp): a
+    router's request (MAVProxy's ALL at 4 Hz) changes nothing; SET_MESSAGE_INTERVAL does."""
     from fc_testbed.harness import MavClient
     sim = start_sim(procs, tmp_path / "log")
-    g1 = sim.gcs
-    g1.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 20, 1))   # MAVProxy style
+    api, g1 = sim.api, sim.gcs
+    before = _rate(api, "ODOMETRY")
+    api.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_ALL, 4, 1))      # MAVProxy style
+    g1.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 20, 1))
     time.sleep(0.3)
-    g1.drain()
-    imu = [m for m in g1.collect(1.0) if m.get_type() == "HIGHRES_IMU"]
-    assert 16 <= len(imu) <= 24
+    assert _rate(api, "ODOMETRY") >= 0.8 * before > 0
+    assert not [m for m in g1.collect(1.0) if m.get_type() == "HIGHRES_IMU"]        # not turned on either
     g2 = MavClient()                                    # a second ground station writes to the GCS link
     g2.peer = g1.peer
     g2.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
     assert g2.wait_heartbeat(3.0) is not None          # telemetry now goes to both peers
     assert g1.wait_heartbeat(3.0) is not None
     g2.close()
+    sim.proc.stop()
+    summary = json.loads((tmp_path / "log" / "summary.json").read_text())
+    assert summary["refusals"].get("request_data_stream.ignored") == 2, summary["refusals"]
+
+
+def test_request_data_stream_groups_like_ardupilot(procs, tmp_path):
+    """``request_data_stream: groups``: ArduPilot's way — a group's messages all at the rate asked
+    (POSITION = LOCAL_POSITION_NED + GLOBAL_POSITION_INT), ATTITUDE_QUATERNION in no group."""
+    sim = start_sim(procs, tmp_path / "log", sets=("request_data_stream=groups",))
+    api, g1 = sim.api, sim.gcs
+    for mid in (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+        api.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 20_000, 0, 0, 0, 0, 0))
+    time.sleep(0.3)
+    assert _rate(api, "LOCAL_POSITION_NED") > 40
+    api.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_ALL, 4, 1))      # MAVProxy's
+    time.sleep(0.3)
+    assert _rate(api, "LOCAL_POSITION_NED", 2.0) <= 5
+    assert _rate(api, "ATTITUDE_QUATERNION") > 40
+    api.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000, 0, 0, 0, 0, 0))
+    time.sleep(0.3)
+    assert _rate(api, "LOCAL_POSITION_NED") > 40                                    # asked again: back
+    g1.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 20, 1))
+    time.sleep(0.3)
+    assert 16 <= _rate(g1, "HIGHRES_IMU") <= 24
     g1.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 0, 0))
     time.sleep(0.3)
     g1.drain()

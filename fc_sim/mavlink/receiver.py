@@ -339,6 +339,9 @@ class Receiver:
     def _request_data_stream(self, ln: Link, m) -> None:
         if not self._for_us(m.target_system, m.target_component):
             return
+        if self.cfg.request_data_stream == "ignore":      # PX4: no handler for it
+            self.counters["request_data_stream.ignored"] += 1
+            return
         names = DATA_STREAMS.get(m.req_stream_id)
         if names is None:
             self.counters["request_data_stream.unknown_stream"] += 1
