@@ -25,7 +25,7 @@ carries whole MAVLink frames); datagrams are never split or merged.
 
 Impairments, per direction and independent (:class:`DirectionConfig`), applied in this order:
 outage (scheduled windows from proxy start, nothing passes), Gilbert–Elliott burst loss, random
-drop, queue limit, corruption, rate limit (serialisation at ``rate_bps``), delay + jitter,
+drop, message throttle, queue limit, corruption, rate limit (serialisation at ``rate_bps``), delay + jitter,
 explicit reordering (hold back by ``reorder_ms``), duplication; a datagram whose release would
 fall inside an outage is dropped as well (nothing passes during an outage). Every impairment draws
 from its own ``random.Random`` stream (seeded from the seed, the direction and the impairment's name) once per
@@ -41,7 +41,8 @@ Counters per direction (:class:`Counters`): ``received``, ``forwarded`` (schedul
 duplicates included), ``dropped_random``, ``dropped_burst``, ``dropped_outage``, ``queue_overflow``,
 ``duplicated``, ``corrupted``, ``reordered`` (held back by explicit reordering), ``delayed``
 (released later than received). Invariant:
-``received == forwarded - duplicated + dropped_random + dropped_burst + dropped_outage + queue_overflow``.
+``received == forwarded - duplicated + dropped_random + dropped_burst + dropped_outage + dropped_throttle
++ queue_overflow``.
 The proxy adds ``sent`` (written to the socket), ``send_errors``, ``no_peer`` (no address known
 for a udpin peer yet: discarded), ``pending`` (scheduled, not yet released; discarded at exit) and
 ``out_of_order`` (released after a datagram that arrived later); once everything is released
@@ -78,7 +79,7 @@ from typing import Any, Callable
 
 from fc_common.schema import ConfigError, describe, load_file, load_mapping, param, replace_path
 
-__all__ = ["BurstConfig", "OutageConfig", "DirectionConfig", "LinkemConfig", "Counters",
+__all__ = ["BurstConfig", "OutageConfig", "ThrottleConfig", "DirectionConfig", "LinkemConfig", "Counters",
            "Impairment", "Endpoint", "parse_url", "LinkProxy", "load_config", "build_parser", "main"]
 
 log = logging.getLogger("fc_linkem.linkem")
@@ -119,6 +120,20 @@ class OutageConfig:
 
 
 @dataclass(frozen=True)
+class ThrottleConfig:
+    """One MAVLink message throttled to a rate: what a router's stream-rate request or a link's
+    bandwidth does to one stream while the others flow (e.g. ArduPilot behind MAVProxy:
+    LOCAL_POSITION_NED at 4 Hz, ATTITUDE_QUATERNION untouched). The datagram's first frame's message
+    id is read (MAVLink 1 and 2); within [start_s, start_s + duration_s) from proxy start, a datagram of
+    that id passes only when a 1/rate_hz slot is free, the others are dropped (``dropped_throttle``).
+    No random draw: throttling changes no other impairment's decisions."""
+    msg_id: int = param(lo=0, hi=(1 << 24) - 1, doc="MAVLink message id, e.g. 32 LOCAL_POSITION_NED")
+    rate_hz: float = param(lo=0.0, hi=1e5, unit="Hz", doc="the most that pass per second (0: none)")
+    start_s: float = param(0.0, lo=0.0, hi=1e7, unit="s", doc="from this long after proxy start")
+    duration_s: float = param(0.0, lo=0.0, hi=1e7, unit="s", doc="for this long (0: for ever)")
+
+
+@dataclass(frozen=True)
 class DirectionConfig:
     """Impairments of one direction (a_to_b or b_to_a). All off by default."""
     drop: float = _p(0.0, "independent random loss probability per datagram")
@@ -139,6 +154,8 @@ class DirectionConfig:
     corrupt_kind: str = param("byte", choices=("byte", "bit"),
                               doc="byte: XOR each chosen byte with a random non-zero mask; bit: flip one bit of it")
     outages: tuple[OutageConfig, ...] = param((), doc="scheduled outages (list of {start_s, duration_s})")
+    throttles: tuple[ThrottleConfig, ...] = param((), doc="messages throttled to a rate (list of {msg_id, rate_hz, "
+                                                          "start_s, duration_s})")
     rate_bps: float = param(0.0, lo=0.0, hi=1e11, unit="bit/s",
                             doc="link rate: each datagram occupies the link len*8/rate_bps s (0: unlimited)")
     queue_max: int = param(10_000, lo=0, hi=10_000_000,
@@ -166,7 +183,7 @@ def load_config(path: str | Path | None = None) -> LinkemConfig:
 
 # ---------------------------------------------------------------- the impairment model
 COUNTER_NAMES = ("received", "forwarded", "dropped_random", "dropped_burst", "dropped_outage",
-                 "queue_overflow", "duplicated", "corrupted", "reordered", "delayed")
+                 "queue_overflow", "duplicated", "corrupted", "reordered", "delayed", "dropped_throttle")
 
 
 class Counters:
@@ -223,10 +240,15 @@ class Impairment:
         self._r_reorder = _rng(seed, direction, "reorder")
         self._r_dup = _rng(seed, direction, "duplicate")
         self._r_corrupt = _rng(seed, direction, "corrupt")
+        # msg id -> [start, end, period, next free slot]
+        self._throttles = {t.msg_id: [t.start_s, t.start_s + t.duration_s if t.duration_s > 0 else math.inf,
+                                      1.0 / t.rate_hz if t.rate_hz > 0 else math.inf, -math.inf]
+                           for t in cfg.throttles}
         # nothing to do at all: the fast path
         self.passthrough = (cfg.drop == 0.0 and not self._burst_on and cfg.delay_ms == 0.0
                             and cfg.jitter_ms == 0.0 and cfg.reorder == 0.0 and cfg.duplicate == 0.0
-                            and cfg.corrupt == 0.0 and not cfg.outages and cfg.rate_bps == 0.0)
+                            and cfg.corrupt == 0.0 and not cfg.outages and cfg.rate_bps == 0.0
+                            and not cfg.throttles)
 
     # -- single decisions (each impairment's own stream) -------------------------------------------
     def _burst_lost(self) -> bool:
@@ -266,6 +288,25 @@ class Impairment:
         self._outages = tuple(sorted(self._outages + ((start_s, start_s + duration_s),)))
         self.passthrough = False
 
+    def _throttled(self, data: bytes, now_s: float) -> bool:
+        """The datagram's first frame is of a throttled message whose next slot is not free yet."""
+        n = len(data)
+        if n >= 10 and data[0] == 0xFD:
+            mid = data[7] | data[8] << 8 | data[9] << 16
+        elif n >= 6 and data[0] == 0xFE:
+            mid = data[5]
+        else:
+            return False
+        t = self._throttles.get(mid)
+        if t is None or not t[0] <= now_s < t[1]:
+            return False
+        period = t[2]
+        if now_s < t[3]:
+            return True
+        # the next slot a period on (kept on the grid while the stream is faster than the rate)
+        t[3] = t[3] + period if now_s - t[3] < period else now_s + period
+        return False
+
     def in_outage(self, t: float) -> bool:
         for start, end in self._outages:
             if t < start:
@@ -298,6 +339,9 @@ class Impairment:
             return []
         if lost_random:
             c.dropped_random += 1
+            return []
+        if self._throttles and self._throttled(data, now_s):
+            c.dropped_throttle += 1
             return []
         pending = self._pending
         if self._queue_max:
@@ -636,7 +680,20 @@ def _direction_keys() -> list[tuple[str, str, str, type]]:
     hints = dict(typing.get_type_hints(DirectionConfig))
     hints.update({f"burst.{k}": v for k, v in typing.get_type_hints(BurstConfig).items()})
     return [(key, allowed, doc, hints[key]) for key, allowed, doc in describe(DirectionConfig)
-            if key != "outages"]
+            if key not in ("outages", "throttles")]
+
+
+def _parse_throttle(text: str) -> dict[str, float]:
+    parts = text.split(":")
+    try:
+        if len(parts) not in (2, 4):
+            raise ValueError
+        out = {"msg_id": int(parts[0]), "rate_hz": float(parts[1])}
+        if len(parts) == 4:
+            out.update(start_s=float(parts[2]), duration_s=float(parts[3]))
+        return out
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected MSG_ID:HZ[:START_S:DURATION_S], got {text!r}") from None
 
 
 def _parse_outage(text: str) -> dict[str, float]:
@@ -691,6 +748,10 @@ def build_parser() -> argparse.ArgumentParser:
                        type=_parse_outage, action="append", metavar="START:DUR",
                        help=("scheduled outage START_S:DURATION_S from proxy start, repeatable; replaces "
                              "the config's list" if not prefix else argparse.SUPPRESS))
+        g.add_argument(f"--{prefix}throttle", dest=f"dir_{prefix.rstrip('-') or 'both'}__throttles",
+                       type=_parse_throttle, action="append", metavar="MSG_ID:HZ[:START:DUR]",
+                       help=("throttle one MAVLink message to HZ (from START_S for DURATION_S, 0: for ever), "
+                             "repeatable; replaces the config's list" if not prefix else argparse.SUPPRESS))
     return ap
 
 
@@ -711,7 +772,7 @@ def apply_args(cfg: LinkemConfig, args: argparse.Namespace) -> LinkemConfig:
     for _, who, key, value in overrides:
         dirs = DIRECTIONS if who == "both" else (("a_to_b",) if who == "ab" else ("b_to_a",))
         prefix = "" if who == "both" else f"{who}-"
-        flag = f"--{prefix}{'outage' if key == 'outages' else _flag(key)}"
+        flag = f"--{prefix}{ {'outages': 'outage', 'throttles': 'throttle'}.get(key) or _flag(key)}"
         for d in dirs:
             cfg = _replace(cfg, f"{d}.{key}", value, flag)
     return cfg

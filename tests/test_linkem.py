@@ -42,7 +42,7 @@ def within(value: float, expect: float, sigma: float, k: float = 5.0) -> bool:
 def check_invariant(model: Impairment) -> None:
     c = model.counters
     assert c.received == (c.forwarded - c.duplicated + c.dropped_random + c.dropped_burst
-                          + c.dropped_outage + c.queue_overflow)
+                          + c.dropped_outage + c.dropped_throttle + c.queue_overflow)
 
 
 # ---------------------------------------------------------------- pass-through
@@ -334,7 +334,8 @@ def test_every_counter_moves_with_everything_on():
     m = Impairment(direction(**EVERYTHING), seed=1)
     feed(m, 5000)
     c = m.counters.as_dict()
-    assert all(c[k] > 0 for k in COUNTER_NAMES), c
+    # (the throttle reads MAVLink message ids, which these payloads are not: its own test below)
+    assert all(c[k] > 0 for k in COUNTER_NAMES if k != "dropped_throttle"), c
     check_invariant(m)
 
 
@@ -504,3 +505,29 @@ def test_outage_added_at_run_time_drops_from_then_on():
     got = {k / 10: bool(m.process(b"x", k / 10)) for k in range(5, 20)}
     assert [t for t, ok in got.items() if not ok] == [1.0, 1.1, 1.2, 1.3, 1.4]
     assert m.counters.dropped_outage == 5
+
+
+# ---------------------------------------------------------------- one message throttled
+def test_throttle_one_message_to_a_rate_while_the_others_flow():
+    """ArduPilot behind a router: LOCAL_POSITION_NED (32) at 4 Hz, ATTITUDE_QUATERNION (31) whole;
+    from 1 s for 2 s only; no random draw (the other impairments' decisions unchanged)."""
+    from fc_common.mav import mavlink2 as M
+    mav = M.MAVLink(None, 1, 1)
+    lpos = M.MAVLink_local_position_ned_message(0, 0, 0, 0, 0, 0, 0).pack(mav)
+    att = M.MAVLink_attitude_quaternion_message(0, 1, 0, 0, 0, 0, 0, 0, [0, 0, 0, 0]).pack(mav)
+    m = Impairment(direction(throttles=({"msg_id": 32, "rate_hz": 4.0, "start_s": 1.0, "duration_s": 2.0},)))
+    passed = {"before": 0, "during": 0, "after": 0, "att": 0}
+    for k in range(400):                       # 4 s at 100 Hz
+        t = k * 0.01
+        phase = "before" if t < 1.0 else ("during" if t < 3.0 else "after")
+        passed[phase] += bool(m.process(lpos, t))
+        passed["att"] += bool(m.process(att, t))
+    assert passed == {"before": 100, "during": 8, "after": 100, "att": 400}, passed
+    assert m.counters.dropped_throttle == 192
+    check_invariant(m)
+    ap = build_parser()
+    cfg = apply_args(LinkemConfig(), ap.parse_args(["--ab-throttle", "32:4", "--throttle", "31:50:5:10"]))
+    assert cfg.a_to_b.throttles[0].msg_id == 32 and cfg.a_to_b.throttles[0].rate_hz == 4.0
+    assert cfg.b_to_a.throttles[0].start_s == 5.0 and cfg.b_to_a.throttles[0].duration_s == 10.0
+    with pytest.raises(SystemExit):
+        ap.parse_args(["--throttle", "32"])
