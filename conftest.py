@@ -1,8 +1,8 @@
 """Suite-wide policy, whichever folder a test lives in.
 
 Some tests skip on a developer machine that lacks what they need: a container engine (``docker``),
-Ray (``ray``), the MAVSDK client (``mavsdk``), a PX4 or ArduPilot SITL build (``sitl``). Under CI
-(``CI=true``, set by .ci/run) a skipped ``docker``, ``ray`` or ``mavsdk`` test is a failure: CI
+Ray (``ray``), the MAVSDK client (``mavsdk``), MAVProxy (``mavproxy``), a PX4 or ArduPilot SITL build (``sitl``). Under CI
+(``CI=true``, set by .ci/run) a skipped ``docker``, ``ray``, ``mavsdk`` or ``mavproxy`` test is a failure: CI
 installs what they need, and a skip there would hide that the test never ran. SITL builds are not
 part of the project and CI has none: ``sitl`` tests skip with their reason, under CI too, unless
 ``FC_REQUIRE_SITL=1`` (``make test-sitl``) makes their skips failures as well. The report keeps
@@ -13,7 +13,7 @@ import os
 
 import pytest
 
-MUST_RUN_IN_CI = ("docker", "ray", "mavsdk")
+MUST_RUN_IN_CI = ("docker", "ray", "mavsdk", "mavproxy")
 MUST_RUN_WITH_REQUIRE_SITL = ("sitl",)
 
 

@@ -522,7 +522,7 @@ class LinkConfig:
             "fraction of the control rate or more, on the autopilot's clock (the controller ticks on each state: "
             "its sample period is what the outer-loop design's hold and crossover bounds assume); below it the "
             "daemon warns and asks again; 0: not checked")
-    stream_rate_window_s: float = param(1.0, lo=0.1, hi=30.0, unit="s",
+    stream_rate_window_s: float = param(0.5, lo=0.1, hi=30.0, unit="s",
                                         doc="the delivered rate is measured over this much of the autopilot's clock")
     stream_rate_timeout_s: float = param(
         5.0, lo=0.5, hi=600.0, unit="s",

@@ -517,7 +517,7 @@ class Daemon:
         out["startup"] = {"ready_s": None, "timeline": [list(x) for x in m.timeline],
                           "phases": [list(x) for x in m.phases],
                           "arm_refusals": m.arm_refusals}
-        out["state_rates"] = {"messages": self.readiness.rate_summary(),
+        out["state_rates"] = {"messages": self.readiness.rate_summary(self.now(self.mono)),
                               "needed_hz": round(self.readiness.needed_hz, 2),
                               "design_rate_hz": self.controllers.design_rate_hz}
         out["envelope"] = self.envelope.limits()

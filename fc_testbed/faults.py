@@ -1,6 +1,7 @@
 """Shared pieces of the fault, load and hostile-input scenarios (``test_faults_*.py``).
 
     start_linkem(group, dir, b_port, args)      fc-linkem between the sim (A side) and the daemon (B)
+    start_mavproxy(group, dir, out_ports, args) MAVProxy (the PyPI package) as a router in front of the sim
     start_mission(group, tmp, ...) -> Mission   sim (+ linkem) + daemon as real processes, not awaited
     Mission.wait_log(...)                        wait for a line in the daemon's (or sim's) log
     check_records(daemon_dir, summary)           "nothing lost": every control tick in flight.csv,
@@ -89,6 +90,40 @@ def start_linkem(group: ProcessGroup, log_dir: Path, b_port: int, args: list[str
     return Linkem(proc, a_port, stats, t0)
 
 
+# ---------------------------------------------------------------- MAVProxy, a router
+_MAVPROXY_BIN = Path(sys.executable).parent / "mavproxy.py"
+MAVPROXY = [str(_MAVPROXY_BIN)] if _MAVPROXY_BIN.exists() else (
+    [shutil.which("mavproxy.py")] if shutil.which("mavproxy.py") else None)
+
+
+@dataclass
+class Router:
+    proc: ManagedProcess
+    master_port: int            # where the autopilot sends (MAVProxy's --master udpin)
+    out_ports: tuple[int, ...]  # its --out udpout ports (the daemon's, a ground station's)
+    cmd: list[str]
+
+
+def start_mavproxy(group: ProcessGroup, log_dir: Path, out_ports: tuple[int, ...] | list[int],
+                   args: list[str] | tuple[str, ...] = (), nice: int | None = None) -> Router:
+    """MAVProxy as companions run it in front of their autopilot: ``--master udpin`` on a free port
+    (the autopilot's link points there), one ``--out udpout`` per port, ``--daemon --non-interactive``,
+    its defaults otherwise (``args``, e.g. ``--streamrate -1``); its logs (mav.tlog, mav.parm) in
+    ``log_dir``. Its default ``--streamrate 4`` sends REQUEST_DATA_STREAM ALL at 4 Hz to the
+    autopilot on connecting and every 15 s."""
+    if MAVPROXY is None:
+        raise FileNotFoundError("mavproxy.py is not installed (make venv installs MAVProxy)")
+    (master,) = free_udp_ports(1)
+    log_dir = Path(log_dir)
+    log_dir.mkdir(parents=True, exist_ok=True)
+    cmd = [*MAVPROXY, "--master", f"udpin:127.0.0.1:{master}"]
+    for p in out_ports:
+        cmd += ["--out", f"udpout:127.0.0.1:{p}"]
+    cmd += ["--daemon", "--non-interactive", "--state-basedir", str(log_dir), *args]
+    proc = group.start(niced(cmd, nice), "mavproxy", cwd=log_dir)
+    return Router(proc, master, tuple(out_ports), cmd)
+
+
 # ---------------------------------------------------------------- a mission in progress
 def write_daemon_config(path: Path, overrides: dict | None = None, base: Path = COMPANION) -> Path:
     """configs/companion.yaml with ``overrides`` merged in (nested dicts), written to ``path``."""
@@ -122,6 +157,7 @@ class Mission:
     sim_dir: Path
     sim_cmd: list[str]
     linkem: Linkem | None = None
+    router: Router | None = None
     t_start: float = 0.0
     extra: dict = field(default_factory=dict)
 
@@ -187,20 +223,29 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
                   linkem_args: list[str] | tuple[str, ...] | None = None, linkem_seed: int = 7,
                   gcs: bool = True, sim_signing_key: Path | None = None, sim_bind_port: int | None = None,
                   sim_gcs_bind_port: int | None = None, name: str = "m", nice: dict | None = None,
-                  sim_speedup: float | None = None) -> Mission:
+                  sim_speedup: float | None = None, daemon_base: Path = COMPANION,
+                  mavproxy_args: list[str] | tuple[str, ...] | None = None
+                  ) -> Mission:
     """Start the daemon, (linkem,) and the sim; return at once (the caller drives the scenario).
     ``nice``: their niceness, {"sim": n, "linkem": n, "daemon": n} (a real-time flight whose vehicle,
-    link and companion would each have hardware of their own, flown here beside the rest of the suite)."""
+    link and companion would each have hardware of their own, flown here beside the rest of the suite).
+    ``mavproxy_args``: MAVProxy between the sim and the daemon (and the ground station: the sim's gcs
+    link is then not used), with these arguments beside its defaults."""
     nice = nice or {}
     tmp = Path(tmp)
     (daemon_port,) = free_udp_ports(1)
     gcs_client = MavClient() if gcs else None
     ddir, sdir = tmp / f"{name}-daemon", tmp / f"{name}-sim"
     traj = trajectory or hover_trajectory(tmp / f"{name}-traj.yaml", trajectory_s, trajectory_pos)
-    cfg = write_daemon_config(tmp / f"{name}-companion.yaml", daemon_overrides)
+    cfg = write_daemon_config(tmp / f"{name}-companion.yaml", daemon_overrides, base=daemon_base)
     t0 = time.monotonic()
-    lk = None
+    lk = router = None
     target = daemon_port
+    if mavproxy_args is not None:
+        assert linkem_args is None, "MAVProxy or fc-linkem, not both"
+        outs = (daemon_port,) + ((gcs_client.port,) if gcs_client else ())
+        router = start_mavproxy(group, tmp / f"{name}-mavproxy", outs, mavproxy_args, nice=nice.get("linkem"))
+        target = router.master_port
     if linkem_args is not None:
         lk = start_linkem(group, tmp / f"{name}-linkem", daemon_port, linkem_args, seed=linkem_seed,
                           nice=nice.get("linkem"))
@@ -209,7 +254,8 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
                                               extra=["--trajectory", str(traj), *daemon_extra],
                                               json_path=ddir / "run.json"), nice.get("daemon")),
                          "fc-companion")
-    scmd = sim_command(target, gcs_client.port if gcs_client else None, config=sim_config, lockstep=lockstep,
+    sim_gcs = gcs_client.port if gcs_client and router is None else None
+    scmd = sim_command(target, sim_gcs, config=sim_config, lockstep=lockstep,
                        log_dir=sdir, sets=tuple(sim_sets), signing_key=sim_signing_key, speedup=sim_speedup)
     if sim_bind_port is not None:                  # a fixed local port (a restarted sim binds it again)
         i = scmd.index(f"api=127.0.0.1:{target}")
@@ -218,7 +264,7 @@ def start_mission(group: ProcessGroup, tmp: Path, *, mode: str = "attitude", loc
         i = scmd.index(f"gcs=127.0.0.1:{gcs_client.port}")
         scmd[i] += f",bind=127.0.0.1:{sim_gcs_bind_port}"
     sim = group.start(niced(scmd, nice.get("sim")), "fc-sim")
-    return Mission(group, daemon, sim, daemon_port, target, gcs_client, ddir, sdir, scmd, lk, t0,
+    return Mission(group, daemon, sim, daemon_port, target, gcs_client, ddir, sdir, scmd, lk, router, t0,
                    extra={"mode": mode, "lockstep": lockstep, "config": cfg, "trajectory": traj,
                           "daemon_extra": list(daemon_extra), "nice": nice.get("daemon")})
 

@@ -78,6 +78,7 @@ class Readiness:
         self.slow_lines: list[str] = []              # what is below, as start-up's "waiting for" lines
         self.slow_episodes: Counter = Counter()     # message -> times it fell below
         self.re_requests: Counter = Counter()       # message -> times it was asked for again
+        self.below_s: Counter = Counter()           # message -> time it spent below (episodes ended)
         self._slow_since: dict[str, float] = {}
         self._reasked: dict[str, float] = {}
 
@@ -184,6 +185,7 @@ class Readiness:
             if hz is None or hz >= need:
                 if since is not None and hz is not None:
                     log.info("%s delivered at %.1f Hz again (%.1f s below %.0f Hz)", name, hz, now - since, need)
+                    self.below_s[name] += now - since
                     del self._slow_since[name]
                 continue
             if since is None:
@@ -209,12 +211,19 @@ class Readiness:
         self._asked[msg_id] = now
         self.send_interval(msg_id, int(round(1e6 / hz)))
 
-    def rate_summary(self) -> dict:
+    def rate_summary(self, now: float | None = None) -> dict:
+        """Per state message (and any other that fell below): its rates, how often and how long it
+        was below, how often it was asked for again."""
         out = {}
         for name in self.rates.names():
+            if name not in self.state_messages() and not self.slow_episodes[name]:
+                continue
             st = self.rates.stats(name) or {}
+            since = self._slow_since.get(name)
+            below = self.below_s[name] + (now - since if since is not None and now is not None else 0.0)
             out[name] = {**st, "wanted_hz": self.rate_hz, "needed_hz": round(self.needed_hz, 2),
-                         "below_episodes": self.slow_episodes[name], "re_requests": self.re_requests[name]}
+                         "below_episodes": self.slow_episodes[name], "below_s": round(below, 3),
+                         "re_requests": self.re_requests[name]}
         return out
 
     # ------------------------------------------------------------------ what is missing

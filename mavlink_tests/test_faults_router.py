@@ -1,0 +1,174 @@
+"""Behind a router: the state as fresh as the design assumes, or the daemon says why not.
+
+* Behind the real MAVProxy (the PyPI package, as companions run it: ``--master`` the autopilot, one
+  ``--out`` to the daemon, one to a ground station, ``--daemon --non-interactive``), with its defaults
+  (``--streamrate 4``: REQUEST_DATA_STREAM ALL at 4 Hz on connecting and every 15 s) and with
+  ``--streamrate -1`` (rates left alone), on each personality of the bundled sim: the mission (ground
+  start, take-off, hover, the 4 m square, land) flies as direct. PX4 ignores REQUEST_DATA_STREAM; an
+  autopilot with stream groups (ArduPilot: LOCAL_POSITION_NED drops to 4 Hz, ATTITUDE_QUATERNION,
+  in no group, flows on) gets the daemon's warning naming the message and MAVProxy's stream request,
+  and its rate back by asking again.
+* A link that throttles LOCAL_POSITION_NED to 4 Hz while the attitude flows (fc-linkem
+  ``--throttle``, what ArduPilot behind MAVProxy does when asking again cannot help): refused before
+  arming (exit 1, nothing armed) when it starts so; handed back in flight (HOLD, the reason) when it
+  begins in flight and stays; flown on when it passes.
+
+The personalities are rows: the ArduPilot personality of fc-sim, once merged, is one more line of
+``PERSONALITIES``. Until then ArduPilot's group semantics are emulated in the PX4 personality
+(``request_data_stream: groups``, the state from ATTITUDE_QUATERNION + LOCAL_POSITION_NED)."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import pytest
+
+from fc_common.paths import bundled_config
+from fc_companion.analysis.mission_figures import mission_figures, read_rows
+from fc_testbed.faults import FAST_LAND, MAVPROXY, daemon_frames, sim_tlog, start_mission
+
+pytestmark = [pytest.mark.e2e]
+
+M_LPOS = 32
+DWELL_S = 8.0
+
+# (name, the sim's bundled config, the daemon's bundled profile). The ArduPilot personality (being
+# built) is one line:  ("ardupilot", "sim_ardupilot", "ardupilot_sitl"),
+PERSONALITIES = [
+    ("px4", "sim", "companion"),
+    ("px4_groups", "sim", "companion"),        # ArduPilot's stream groups, emulated in the PX4 personality
+]
+# autopilots whose stream groups a router's REQUEST_DATA_STREAM resets (ArduPilot's way)
+GROUPS = {"px4_groups", "ardupilot"}
+# what a row needs beyond its configs
+EXTRA = {"px4_groups": {"sim_sets": ("request_data_stream=groups",),
+                        "daemon": {"link": {"state_source": "attitude_position"}}}}
+
+
+def _trajectory(path: Path) -> Path:
+    """Hover at 2 m for DWELL_S, then the 4 m square at 1 m/s (paper frame: y west)."""
+    pts = [[0.0, 0.0, 2.0], [4.0, 0.0, 2.0], [4.0, -4.0, 2.0], [0.0, -4.0, 2.0], [0.0, 0.0, 2.0]]
+    lines = ["kind: waypoints", f"duration_s: {DWELL_S + 16.0}", "waypoints:", "  timing: constant_speed",
+             "  speed_m_s: 1.0", "  points:", f"    - {{pos_m: {pts[0]}, dwell_s: {DWELL_S}}}"]
+    lines += [f"    - {{pos_m: {p}}}" for p in pts[1:]]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _fly(procs, tmp_path, row, name, mavproxy_args=None, linkem_args=None, daemon=None):
+    pname, sim_cfg, profile = row
+    extra = EXTRA.get(pname, {})
+    over = {"mission": {"takeoff_alt_m": 2.0}}
+    for k, v in {**extra.get("daemon", {}), **(daemon or {})}.items():
+        over.setdefault(k, {}).update(v)
+    m = start_mission(procs, tmp_path, sim_config=bundled_config(f"{sim_cfg}.yaml"),
+                      sim_sets=FAST_LAND + tuple(extra.get("sim_sets", ())), trajectory=_trajectory(tmp_path / "t.yaml"),
+                      daemon_base=bundled_config(f"{profile}.yaml"), daemon_overrides=over, name=name,
+                      mavproxy_args=mavproxy_args, linkem_args=linkem_args)
+    rc = m.wait_daemon(150)
+    m.stop_sim()
+    if m.router is not None:
+        m.router.proc.stop(10.0)
+    s = m.daemon_summary()
+    return m, rc, s
+
+
+def _figures(m, s) -> dict:
+    f = mission_figures(read_rows(m.daemon_dir / "flight.csv"), DWELL_S, settle_s=3.0, hover_window_s=5.0)
+    rates = {n: {k: v.get(k) for k in ("min_hz", "mean_hz", "delivered_hz", "below_episodes", "below_s", "re_requests")}
+             for n, v in s["state_rates"]["messages"].items()}
+    return {"hover_rms_m": f["hover"]["rms_m"], "square_rms_m": f["square"]["rms_m"],
+            "square_max_m": f["square"]["max_m"], "rates": rates}
+
+
+@pytest.mark.mavproxy
+@pytest.mark.timeout(200)
+@pytest.mark.parametrize("router", ["direct", "mavproxy", "mavproxy_streamrate_-1"])
+@pytest.mark.parametrize("row", PERSONALITIES, ids=[r[0] for r in PERSONALITIES])
+def test_mission_behind_mavproxy_flies_as_direct(procs, tmp_path, row, router, record_property):
+    if router != "direct" and MAVPROXY is None:
+        pytest.skip("MAVProxy is not installed (make venv installs it: the Makefile's MAVPROXY pin)")
+    args = None if router == "direct" else (["--streamrate", "-1"] if router.endswith("-1") else [])
+    m, rc, s = _fly(procs, tmp_path, row, f"{row[0]}-{router}", mavproxy_args=args)
+    log = m.daemon_log()
+    assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), log[-3000:])
+    fig = _figures(m, s)
+    frames = sim_tlog(m.sim_dir / "sim.tlog")
+    rds = [f.msg for f in frames if f.msg.get_type() == "REQUEST_DATA_STREAM"]
+    fig["request_data_stream"] = sorted({(r.get_srcSystem(), r.req_stream_id, r.req_message_rate) for r in rds})
+    record_property("figures", json.dumps({"row": row[0], "router": router, **fig}))
+    print(f"\n{row[0]} {router}:", json.dumps(fig))
+    # what MAVProxy sends the autopilot: every stream at 4 Hz by default, nothing with -1
+    mavproxy_rds = [r for r in rds if r.get_srcSystem() == 255]
+    if router == "mavproxy":
+        assert any(r.req_stream_id == 0 and r.req_message_rate == 4 and r.start_stop == 1 for r in mavproxy_rds), \
+            fig["request_data_stream"]
+    else:
+        assert not mavproxy_rds, fig["request_data_stream"]
+    starved = row[0] in GROUPS and router == "mavproxy"
+    warned = "delivered at" in log and "below the" in log
+    if starved:
+        # LOCAL_POSITION_NED reset to 4 Hz by MAVProxy's request: said, with the likely cause, and
+        # asked for again (and got back: the mission flew)
+        assert warned and "LOCAL_POSITION_NED delivered at" in log and "--streamrate" in log, log[-3000:]
+        lp = fig["rates"]["LOCAL_POSITION_NED"]
+        assert lp["re_requests"] >= 1 and lp["delivered_hz"] >= s["state_rates"]["needed_hz"], lp
+        # got back within about a second of each reset (MAVProxy's request every 15 s)
+        assert lp["below_s"] <= 1.5 * lp["below_episodes"], lp
+        assert "ATTITUDE_QUATERNION delivered at" not in log
+    else:
+        assert not warned, log[-3000:]
+    # the mission as direct (direct on the bundled sim: hover < 1 mm, square 0.16-0.17 m; behind
+    # MAVProxy 0.23-0.24 m on a loaded machine with the rates left alone; the issue's target 0.25 m
+    # on ArduPilot behind MAVProxy): bounds for a loaded machine, the figures recorded
+    assert fig["hover_rms_m"] < 0.1 and fig["square_rms_m"] < 0.35, fig
+
+
+def _throttle_row():
+    return next(r for r in PERSONALITIES if r[0] == "px4_groups")
+
+
+@pytest.mark.timeout(120)
+def test_position_throttled_from_the_start_refuses_before_arming(procs, tmp_path, record_property):
+    """LOCAL_POSITION_NED at 4 Hz from the start while the attitude flows: warned, asked again, then
+    refused before arming (exit 1, the stream and its rate named), nothing armed."""
+    m, rc, s = _fly(procs, tmp_path, _throttle_row(), "thr0", linkem_args=["--ab-throttle", f"{M_LPOS}:4"],
+                    daemon={"link": {"stream_rate_timeout_s": 4.0}})
+    log = m.daemon_log()
+    record_property("figures", json.dumps({"rc": rc, "reason": s.get("reason"), "rates": s.get("state_rates")}))
+    assert rc == 1 and s["reason"].startswith("not starting: LOCAL_POSITION_NED delivered at"), (rc, s.get("reason"))
+    assert "nothing armed" in s["reason"] and "--streamrate" in s["reason"]
+    assert "asking for it again" in log
+    lp = s["state_rates"]["messages"]["LOCAL_POSITION_NED"]
+    assert lp["delivered_hz"] < 6 and lp["re_requests"] >= 2, lp
+    assert s["state_rates"]["messages"]["ATTITUDE_QUATERNION"]["delivered_hz"] > 80
+    frames = sim_tlog(m.sim_dir / "sim.tlog")
+    arms = [f for f in daemon_frames(frames, "COMMAND_LONG") if f.msg.command == 400]
+    assert not arms and not [f for f in daemon_frames(frames, "SET_ATTITUDE_TARGET")], "something was commanded"
+
+
+@pytest.mark.timeout(150)
+@pytest.mark.parametrize("duration_s", [3.0, 0.0], ids=["for-a-moment", "for-good"])
+def test_position_throttled_in_flight(procs, tmp_path, duration_s, record_property):
+    """LOCAL_POSITION_NED at 4 Hz once flying (the state stale limit of the ArduPilot profile, 0.5 s:
+    a 4 Hz state is not stale, it would fly blind): warned and asked again; for a moment, the
+    mission flies on; for good, control is handed back (HOLD) with the reason."""
+    start = 25.0          # the sim's proxy-relative time: flying by then (take-off ~10 s after start)
+    m, rc, s = _fly(procs, tmp_path, _throttle_row(), f"thr-{duration_s:g}",
+                    linkem_args=["--ab-throttle", f"{M_LPOS}:4:{start}:{duration_s}"],
+                    daemon={"failsafe": {"stale_state_s": 0.5, "stale_grace_s": 1.0}})
+    log = m.daemon_log()
+    record_property("figures", json.dumps({"rc": rc, "reason": s.get("reason"), "rates": s.get("state_rates")}))
+    assert "LOCAL_POSITION_NED delivered at" in log and "asking for it again" in log, log[-3000:]
+    lp = s["state_rates"]["messages"]["LOCAL_POSITION_NED"]
+    assert lp["below_episodes"] >= 1 and lp["min_hz"] < 6, lp
+    if duration_s:
+        assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), log[-3000:])
+        assert "LOCAL_POSITION_NED delivered at" in log and "Hz again" in log
+    else:
+        assert rc == 1 and "aborted by a failsafe: LOCAL_POSITION_NED delivered at" in s["reason"], (rc, s["reason"])
+        assert "HOLD requested" in log
+        phases = [p[1] for p in s["startup"]["phases"]]
+        assert "fly" in phases and "failsafe" in phases, phases
+    _ = time
