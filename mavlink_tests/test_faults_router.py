@@ -60,8 +60,9 @@ def _fly(procs, tmp_path, row, name, mavproxy_args=None, linkem_args=None, daemo
     pname, sim_cfg, profile = row
     extra = EXTRA.get(pname, {})
     over = {"mission": {"takeoff_alt_m": 2.0}}
-    for k, v in {**extra.get("daemon", {}), **(daemon or {})}.items():
-        over.setdefault(k, {}).update(v)
+    for part in (extra.get("daemon", {}), daemon or {}):
+        for k, v in part.items():
+            over.setdefault(k, {}).update(v)
     m = start_mission(procs, tmp_path, sim_config=bundled_config(f"{sim_cfg}.yaml"),
                       sim_sets=FAST_LAND + tuple(extra.get("sim_sets", ())), trajectory=_trajectory(tmp_path / "t.yaml"),
                       daemon_base=bundled_config(f"{profile}.yaml"), daemon_overrides=over, name=name,
