@@ -8,7 +8,11 @@ OUT    ?= out
 # pyproject.toml keeps the ranges for users; `make lock` refreshes the pins, `make check-lock`
 # (and tests/test_lock.py) checks that the venv is exactly the lock.
 LOCK   := constraints.txt
-EXTRAS := test,ray
+EXTRAS := test,ray,mavproxy
+# MAVProxy, the router of the tests behind a router: installed without its declared dependencies
+# (they pull its GUI: wxPython, opencv, vtk); what it needs to route is the mavproxy extra. Pinned
+# here and in the lock.
+MAVPROXY := MAVProxy==1.8.75
 
 .PHONY: venv test test-fast test-sitl demo bench repro lint clean lock check-lock
 
@@ -18,6 +22,7 @@ $(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -c $(LOCK) -e '.[$(EXTRAS)]'
+	$(BIN)/python -m pip install --quiet --no-deps -c $(LOCK) '$(MAVPROXY)'
 	touch $(STAMP)
 
 # Resolve pyproject.toml's ranges afresh in a scratch venv and pin what it installed.
@@ -25,7 +30,8 @@ lock:
 	rm -rf .lock-venv && $(PYTHON) -m venv .lock-venv
 	.lock-venv/bin/python -m pip install --quiet --upgrade pip
 	.lock-venv/bin/python -m pip install --quiet -e '.[$(EXTRAS)]'
-	{ echo "# make lock: pip freeze of a fresh venv with .[$(EXTRAS)] ($$(.lock-venv/bin/python -V), $$(uname -m))"; \
+	.lock-venv/bin/python -m pip install --quiet --no-deps '$(MAVPROXY)'
+	{ echo "# make lock: pip freeze of a fresh venv with .[$(EXTRAS)] and $(MAVPROXY) --no-deps ($$(.lock-venv/bin/python -V), $$(uname -m))"; \
 	  .lock-venv/bin/python -m pip freeze --exclude-editable; } > $(LOCK).tmp && mv $(LOCK).tmp $(LOCK)
 	rm -rf .lock-venv
 

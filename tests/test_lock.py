@@ -59,3 +59,12 @@ def test_the_environment_is_exactly_the_lock():
     assert not (extra or missing or differ), (f"pip freeze differs from constraints.txt (make venv, or make lock "
                                               f"to re-pin): installed but not locked {extra}, locked but not "
                                               f"installed {missing}, other versions (installed, locked) {differ}")
+
+
+def test_the_no_deps_mavproxy_pin_is_in_the_lock():
+    """MAVProxy is installed by `make venv` with --no-deps (its declared dependencies pull its GUI):
+    the Makefile's pin is the lock's, and what it needs to route is the mavproxy extra."""
+    m = re.search(r"^MAVPROXY\s*:?=\s*MAVProxy==(\S+)", (ROOT / "Makefile").read_text(), re.M)
+    assert m, "Makefile: no MAVPROXY pin"
+    assert pins().get("mavproxy") == m.group(1), (m.group(1), pins().get("mavproxy"))
+    assert "mavproxy" in extras()
