@@ -102,6 +102,15 @@ def cmd_bench(args) -> int:
     except Exception as exc:  # noqa: BLE001 - reported as the bench's error, with its reason
         log.exception("in-process bench")
         errors.append(f"in-process bench: {type(exc).__name__}: {exc}")
+    try:                                    # what the records' write-through flush costs: bench/records.py
+        from .bench.records import records_figures, run_records_bench
+        res["records"] = run_records_bench()
+        rfigs = records_figures(res["records"])
+        print(format_figures(rfigs, title="records written through after every tick (flush on vs off)"))
+        figs += rfigs
+    except Exception as exc:  # noqa: BLE001
+        log.exception("records bench")
+        errors.append(f"records bench: {type(exc).__name__}: {exc}")
     if args.udp:
         from .bench.udp import run_udp_bench, udp_figures
         try:

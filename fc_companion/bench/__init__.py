@@ -2,6 +2,7 @@
 :class:`report.Figure` rows (value, unit, target, met) printed ✓/✗ and written to JSON:
 
     inprocess   the paper scenario in-process, the controller's update, the MPC, the fuzzy lookup
+    records     what the records' write-through flush after every control tick costs (on vs off)
     udp         the real processes over UDP (lockstep throughput, latency, the sim alone)
     campaign    what the campaign engines cost (local pool, Ray)
     latency     the latency-compensated flights through fc-linkem (fc_testbed.latency_flight)
