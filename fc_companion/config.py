@@ -517,11 +517,14 @@ class LinkConfig:
                                           doc="serial links: fraction of the baud rate the state stream may use "
                                               "(the control rate is capped to fit)")
     stream_rate_min_fraction: float = param(
-        0.8, lo=0.0, hi=1.0,
-        doc="each state message (ODOMETRY, or ATTITUDE_QUATERNION and LOCAL_POSITION_NED apart) must come at this "
-            "fraction of the control rate or more, on the autopilot's clock (the controller ticks on each state: "
-            "its sample period is what the outer-loop design's hold and crossover bounds assume); below it the "
-            "daemon warns and asks again; 0: not checked")
+        0.4, lo=0.0, hi=1.0,
+        doc="each state message (ODOMETRY, or ATTITUDE_QUATERNION and LOCAL_POSITION_NED apart) must bring new samples "
+            "at this fraction of the control rate or more, on the autopilot's clock; below it the daemon warns and "
+            "asks again. The controller ticks on each new state: the outer-loop design is made for the delivered "
+            "rate when it is below the control rate (its hold's T/2, its crossover bound 2 pi / 10 T), and below "
+            "0.4 of 50-100 Hz that bound (3-5 rad/s) reaches the crossover the design chose; a router's 4 Hz is "
+            "far below, a lossy reordering link (fc-linkem 10 % loss, 50 +- 20 ms: 55-74 % of the samples new) "
+            "stays above. 0: not checked")
     stream_rate_window_s: float = param(0.5, lo=0.1, hi=30.0, unit="s",
                                         doc="the delivered rate is measured over this much of the autopilot's clock")
     stream_rate_timeout_s: float = param(

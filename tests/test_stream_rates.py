@@ -101,7 +101,7 @@ def test_a_starved_state_stream_refuses_before_arming(caplog):
     ap.heartbeat()
     _run(d, ap, clock, 8.0, every=lambda k: 10)          # ODOMETRY at 10 Hz of the autopilot's clock
     text = caplog.text
-    assert "ODOMETRY delivered at 10.0 Hz" in text and "below the 80 Hz the control design needs" in text
+    assert "ODOMETRY delivered at 10.0 Hz" in text and "below the 40 Hz the control design needs" in text
     assert "--streamrate" in text and "asking for it again" in text
     assert d.exit_code == 1 and d.exit_reason.startswith("not starting: ODOMETRY delivered at 10.0 Hz")
     assert "nothing armed" in d.exit_reason
@@ -110,7 +110,7 @@ def test_a_starved_state_stream_refuses_before_arming(caplog):
     assert not ap.of_type("REQUEST_DATA_STREAM")                         # PX4 has no stream groups
     s = d.summary()["state_rates"]
     assert s["messages"]["ODOMETRY"]["delivered_hz"] == pytest.approx(10.0, rel=0.05)
-    assert s["messages"]["ODOMETRY"]["re_requests"] >= 2 and s["needed_hz"] == 80.0
+    assert s["messages"]["ODOMETRY"]["re_requests"] >= 2 and s["needed_hz"] == 40.0
 
 
 def test_a_stream_starved_for_a_moment_is_asked_again_and_flies_on(caplog):
@@ -122,7 +122,7 @@ def test_a_stream_starved_for_a_moment_is_asked_again_and_flies_on(caplog):
     n0 = len(_intervals(ap, M.MAVLINK_MSG_ID_ODOMETRY))
     _run(d, ap, clock, 1.5, every=lambda k: 25)          # a router's 4 Hz for 1.5 s
     # (said once, at the first window below: one that began at 100 Hz)
-    assert re.search(r"ODOMETRY delivered at [\d.]+ Hz of the autopilot's clock, below the 80 Hz", caplog.text)
+    assert re.search(r"ODOMETRY delivered at [\d.]+ Hz of the autopilot's clock, below the 40 Hz", caplog.text)
     assert len(_intervals(ap, M.MAVLINK_MSG_ID_ODOMETRY)) > n0          # asked again
     _run(d, ap, clock, 2.0)                              # back at 100 Hz
     assert re.search(r"ODOMETRY delivered at [\d.]+ Hz again", caplog.text)
