@@ -120,10 +120,11 @@ def test_mission_behind_mavproxy_flies_as_direct(procs, tmp_path, row, router, r
         assert "ATTITUDE_QUATERNION delivered at" not in log
     else:
         assert not warned, log[-3000:]
-    # the mission as direct (direct on the bundled sim: hover < 1 mm, square 0.16-0.17 m; behind
-    # MAVProxy 0.23-0.24 m on a loaded machine with the rates left alone; the issue's target 0.25 m
-    # on ArduPilot behind MAVProxy): bounds for a loaded machine, the figures recorded
-    assert fig["hover_rms_m"] < 0.1 and fig["square_rms_m"] < 0.35, fig
+    # the mission as direct. Measured here, beside four other workers: hover < 1 mm throughout; the
+    # square 0.16-0.20 m direct, 0.22-0.29 m behind MAVProxy with the rates whole, 0.26-0.34 m with the
+    # emulated groups reset every 15 s (the issue's target, ArduPilot behind MAVProxy: 0.25 m). Sanity
+    # bounds for a loaded machine (the 4 Hz flight of the issue: 0.74 m); the figures are recorded
+    assert fig["hover_rms_m"] < 0.1 and fig["square_rms_m"] < 0.5, fig
 
 
 def _throttle_row():
