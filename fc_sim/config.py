@@ -162,12 +162,6 @@ class SimConfig:
     ardupilot: CopterConfig = param(default_factory=CopterConfig)
     statustext_interval_s: float = param(1.0, lo=0.0, hi=60.0, unit="s",
                                          doc="at most one refusal STATUSTEXT per reason per this interval")
-    request_data_stream: str = param(
-        "ignore", choices=("ignore", "groups"),
-        doc="REQUEST_DATA_STREAM (a router's: MAVProxy sends every group at --streamrate every 15 s): ignore, as "
-            "PX4 does (its mavlink_receiver has no handler for it), or groups: set the rate of every message of "
-            "the group, as ArduPilot does (Copter 4.7's groups for the messages the sim has; "
-            "ATTITUDE_QUATERNION and ODOMETRY in none)")
 
     def __post_init__(self) -> None:
         if sum(1 for ln in self.links if ln.role == "api") > 1:

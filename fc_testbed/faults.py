@@ -357,17 +357,23 @@ class SimFrame:
 
 def sim_tlog(path: Path) -> list[SimFrame]:
     """The sim's tlog (frames it sent and received) with sim times: its stamps are boot wall time
-    plus sim time, the offset recovered from its own ODOMETRY (time_usec = sim time)."""
+    plus sim time, the offset recovered from its own ODOMETRY (time_usec = sim time; the PX4
+    personality) or ATTITUDE_QUATERNION / ATTITUDE (time_boot_ms; the ArduPilot personality)."""
     from fc_testbed.flight import tlog_messages
     recs = walk_tlog(path)
     msgs = tlog_messages(path)
     assert len(msgs) == len(recs)
     offset = None
     for (ts, _), m in zip(recs, msgs):
-        if m.get_type() == "ODOMETRY" and m.get_srcComponent() == 1:
+        if m.get_srcComponent() != 1:
+            continue
+        if m.get_type() == "ODOMETRY":
             offset = ts - m.time_usec
             break
-    assert offset is not None, "no ODOMETRY in the sim's tlog"
+        if m.get_type() in ("ATTITUDE_QUATERNION", "ATTITUDE"):
+            offset = ts - m.time_boot_ms * 1000
+            break
+    assert offset is not None, "no ODOMETRY, ATTITUDE_QUATERNION or ATTITUDE in the sim's tlog"
     return [SimFrame((ts - offset) * 1e-6, (m.get_srcSystem(), m.get_srcComponent()), m)
             for (ts, _), m in zip(recs, msgs)]
 

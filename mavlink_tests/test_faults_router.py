@@ -13,9 +13,10 @@
   arming (exit 1, nothing armed) when it starts so; handed back in flight (HOLD, the reason) when it
   begins in flight and stays; flown on when it passes.
 
-The personalities are rows: the ArduPilot personality of fc-sim, once merged, is one more line of
-``PERSONALITIES``. Until then ArduPilot's group semantics are emulated in the PX4 personality
-(``request_data_stream: groups``, the state from ATTITUDE_QUATERNION + LOCAL_POSITION_NED)."""
+The personalities are rows (``PERSONALITIES``): fc-sim's PX4 one with configs/companion.yaml and its
+ArduPilot one (``sim_ardupilot``: Copter 4.7's stream groups, as recorded behind MAVProxy) with the
+shipped configs/ardupilot_sitl.yaml. The throttled-link tests fly the PX4 personality with the state
+from ATTITUDE_QUATERNION + LOCAL_POSITION_NED (position and attitude apart, as on ArduPilot)."""
 from __future__ import annotations
 
 import json
@@ -33,17 +34,18 @@ pytestmark = [pytest.mark.e2e]
 M_LPOS = 32
 DWELL_S = 8.0
 
-# (name, the sim's bundled config, the daemon's bundled profile). The ArduPilot personality (being
-# built) is one line:  ("ardupilot", "sim_ardupilot", "ardupilot_sitl"),
+# (name, the sim's bundled config, the daemon's bundled profile)
 PERSONALITIES = [
     ("px4", "sim", "companion"),
-    ("px4_groups", "sim", "companion"),        # ArduPilot's stream groups, emulated in the PX4 personality
+    ("ardupilot", "sim_ardupilot", "ardupilot_sitl"),
 ]
+THROTTLE_ROW = ("px4_attitude_position", "sim", "companion")
 # autopilots whose stream groups a router's REQUEST_DATA_STREAM resets (ArduPilot's way)
-GROUPS = {"px4_groups", "ardupilot"}
-# what a row needs beyond its configs
-EXTRA = {"px4_groups": {"sim_sets": ("request_data_stream=groups",),
-                        "daemon": {"link": {"state_source": "attitude_position"}}}}
+GROUPS = {"ardupilot"}
+# what a row needs beyond its configs: the ArduPilot personality boots as recorded (position 41.6 s
+# after boot) at twice real time (its clock; the daemon follows the autopilot's)
+EXTRA = {"px4_attitude_position": {"daemon": {"link": {"state_source": "attitude_position"}}},
+         "ardupilot": {"sim_speedup": 2.0}}
 
 
 def _trajectory(path: Path) -> Path:
@@ -66,7 +68,7 @@ def _fly(procs, tmp_path, row, name, mavproxy_args=None, linkem_args=None, daemo
     m = start_mission(procs, tmp_path, sim_config=bundled_config(f"{sim_cfg}.yaml"),
                       sim_sets=FAST_LAND + tuple(extra.get("sim_sets", ())), trajectory=_trajectory(tmp_path / "t.yaml"),
                       daemon_base=bundled_config(f"{profile}.yaml"), daemon_overrides=over, name=name,
-                      mavproxy_args=mavproxy_args, linkem_args=linkem_args)
+                      mavproxy_args=mavproxy_args, linkem_args=linkem_args, sim_speedup=extra.get("sim_speedup"))
     rc = m.wait_daemon(150)
     m.stop_sim()
     if m.router is not None:
@@ -120,15 +122,16 @@ def test_mission_behind_mavproxy_flies_as_direct(procs, tmp_path, row, router, r
         assert "ATTITUDE_QUATERNION delivered at" not in log
     else:
         assert not warned, log[-3000:]
-    # the mission as direct. Measured here, beside four other workers: hover < 1 mm throughout; the
-    # square 0.16-0.20 m direct, 0.22-0.29 m behind MAVProxy with the rates whole, 0.26-0.34 m with the
-    # emulated groups reset every 15 s (the issue's target, ArduPilot behind MAVProxy: 0.25 m). Sanity
+    # the mission as direct. Measured (one worker, quiet machine): hover < 1 mm throughout; PX4
+    # personality square 0.15 m direct, 0.20 m behind MAVProxy (defaults or -1); ArduPilot personality
+    # 0.21 m direct, 0.21 m behind MAVProxy with its groups reset every 15 s (the issue's target,
+    # ArduPilot behind MAVProxy: 0.25 m); on a loaded machine up to 0.34 m. Sanity
     # bounds for a loaded machine (the 4 Hz flight of the issue: 0.74 m); the figures are recorded
     assert fig["hover_rms_m"] < 0.1 and fig["square_rms_m"] < 0.5, fig
 
 
 def _throttle_row():
-    return next(r for r in PERSONALITIES if r[0] == "px4_groups")
+    return THROTTLE_ROW
 
 
 @pytest.mark.timeout(120)

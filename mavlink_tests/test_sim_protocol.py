@@ -262,29 +262,3 @@ def test_request_data_stream_ignored_like_px4_and_several_ground_stations(procs,
     sim.proc.stop()
     summary = json.loads((tmp_path / "log" / "summary.json").read_text())
     assert summary["refusals"].get("request_data_stream.ignored") == 2, summary["refusals"]
-
-
-def test_request_data_stream_groups_like_ardupilot(procs, tmp_path):
-    """``request_data_stream: groups``: ArduPilot's way — a group's messages all at the rate asked
-    (POSITION = LOCAL_POSITION_NED + GLOBAL_POSITION_INT), ATTITUDE_QUATERNION in no group."""
-    sim = start_sim(procs, tmp_path / "log", sets=("request_data_stream=groups",))
-    api, g1 = sim.api, sim.gcs
-    for mid in (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
-        api.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, 20_000, 0, 0, 0, 0, 0))
-    time.sleep(0.3)
-    assert _rate(api, "LOCAL_POSITION_NED") > 40
-    api.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_ALL, 4, 1))      # MAVProxy's
-    time.sleep(0.3)
-    assert _rate(api, "LOCAL_POSITION_NED", 2.0) <= 5
-    assert _rate(api, "ATTITUDE_QUATERNION") > 40
-    api.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000, 0, 0, 0, 0, 0))
-    time.sleep(0.3)
-    assert _rate(api, "LOCAL_POSITION_NED") > 40                                    # asked again: back
-    g1.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 20, 1))
-    time.sleep(0.3)
-    assert 16 <= _rate(g1, "HIGHRES_IMU") <= 24
-    g1.send(M.MAVLink_request_data_stream_message(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 0, 0))
-    time.sleep(0.3)
-    g1.drain()
-    assert not [m for m in g1.collect(0.5) if m.get_type() == "HIGHRES_IMU"]

@@ -21,7 +21,7 @@ from fc_sim.config import SimConfig
 from fc_sim.firmware import FORCE_MAGIC, SEV_INFO, SEV_WARNING, Autopilot, Result
 from fc_sim.mavlink.links import Link, Links
 from fc_sim.mavlink.parameters import Parameters
-from fc_sim.mavlink.streams import DATA_STREAMS, MSG_ID_BY_NAME, NAME_BY_MSG_ID, ONE_SHOT, Streams
+from fc_sim.mavlink.streams import NAME_BY_MSG_ID, ONE_SHOT, Streams
 
 __all__ = ["Receiver"]
 
@@ -337,24 +337,10 @@ class Receiver:
         self._result(ln, m, M.MAV_CMD_DO_SET_MODE, res, addr, "mode")
 
     def _request_data_stream(self, ln: Link, m) -> None:
+        """PX4 has no REQUEST_DATA_STREAM handler (src/modules/mavlink/mavlink_receiver.cpp): a router's
+        request (MAVProxy sends every group at --streamrate every 15 s) changes nothing. ArduPilot's
+        stream groups are the ardupilot personality's (fc_sim.mavlink.copter_streams)."""
         if not self._for_us(m.target_system, m.target_component):
             return
-        if self.cfg.request_data_stream == "ignore":      # PX4: no handler for it
-            self.counters["request_data_stream.ignored"] += 1
-            return
-        names = DATA_STREAMS.get(m.req_stream_id)
-        if names is None:
-            self.counters["request_data_stream.unknown_stream"] += 1
-            return
-        for name in names:
-            msgid = MSG_ID_BY_NAME[name]
-            if not m.start_stop:
-                iv = -1
-            elif m.req_message_rate == 0:
-                iv = 0
-            else:
-                iv = 1e6 / min(m.req_message_rate, ln.max_rate_hz)
-            res, _ = self.streams.set_interval(ln, msgid, iv)
-            if res != M.MAV_RESULT_ACCEPTED:
-                self.counters["request_data_stream.refused"] += 1
+        self.counters["request_data_stream.ignored"] += 1
 

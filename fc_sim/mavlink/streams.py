@@ -22,7 +22,7 @@ from fc_sim.config import STREAM_MESSAGES, SimConfig
 from fc_sim.firmware import KIND_ATT, KIND_POS, KIND_RATE, Autopilot
 from fc_sim.mavlink.links import Link, Links, Stream
 
-__all__ = ["Streams", "VERSION", "CAPABILITIES", "DATA_STREAMS", "STATE_MSGS", "MSG_ID_BY_NAME", "NAME_BY_MSG_ID",
+__all__ = ["Streams", "VERSION", "CAPABILITIES", "STATE_MSGS", "MSG_ID_BY_NAME", "NAME_BY_MSG_ID",
            "ONE_SHOT"]
 
 M = mavlink2
@@ -50,21 +50,6 @@ POSE_MSGS = (331, 31, 32, 30, 33, 105, 74, 141, 24, 29, 132)      # built from t
 EARTH_RADIUS_M = 6378137.0
 MAG_NED_GAUSS = (0.21, 0.014, 0.43)       # Zurich-like field (PX4 SITL home)
 FLOAT_NAN = float("nan")
-# REQUEST_DATA_STREAM (MAVProxy), with request_data_stream: groups: stream group → messages, as
-# ArduPilot Copter 4.7 groups them (GCS_Mavlink.cpp STREAM_*_msgs) for the messages the sim has:
-# POSITION = GLOBAL_POSITION_INT + LOCAL_POSITION_NED, EXTRA1 = ATTITUDE, EXTRA2 = VFR_HUD;
-# ATTITUDE_QUATERNION and ODOMETRY are in none (a router's request leaves them alone)
-DATA_STREAMS = {
-    1: ("HIGHRES_IMU", "SCALED_PRESSURE"),                        # RAW_SENSORS
-    2: ("SYS_STATUS", "EXTENDED_SYS_STATE", "GPS_RAW_INT"),       # EXTENDED_STATUS
-    3: ("SERVO_OUTPUT_RAW",),                                     # RC_CHANNELS
-    4: ("ATTITUDE_TARGET", "POSITION_TARGET_LOCAL_NED"),          # RAW_CONTROLLER
-    6: ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT"),             # POSITION
-    10: ("ATTITUDE",),                                            # EXTRA1
-    11: ("VFR_HUD",),                                             # EXTRA2
-    12: ("SYSTEM_TIME", "HOME_POSITION", "DISTANCE_SENSOR", "ESTIMATOR_STATUS", "ALTITUDE"),   # EXTRA3
-}
-DATA_STREAMS[0] = tuple(n for v in DATA_STREAMS.values() for n in v)   # ALL
 
 
 # ---------------------------------------------------------------- fast encoders (fc_common.fastmav)
