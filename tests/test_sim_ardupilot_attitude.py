@@ -1,5 +1,5 @@
 """fc-sim's ArduPilot Copter attitude loop (``fc_sim.firmware.copter_attitude``) on the SITL "+" frame,
-checked against recorded ArduPilot Copter 4.7-dev SITL flights (issue 18, part 2: the inner loop and
+checked against recorded ArduPilot Copter 4.7-dev SITL flights (the inner loop and
 the hover pitch in wind), plus unit tests of the law's pieces.
 
 Data: ``tests/data/ardupilot_copter_reference.json`` only (``inner_loop``: the daemon's
@@ -11,7 +11,7 @@ time_boot_ms. The first order + delay is fitted as the reference's ``scan_1ms`` 
 every whole-ms delay 0..250 ms, τ by a bounded scalar search and the offset in closed form, on the
 commands held from their times and the attitude at its stamps, over the record's fit window.
 
-Each test prints its rows (quantity, record, sim, tolerance); the closing note of issue 18 quotes them.
+Each test prints its rows (quantity, record, sim, tolerance).
 """
 from __future__ import annotations
 
