@@ -68,8 +68,11 @@ def fly_pair(out: Path, *, mode: str = "torque", lockstep: bool = True, sim_conf
     """Start the daemon, then the sim; wait for the daemon to exit (at most ``timeout_s``), then stop
     both. ``group``: the processes also belong to it (a test's, stopped at its teardown whatever
     happens). ``prioritised``: the sim at the autopilot's, the daemon at the companion's priority."""
-    out = Path(out)
+    # absolute: the processes run with ``out`` as their working folder, so a relative path given to
+    # them (``make demo``'s out/demo) would land inside itself
+    out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
+    daemon_json = None if daemon_json is None else Path(daemon_json).resolve()
     api, gcs = free_udp_ports(2)
     dcmd = daemon_command(api, out, mode=mode, lockstep=lockstep, config=daemon_config, extra=daemon_extra,
                           log_level=log_level, json_path=daemon_json)

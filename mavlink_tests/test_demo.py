@@ -1,6 +1,8 @@
 """make demo's flight runner: a failed flight names the process that failed and why, in one line."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from fc_companion.demo import failure_line, fly_mode, last_error_line
@@ -35,3 +37,14 @@ def test_failure_line_blames_the_sim_when_it_died():
     assert failure_line({"daemon_exit": None, "sim_exit": 0, "daemon_timeout": 180.0}).startswith(
         "the daemon did not finish within 180 s")
     assert last_error_line("Traceback (most recent call last):\n  File x\nValueError: bad\n") == "ValueError: bad"
+
+
+def test_a_relative_out_folder_gets_the_daemon_summary(tmp_path, monkeypatch, numba_warm):
+    # make demo passes out/demo, relative; the processes run in their own folder: the summary must
+    # still land where the runner reads it (it once landed in out/demo/torque/out/demo/torque)
+    monkeypatch.chdir(tmp_path)
+    s = fly_mode("torque", Path("out/demo"), True, 120.0, plots=False)
+    assert s["daemon_exit"] == 0 and "failure" not in s, s.get("failure")
+    assert s["reason"] == "mission flown; landed" and s["flight"]["t_end_s"] > 40.0, s.get("reason")
+    assert (tmp_path / "out/demo/torque/summary.json").is_file()
+    assert not (tmp_path / "out/demo/torque/out").exists()
