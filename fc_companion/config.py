@@ -273,7 +273,7 @@ class ExcitationConfig:
 
 @dataclass(frozen=True)
 class PlusConfig:
-    """The improved variant ``mpfismc_bl_plus`` (control/baselines.py; README "Paper fidelity"): the
+    """The improved variant ``mpfismc_bl_plus`` (control/baselines.py; docs/paper_fidelity.md#improved-variant): the
     faithful structure with the MPC's prediction in which σ moves (``mpc.variant`` moving) and an
     effort weight, and its slopes, integral gains and boundary layers scaled from the faithful ones
     by tools/tune_variant.py (the PID's procedure, on configs/tuning.yaml, never on the paper
@@ -305,7 +305,7 @@ class PlusConfig:
 # ====================================================================== the comparators (docs/comparators.md)
 # Each section is one comparator's own gains; the vehicle (mass, inertia), the limits and the command
 # filter are the controller's shared ones. Defaults are tools/tune_comparators.py's choice on
-# configs/tuning.yaml (the PID's procedure: README "Baselines"), written in configs/paper.yaml too.
+# configs/tuning.yaml (the PID's procedure: docs/controller.md#baselines), written in configs/paper.yaml too.
 # Names of the original gains where they differ are in the docs.
 
 # Lee, Leok, McClamroch 2010 (arXiv:1003.2005), numerical example: m = 4.34 kg,
@@ -473,7 +473,7 @@ class PidConfig:
     MC_YAW_P 2.8). PX4's rate gains are normalised to its actuator range, so the rate loop is set in
     SI (rad/s² per rad/s) for this airframe: P 20 (≈ 20 rad/s, well inside the 100 Hz hold and the
     30 ms motor lag), I = P (PX4's roll I/P ratio is 1.3). tools/tune_pid.py scales these for the
-    ``pid_cascade`` baseline (README "Baselines")."""
+    ``pid_cascade`` baseline (docs/controller.md#baselines)."""
 
     pos_p: tuple[float, ...] = param((0.95, 0.95, 1.0), lo=0.0, hi=100.0, length=3, unit="1/s")
     vel_p: tuple[float, ...] = param((1.8, 1.8, 4.0), lo=0.0, hi=100.0, length=3, unit="1/s")

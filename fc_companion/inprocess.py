@@ -112,7 +112,7 @@ class LoopEffects:
       the plant (an actuator limit on the ``paper`` model, which has none; the rigid body saturates in
       its motors instead);
     * ``wall_timeout_s``: the flight stops with status "timeout" after this much wall time.
-    None of these is in the paper (README "Paper fidelity"): they are the campaign's perturbations."""
+    None of these is in the paper (docs/paper_fidelity.md#campaign-perturbations): they are the campaign's perturbations."""
 
     state_delay_steps: int = 0
     command_delay_steps: int = 0

@@ -82,7 +82,7 @@ class FlightFailed(RuntimeError):
 # niceness in these real-time flights: the vehicle (the sim), the link (fc-linkem) and the companion
 # (the daemon) each would have hardware of their own: -5 beside the rest of the suite. (Beside two busy
 # loops the torque flight still left its envelope in 2 of 4 flights, at -5 as at -10 for the sim and
-# the link: README Known limits.)
+# the link: docs/limits.md.)
 FLIGHT_NICE = {"sim": -5, "linkem": -5, "daemon": -5}
 
 

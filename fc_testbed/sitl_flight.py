@@ -26,7 +26,7 @@ CONFIGS = {"px4": bundled_config("px4_sih.yaml"), "ardupilot": bundled_config("a
 LINKEM_PORT = 14600            # inside the namespace: the daemon's side of fc-linkem
 
 
-# PX4 SITL's loss of its simulated sensors at arming (README "Known limits", an upstream defect of
+# PX4 SITL's loss of its simulated sensors at arming (docs/limits.md, an upstream defect of
 # this build): the tag that a failing SITL test's message carries when the autopilot's own log shows
 # it, on which — and on nothing else — the test is re-flown, each time from a fresh boot, at most
 # PX4_SENSOR_LOSS_REFLIGHTS times (mavlink_tests/markers.py; pytest-rerunfailures ``only_rerun``;

@@ -21,7 +21,7 @@ pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl")
 # daemon at 5x is 5x longer in the autopilot's time, and in rates mode the held rate command
 # integrates through it (attitude mode holds an attitude): rates at 2x (at 3x PX4's rates flight left
 # the envelope — tilt 1.10 rad — in 1 of 3 suite runs on an idle machine, 2026-12-17). (PX4 SIH's
-# sensor loss at arming, once blamed on lower speed-ups, is the tone alarm's: README "Known limits".)
+# sensor loss at arming, once blamed on lower speed-ups, is the tone alarm's: docs/limits.md.)
 SPEEDUP = {("px4", "attitude"): 5.0, ("ardupilot", "attitude"): 5.0, ("px4", "rates"): 2.0,
            ("ardupilot", "rates"): 2.0}
 # (PX4 shows AUTO.LOITER between its take-off and OFFBOARD for well under a second at 5x: a watcher

@@ -29,7 +29,7 @@ from mavlink_tests.markers import REFLOWN_ON_PX4_SENSOR_LOSS
 from fc_testbed.sitl import PREARM_BIT, PX4_API_PORT, StreamProbe
 from fc_testbed.sitl_flight import tagged_on_px4_sensor_loss
 
-# the test arms and disarms PX4: its upstream sensor loss at arming can come (README Known limits)
+# the test arms and disarms PX4: its upstream sensor loss at arming can come (docs/limits.md)
 pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(240),
               REFLOWN_ON_PX4_SENSOR_LOSS]
 

@@ -296,7 +296,7 @@ def test_report_redraws_from_the_store_alone(local_twenty, tmp_path, capsys):
 @pytest.mark.e2e
 def test_over_udp_flies_the_same_runs_through_the_sim_and_the_daemon(tmp_path):
     """The same draws over MAVLink (fc-sim + fc-companion run in lockstep, torque mode) as in-process:
-    the tracking indices agree closely (the README's UDP table: torque mode reproduces in-process)."""
+    the tracking indices agree closely (docs/results.md, the UDP table: torque mode reproduces in-process)."""
     text = """
     name: udp
     scenarios: [paper]

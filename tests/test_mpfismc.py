@@ -103,7 +103,7 @@ def test_thrust_saturation_freezes_the_z_integral(cfg, fuzzy):
 
 
 def test_rate_command_realises_the_sliding_acceleration(cfg, fuzzy):
-    """ω_c = ω + u/ω_r: with ω = 0 the roll-rate command is u_φ/ω_r (README: rates mode)."""
+    """ω_c = ω + u/ω_r: with ω = 0 the roll-rate command is u_φ/ω_r (docs/controller.md#rates-mode)."""
     c = MPFISMC(cfg, 0.01, fuzzy=fuzzy)
     cmd = c.update(0.0, hover_state(0.0, roll=0.05), REF)
     assert cmd.body_rate_rad_s[0] == pytest.approx(cmd.ang_acc_rad_s2[0] / cfg.rate_loop_bandwidth_rad_s[0])

@@ -24,7 +24,7 @@ def test_paper_scenario_is_finite_and_tracks(flight, scenario):
     assert np.all(np.isfinite(flight.error))
     after = flight.t > 5.0                         # after the initial offset (0.5 m, 0.5 rad) is gone
     max_err = np.abs(flight.error[after]).max(axis=0)
-    # bounds stated from the in-process results (README "Results"): 10 cm, 0.15 rad
+    # bounds stated from the in-process results (docs/results.md): 10 cm, 0.15 rad
     assert np.all(max_err[:3] < 0.10), max_err
     assert np.all(max_err[3:] < 0.15), max_err
     s = summarize(scenario, flight)

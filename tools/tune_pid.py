@@ -1,6 +1,6 @@
 """Tune the PID baseline honestly: equal control effort, on a scenario that is not the paper's.
 
-Procedure (README "Baselines"): keep PX4's cascade structure and its gain *ratios* (PX4 defaults
+Procedure (docs/controller.md#baselines): keep PX4's cascade structure and its gain *ratios* (PX4 defaults
 MPC_XY_P, MPC_XY_VEL_*_ACC, MPC_Z_*, MC_*_P), scale the position/velocity loops by s_pos (P and D
 terms by s, the velocity I term by s²: the loop's bandwidth scales by s) and the attitude P by s_att.
 On configs/tuning.yaml (the paper's plant and gust sizes, another trajectory and other gust times)

@@ -81,5 +81,5 @@ controller:
     thrust_delay_s: 0.0
     tilt_max_rad: 0.7854
   design:
-    rule: separation        # the outer loop chosen from inner_loop (control/inner_loop.py; README "Outer loop on an autopilot")
+    rule: separation        # the outer loop chosen from inner_loop (control/inner_loop/; docs/controller.md#the-outer-loop-on-an-autopilot)
     predict: true           # attitude mode: flown on the state predicted over the inner loop's and the link's delay

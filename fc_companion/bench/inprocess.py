@@ -154,7 +154,7 @@ def machine_load() -> dict:
 
 
 def bench_figures(res: dict) -> list[Figure]:
-    """The in-process figures with their targets (README "Figures to reach")."""
+    """The in-process figures with their targets (docs/benchmarks.md)."""
     cu, mu, fu, pu = res["controller_update_us"], res["mpc_update_us"], res["fuzzy_us"], res["plant_chunk_us"]
     b2b = res["mpc_update_back_to_back_us"]
     sv, up, ar = b2b["osqp_solve_us"], b2b["osqp_update_us"], b2b["python_around_osqp_us"]

@@ -165,7 +165,7 @@ def _ratio(a, b):
 
 
 def udp_figures(res: dict) -> list[Figure]:
-    """The figures over UDP and of the sim alone, with their targets (README "Figures to reach")."""
+    """The figures over UDP and of the sim alone, with their targets (docs/benchmarks.md)."""
     ls = res.get("lockstep_paper_udp") or {}
     rt = res.get("real_time_100hz") or {}
     g = lambda d, *ks: _get(d, ks)  # noqa: E731

@@ -303,7 +303,7 @@ class MPFISMC:
         torque = (J0 * uphi, J1 * uth, J2 * upsi)
 
         # rate-level form: an inner rate loop of bandwidth ω_r gives ω̇ ≈ ω_r (ω_c − ω), so the
-        # command ω_c = ω + u/ω_r realises the sliding law's acceleration u (README: "rates mode");
+        # command ω_c = ω + u/ω_r realises the sliding law's acceleration u (docs/controller.md#rates-mode);
         # Euler-rate command → body rates by the inverse of eq. 6.
         w0, w1, w2 = self._wr
         c_dphi, c_dth, c_dpsi = dphi + uphi / w0, dtheta + uth / w1, dpsi + upsi / w2

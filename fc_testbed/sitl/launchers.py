@@ -112,7 +112,7 @@ class Px4Sitl(_Sitl):
     # call-out queue lost entries while the tone alarm scheduled its notes with hrt_call_at and
     # ScheduleAt; the mechanism is not established, the trigger is), and PX4 then "blind lands" ("Preflight Fail: No valid data from Baro 0 / Compass 0"). With the
     # buzzer's circuit breaker set (the tone alarm stops at its first run): 0 failures in 20 flights,
-    # 10 of them with both cores busy. Recorded in the README's "Known limits".
+    # 10 of them with both cores busy. Recorded in docs/limits.md.
     BOOT_PARAMS = {"CBRK_BUZZER": 782097}
 
     def __init__(self, group, run_dir: Path, px4_dir: Path, *, speed_factor: float = 1.0,
