@@ -214,7 +214,7 @@ class DesignConfig:
 
     rule: str = param("none", choices=("none", "separation"),
                       doc="none: the configured gains as they are; separation: bandwidth separation from the "
-                          "inner-loop model (README 'Outer loop on an autopilot')")
+                          "inner-loop model (docs/controller.md#the-outer-loop-on-an-autopilot)")
     separation: float = param(1.5, lo=1.0, hi=20.0,
                               doc="N: outer-loop crossover at most 1/(N·T_eff), T_eff the lag + delay the loop sees")
     slope_separation: float = param(1.5, lo=1.0, hi=50.0,

@@ -56,7 +56,7 @@ def px4_sensor_loss(run, before: int | None = None) -> bool:
 def px4_sensor_loss_tag(run, before: int | None = None) -> str:
     """The tag's line for a failure message, or "" when the run's log (up to ``before``) does not
     show the loss."""
-    return (f"{PX4_SENSOR_LOSS}: PX4 lost its simulated baro/compass (upstream; README Known limits)\n"
+    return (f"{PX4_SENSOR_LOSS}: PX4 lost its simulated baro/compass (upstream; docs/limits.md#px4-sitl-loses-its-simulated-sensors-at-arming)\n"
             if px4_sensor_loss(run, before) else "")
 
 
