@@ -9,6 +9,7 @@ profile may override) and is pure: numbers and names in, numbers and names out."
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 
 class Dialect:
@@ -109,7 +110,42 @@ class Dialect:
         return math.inf, math.inf
 
     # ------------------------------------------------------------------ the inner loop
-    def inner_loop_from_params(self, params: dict):
+    def inner_loop_params(self) -> tuple[str, ...]:
+        """The parameters ``inner_loop_from_params`` reads (asked for at start-up)."""
+        return ()
+
+    def inner_loop_from_params(self, params: dict) -> "DerivedInnerLoop | None":
         """The attitude loop's model (a ``controller.inner_loop`` config) derived from the
-        autopilot's own parameters, or None where the dialect cannot derive one."""
+        autopilot's own parameters, each figure with its source, or None where the dialect cannot
+        derive one."""
         return None
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One number of a derived model and where it came from: ``kind`` parameter (read from the
+    autopilot), default (the autopilot's default: the parameter was not read), assumption (stated
+    here, not derivable), identify (an identify fragment / the configuration)."""
+
+    name: str
+    value: float
+    unit: str
+    kind: str
+    source: str
+
+    def line(self) -> str:
+        return f"{self.name} = {self.value:.4g} {self.unit} [{self.kind}: {self.source}]"
+
+
+@dataclass(frozen=True)
+class DerivedInnerLoop:
+    """An inner-loop model derived from an autopilot's parameters: the ``controller.inner_loop``
+    configuration (an ``InnerLoopConfig``), the inputs it was derived from and the figures it holds,
+    each with its source."""
+
+    config: object
+    inputs: tuple[Figure, ...]
+    figures: tuple[Figure, ...]
+
+    def lines(self) -> list[str]:
+        return [f.line() for f in self.inputs + self.figures]
