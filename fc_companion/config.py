@@ -192,7 +192,12 @@ class InnerLoopConfig:
     per axis a first order with time constant τ and a pure delay (control/inner_loop.py), from the
     autopilot's parameters (tools/inner_loop_figures.py) or from ``fc-companion identify``."""
 
-    enabled: bool = param(False, doc="false: no model; controller.design does nothing")
+    enabled: bool = param(False, doc="false: no model given here (from_autopilot may derive one); controller.design "
+                                     "does nothing without one")
+    from_autopilot: bool = param(False, doc="when no model is given (enabled false): derive it at start-up from the "
+                                            "autopilot's own parameters (its dialect: autopilots/*.py), or where the "
+                                            "dialect cannot, take identify's conservative guess; an identify fragment "
+                                            "(enabled true) overrides it")
     source: str = param("", doc="where the figures come from (free text, logged): e.g. "
                                 "'identified 2025-07-30 fc-sim sim_px4.yaml', 'PX4 parameters MC_ROLL_P ...'")
     tau_s: tuple[float, ...] = param((0.15, 0.15, 0.3), lo=0.001, hi=5.0, length=3, unit="s",
@@ -222,6 +227,10 @@ class DesignConfig:
     max_sensitivity: float = param(2.0, lo=1.1, hi=5.0,
                                    doc="M_s bound of the loop on the model (2: gain margin ≥ 2, phase margin ≥ 29°)")
     phase_margin_deg: float = param(30.0, lo=10.0, hi=85.0, unit="deg", doc="phase margin bound on the model")
+    min_crossover_rad_s: float = param(0.3, lo=0.0, hi=20.0, unit="rad/s",
+                                       doc="the slowest position loop (x, y and z crossover) a design may fly: "
+                                           "below it the start-up refuses (exit 1, nothing armed), as below the "
+                                           "margins")
     tilt_max_rad: float = param(0.5, lo=0.05, hi=1.0, unit="rad",
                                 doc="upper bound of the tilt limit (≤ 0.5 rad and ≤ the autopilot's own)")
     extra_delay_s: float = param(0.0, lo=0.0, hi=2.0, unit="s",

@@ -54,3 +54,12 @@ controller:
   limits:
     thrust_max_n: 30.0
     tilt_max_rad: 0.5
+  # ArduPilot's attitude loop as the outer loop sees it, derived at start-up from its own parameters
+  # (ATC_INPUT_TC, ATC_ANG_*_P, ATC_RAT_*, ATC_ACCEL_*_MAX, ATC_RATE_FF_ENAB, INS_GYRO_FILTER,
+  # SCHED_LOOP_RATE, ANGLE_MAX: fc_companion/autopilots/ardupilot.py, its airframe assumptions stated
+  # there), logged before arming with every figure's source; `--with` an identify fragment overrides it
+  inner_loop:
+    from_autopilot: true
+  design:
+    rule: separation        # the outer loop chosen for that model (control/inner_loop); refuses to arm below its margins
+    predict: true           # flown on the state predicted over the inner loop's and the link's delay

@@ -41,3 +41,11 @@ controller:
   limits:
     thrust_max_n: 30.0
     tilt_max_rad: 0.5
+  # PX4's attitude loop as the outer loop sees it, derived at start-up from its own parameters
+  # (fc_companion/autopilots/px4.py; where it cannot, identify's conservative guess, said so), logged
+  # before arming with every figure's source; `--with` an identify fragment overrides it
+  inner_loop:
+    from_autopilot: true
+  design:
+    rule: separation        # the outer loop chosen for that model (control/inner_loop); refuses to arm below its margins
+    predict: true           # flown on the state predicted over the inner loop's and the link's delay

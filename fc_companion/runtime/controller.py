@@ -19,6 +19,10 @@ log = logging.getLogger("fc_companion.daemon")
 KIND_NAMES = {"mpfismc_bl": "mpfismc_bl", "ismc_bl": "ismc_bl_kmax", "pid": "pid_cascade"}
 
 
+class DesignRefused(RuntimeError):
+    """The outer loop cannot meet its margins on the inner loop's model: the start-up refuses."""
+
+
 def _r(v) -> list[float]:
     return [round(x, 3) for x in v]
 
@@ -38,6 +42,44 @@ class ControllerHost:
         self.designed = None                    # the settings the design rule chose (or the configured)
         self.error: Exception | None = None
         self._builder: threading.Thread | None = None
+        # the inner-loop model from the autopilot's parameters (controller.inner_loop.from_autopilot):
+        # the build waits for it (``provide_model``); None where the configuration gives the model
+        self.model = None                       # the DerivedInnerLoop given, or None
+        self.design_lines: list[str] = []       # the design, as logged before arming
+        self._model_given = threading.Event()
+        if not self.needs_model():
+            self._model_given.set()
+
+    def needs_model(self) -> bool:
+        """The model is to be derived from the autopilot's parameters at start-up (none configured,
+        ``from_autopilot`` set, an output mode with an inner loop, no controller given)."""
+        il = self.cfg.controller.inner_loop
+        return (self.instance is None and il.from_autopilot and not il.enabled
+                and self.cfg.output.mode in ("attitude", "rates"))
+
+    def model_pending(self) -> bool:
+        return not self._model_given.is_set()
+
+    def provide_model(self, derived, why: str = "") -> None:
+        """The inner-loop model derived from the autopilot's parameters (a DerivedInnerLoop), or None
+        (the dialect derives none): identify's conservative guess stands in, said so. The build
+        goes on with it."""
+        import dataclasses
+        from ..identify import CONSERVATIVE
+        c = self.cfg.controller
+        if derived is None:
+            model = dataclasses.replace(CONSERVATIVE, source=f"assumption: identify's conservative guess ({why})")
+            log.warning("inner loop: no model from the autopilot's parameters (%s): identify's conservative guess "
+                        "tau %s s, delay %s s [assumption]; an identify fragment (--with) gives the vehicle's own",
+                        why, list(model.tau_s), list(model.delay_s))
+        else:
+            model = derived.config
+            log.info("inner loop from the autopilot's parameters: %s", model.source)
+            for line in derived.lines():
+                log.info("  inner loop: %s", line)
+        self.model = derived
+        self.cfg = dataclasses.replace(self.cfg, controller=dataclasses.replace(c, inner_loop=model))
+        self._model_given.set()
 
     def build(self) -> None:
         """The controller (after the first heartbeat, so that the autopilot sees us quickly)."""
@@ -76,6 +118,19 @@ class ControllerHost:
             period = 1.0 / hz
         self.design_rate_hz = round(1.0 / period, 2)
         designed = apply_design(c, self.cfg.output.mode, period, extra_delay_s=extra)
+        if designed is not c and designed.design.applied_for in ("attitude", "rates"):
+            from ..control.inner_loop import design_check
+            ok, lines, why = design_check(designed, c.inner_loop, self.cfg.output.mode, period,
+                                          designed.design.extra_delay_s)
+            self.design_lines = lines
+            il = c.inner_loop
+            log.info("inner loop model [%s]: tau %s s, delay %s s, rate tau %s s, thrust tau %.3f s delay %.3f s, "
+                     "tilt %.3f rad", il.source or "controller.inner_loop", list(il.tau_s), list(il.delay_s),
+                     list(il.rate_tau_s), il.thrust_tau_s, il.thrust_delay_s, il.tilt_max_rad)
+            for line in lines:
+                log.info("design: %s", line)
+            if not ok:
+                raise DesignRefused(why)
         if designed is not c:
             log.info("outer loop designed for the inner loop (%s): lambda %s, k_i %s, beta %s, k_max %s, tilt %.3f rad, "
                      "MPC T_s %.3f s", c.inner_loop.source or "controller.inner_loop",
@@ -96,6 +151,8 @@ class ControllerHost:
 
         def build():
             try:
+                # the model from the autopilot's parameters first (the start-up reads them)
+                self._model_given.wait()
                 # the design counts the link's delay on the autopilot's clock: give TIMESYNC a moment
                 # to measure the round trip, and the autopilot clock its rate (the round trip is wall
                 # time: at a SITL's speed-up, or a sim at half real time, rtt × the default rate 1 was

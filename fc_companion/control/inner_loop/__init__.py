@@ -89,7 +89,7 @@ from __future__ import annotations
 
 from .cascades import (AxisCascade, QuadAirframe, ardupilot_model, cascade_step_response, model_from_cascades,
                        px4_cascades, px4_sih_airframe, sim_cascades)
-from .design import Se3Design, apply_design, design_outer_loop, design_se3, design_torque_layers, rate_path_delay_s
+from .design import Se3Design, apply_design, design_check, design_outer_loop, design_se3, design_torque_layers, rate_path_delay_s
 from .fit import FitResult, fit_first_order_delay, simulate_first_order_delay
 from .margins import Margins, Path, channel_path, effective_lag, loop_margins, pd_margins_vec
 
@@ -97,4 +97,4 @@ __all__ = ["FitResult", "fit_first_order_delay", "simulate_first_order_delay", "
            "QuadAirframe", "cascade_step_response", "model_from_cascades", "sim_cascades", "px4_cascades",
            "px4_sih_airframe", "ardupilot_model", "design_outer_loop", "apply_design", "loop_margins",
            "effective_lag", "channel_path", "design_torque_layers", "rate_path_delay_s", "Margins", "Path",
-           "design_se3", "Se3Design", "pd_margins_vec"]
+           "design_se3", "Se3Design", "pd_margins_vec", "design_check"]

@@ -9,7 +9,7 @@ import math
 from typing import NamedTuple, Sequence
 
 from ...config import Channels, ControllerConfig, FuzzyConfig, InnerLoopConfig, Se3Config
-from .margins import (Margins, Path, _filter_omega, _margins_vec, _predicted, channel_path, effective_lag,
+from .margins import (Margins, Path, _filter_omega, _margins_vec, _predicted, channel_path, effective_lag, loop_margins,
                       pd_margins_vec)
 
 __all__ = ["ChannelDesign", "design_channel", "design_outer_loop", "rate_path_delay_s", "apply_design",
@@ -355,3 +355,63 @@ def design_torque_layers(cfg: ControllerConfig, control_period_s: float, extra_d
         kk, _ = largest_gain(lam[i], ki[i], path, kmax[i] / beta[i])
         beta[i] = max(beta[i], kmax[i] / kk)
     return dataclasses.replace(cfg, sliding=dataclasses.replace(sl, beta=Channels.of(*beta)))
+
+
+# the controllers whose outer-loop gains the rule chooses: the sliding channels (MPFISMC-BL, the
+# fixed-gain ISMC-BL, the improved variant) and the geometric controller's PD (design_se3)
+SLIDING_KINDS = ("mpfismc_bl", "ismc_bl", "mpfismc_bl_plus", "excitation")
+SE3_KINDS = ("se3_geometric",)
+
+
+def design_check(designed: ControllerConfig, model: InnerLoopConfig, output_mode: str, control_period_s: float,
+                 extra_delay_s: float) -> tuple[bool, list[str], str]:
+    """The design ``designed`` (``apply_design``'s result) on the inner loop ``model``, checked
+    against its own bounds: per translational channel (x and y: the tilt path; z: the thrust path)
+    the crossover, phase margin and M_s of the loop the controller flown (``designed.kind``) closes,
+    each within ``design.max_sensitivity`` and ``design.phase_margin_deg`` (a 1 % tolerance on the
+    frequency grid) and its crossover finite and at least ``design.min_crossover_rad_s``.
+    Returns (ok, the lines to log, why not). Pure."""
+    import numpy as np
+    d = designed.design
+    kind = designed.kind
+    lines, bad = [], []
+    pred = _predicted(designed, output_mode)
+    ws = np.geomspace(1e-3, 1e4, 4000)
+    lag = effective_lag(model, designed, control_period_s, extra_delay_s, output_mode)
+    lines.append(f"loop seen by the outer loop: T_eff tilt {lag.tilt_s:.3f} s, thrust {lag.thrust_s:.3f} s "
+                 f"(inner loop + {'prediction_error ' + format(d.prediction_error, 'g') + ' x ' if pred else ''}"
+                 f"(delay + link {extra_delay_s * 1e3:.1f} ms) + hold T/2 {control_period_s * 500:.1f} ms)")
+    for name, i in (("x, y", 0), ("z", 2)):
+        if kind in SE3_KINDS:
+            path = channel_path(model, designed, i, control_period_s, extra_delay_s, predicted=pred,
+                                filter_omega_rad_s=0.0)
+            m = pd_margins_vec(ws, designed.se3.k_pos_1_s2[i], designed.se3.k_vel_1_s[i], path)
+            gains = f"k_pos {designed.se3.k_pos_1_s2[i]:.3f} 1/s^2, k_vel {designed.se3.k_vel_1_s[i]:.3f} 1/s"
+        elif kind in SLIDING_KINDS:
+            m = loop_margins(designed, model, "x" if i == 0 else "z", control_period_s, extra_delay_s, predicted=pred)
+            sl = designed.sliding
+            gains = (f"lambda {sl.lam.as_tuple()[i]:.3f}, k_I {sl.k_i.as_tuple()[i]:.3f}, beta {sl.beta.as_tuple()[i]:.3f}, "
+                     f"k_max {designed.mpc.k_max.as_tuple()[i]:.2f}")
+        else:
+            lines.append(f"{name}: {kind}'s gains are not chosen by the rule (margins not checked)")
+            continue
+        wc_max = min(1.0 / (d.separation * channel_path(model, designed, i, control_period_s, extra_delay_s,
+                                                         predicted=pred).lag_s()),
+                     2.0 * math.pi / (10.0 * control_period_s))
+        lines.append(f"{name}: crossover {m.crossover_rad_s:.2f} rad/s (bound {wc_max:.2f}), phase margin "
+                     f"{m.phase_margin_deg:.1f} deg (>= {d.phase_margin_deg:g}), M_s {m.max_sensitivity:.2f} "
+                     f"(<= {d.max_sensitivity:g}), delay margin {m.delay_margin_s * 1e3:.0f} ms; {gains}")
+        if not math.isfinite(m.crossover_rad_s):
+            bad.append(f"{name}: the loop has no crossover")
+        elif m.crossover_rad_s < d.min_crossover_rad_s:
+            bad.append(f"{name}: crossover {m.crossover_rad_s:.2f} rad/s below design.min_crossover_rad_s "
+                       f"{d.min_crossover_rad_s:g} (the inner loop is too slow: T_eff {lag.tilt_s if i == 0 else lag.thrust_s:.2f} s)")
+        if m.phase_margin_deg < 0.99 * d.phase_margin_deg:
+            bad.append(f"{name}: phase margin {m.phase_margin_deg:.1f} deg < {d.phase_margin_deg:g}")
+        if m.max_sensitivity > 1.01 * d.max_sensitivity:
+            bad.append(f"{name}: M_s {m.max_sensitivity:.2f} > {d.max_sensitivity:g}")
+    why = ""
+    if bad:
+        why = ("the outer loop cannot meet its margins on the inner loop's model (" + (model.source or "configured")
+               + "): " + "; ".join(bad))
+    return not bad, lines, why

@@ -182,7 +182,28 @@ class StartUp:
             background.append(dl.takeoff_alt_param)
         if self.cfg.envelope.enabled and self.cfg.envelope.use_autopilot_fence:
             background += list(dl.fence_params)
+        if self.controllers.needs_model():
+            # the inner loop's model from the autopilot's own parameters (those it does not answer
+            # for within mission.param_timeout_s take its defaults, said so)
+            optional += [n for n in dl.inner_loop_params() if n not in optional]
         return required, optional, background
+
+    def _derive_inner_loop(self) -> None:
+        """Once the inner loop's parameters are in (or given up), the model from them (the dialect's
+        ``inner_loop_from_params``) handed to the controller's build."""
+        host = self.controllers
+        if not host.model_pending():
+            return
+        names = self.dialect.inner_loop_params()
+        if any(n in self.params.missing() for n in names):
+            return
+        params = self.view.params
+        try:
+            derived = self.dialect.inner_loop_from_params({n: params[n] for n in names if n in params})
+        except (ValueError, ArithmeticError) as exc:
+            log.warning("the inner loop's model could not be derived from the parameters: %s", exc)
+            derived = None
+        host.provide_model(derived, f"{self.dialect.name}: no model from its parameters" if derived is None else "")
 
     def _in_prepare(self, now, events):
         cfg = self.cfg
@@ -198,16 +219,27 @@ class StartUp:
             if late:
                 log.warning("parameters %s not received: using configured values", ", ".join(late))
                 self.params.give_up(late)
+        if self.params_asked_t is not None:
+            self._derive_inner_loop()
         missing = self.readiness.missing(now, self.state_fresh(), self.params.missing(), need_prearm=False)
         if self.controllers.error is not None:
-            self.exit(EXIT_ABORTED, f"the controller could not be built: {self.controllers.error}", now)
+            err = self.controllers.error
+            if type(err).__name__ == "DesignRefused":
+                self.exit(EXIT_ABORTED, f"refusing to arm: {err}", now)
+            else:
+                self.exit(EXIT_ABORTED, f"the controller could not be built: {err}", now)
             return
         if not self.controllers.ready():
             missing.append("waiting for the controller to be built (imports, fuzzy table)")
         missing = self._held(now, missing)
         if not missing and not self.prepared:
             if self.controllers.instance is None and cfg.output.mode != "position":
-                self.controllers.build()
+                from ..controller import DesignRefused
+                try:
+                    self.controllers.build()
+                except DesignRefused as exc:
+                    self.exit(EXIT_ABORTED, f"refusing to arm: {exc}", now)
+                    return
             if not self._apply_params(now):
                 return
             self.prepared = True
