@@ -179,3 +179,108 @@ def test_an_identify_fragment_overrides_the_parameters():
     fly(d, ap, clock, 2.0, pos=(0, 0, 0))
     assert not any(m.param_id == "ATC_INPUT_TC" for m in ap.of_type("PARAM_REQUEST_READ"))
     assert d.controllers.designed.inner_loop.tau_s[0] == 0.2 and d.controllers.model is None
+
+
+# ---------------------------------------------------------------- against identify on the same vehicle
+def _identify_on_the_ardupilot_law(params: dict) -> dict:
+    """``fc-companion identify``'s procedure in-process on the bundled sim's ArduPilot personality's
+    attitude law (fc_sim.firmware.copter_attitude on the SITL "+" frame, ``params`` loaded as the
+    personality loads them): its doublets on identify's conservatively designed holding controller at
+    50 Hz (the ardupilot profile's rate), the records fitted as identify fits them. Returns the fits."""
+    import dataclasses
+
+    import numpy as np
+
+    from fc_companion.config import ControllerConfig, ExcitationConfig
+    from fc_companion.control.baselines import make_controller
+    from fc_companion.control.excitation import axis_windows
+    from fc_companion.control.inner_loop import apply_design
+    from fc_companion.datatypes import Reference, VehicleState
+    from fc_companion.identify import CONSERVATIVE, fit_axes
+    from fc_sim import firmware as fw
+    from fc_sim.firmware import copter_attitude as ca
+    exc = ExcitationConfig(amplitude_rad=0.06, step_s=0.8, pause_s=1.5, repeats=2, settle_s=3.0)
+    pc = ca.plus_frame_plant_config(ground=False)
+    ap = fw.Autopilot(pc, start=fw.StartConfig(airborne=True, armed=True, mode="hold", pos_m=(0.0, 0.0, 2.0)))
+    ap.use_attitude_law("ardupilot", params)
+    hover = 0.368                                   # ArduPilot's hover thrust on the frame (the records: 0.3665)
+    ap.setpoint_attitude((1.0, 0.0, 0.0, 0.0), hover, 7)
+    ap.request_mode(1, fw.MAIN_OFFBOARD, 0)         # the in-process stand-in for GUIDED_NOGPS
+    m, g = pc.vehicle.mass_kg, pc.vehicle.gravity_m_s2
+    ccfg = dataclasses.replace(ControllerConfig(), mass_kg=m, gravity_m_s2=g, inner_loop=CONSERVATIVE,
+                               design=dataclasses.replace(ControllerConfig().design, rule="separation"),
+                               excitation=exc)
+    period = 0.02
+    ctrl = make_controller(apply_design(ccfg, "attitude", period), "excitation", period)
+    ref = Reference(0.0, (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    n_sub = int(round(period * pc.rate_hz))
+    rec = {k: [] for k in ("t", "t_flight", "phi_cmd_rad", "phi_rad", "theta_cmd_rad", "theta_rad", "psi_cmd_rad",
+                           "psi_rad")}
+    for i in range(int(exc.duration_s() / period)):
+        t = i * period
+        o = ap.obs
+        st = VehicleState(t, tuple(o[0:3]), tuple(o[3:6]), tuple(o[fw.OB_EULER:fw.OB_EULER + 3]),
+                          tuple(o[fw.OB_RATE:fw.OB_RATE + 3]))
+        cmd = ctrl.update(t, st, ref)
+        for k, v in (("t", t), ("t_flight", t), ("phi_cmd_rad", cmd.attitude_rad[0]), ("phi_rad", st.euler_rad[0]),
+                     ("theta_cmd_rad", cmd.attitude_rad[1]), ("theta_rad", st.euler_rad[1]),
+                     ("psi_cmd_rad", cmd.attitude_rad[2]), ("psi_rad", st.euler_rad[2])):
+            rec[k].append(v)
+        ap.setpoint_attitude(cmd.attitude_q, min(max(cmd.thrust_n / (m * g) * hover, 0.0), 1.0), 7)
+        ap.advance(n_sub)
+    return fit_axes({k: np.asarray(v) for k, v in rec.items()}, axis_windows(exc), grid_s=period)
+
+
+@pytest.mark.slow
+def test_model_against_identify_on_the_sims_ardupilot_personality(models):
+    """Each set on the bundled sim's ArduPilot law, identified as ``fc-companion identify`` does: the
+    model's τ within 15 % of identify's, its delay not more than 5 ms short of identify's (the model
+    is on the safe side: its assumed airframe is slower than the sim's SITL frame) nor more than 30 ms
+    long, and the total lag within 25 %. Rows printed (the closing note quotes them)."""
+    from fc_sim.firmware.copter_attitude import AP_DEFAULTS
+    rows = []
+    for name, changed in SETS.items():
+        fits = _identify_on_the_ardupilot_law({**AP_DEFAULTS, **changed})
+        il = models[name].config
+        for i, axis in enumerate(("roll", "pitch")):
+            f = fits[axis]
+            rows.append((name, axis, il.tau_s[i], il.delay_s[i], f.tau_s, f.delay_s, f.r2))
+    for r in rows:
+        print(f"{r[0]:22s} {r[1]:5s} model tau {r[2] * 1e3:6.1f} delay {r[3] * 1e3:5.1f} ms | identify tau "
+              f"{r[4] * 1e3:6.1f} delay {r[5] * 1e3:5.1f} ms (r2 {r[6]:.4f})")
+    for name, axis, tau, delay, tau_i, d_i, r2 in rows:
+        assert r2 > 0.98, (name, axis, r2)
+        assert tau == pytest.approx(tau_i, rel=0.15), (name, axis, tau, tau_i)
+        assert d_i - 0.005 <= delay <= d_i + 0.030, (name, axis, delay, d_i)
+        assert tau + delay == pytest.approx(tau_i + d_i, rel=0.25), (name, axis)
+
+
+# ---------------------------------------------------------------- PX4
+def test_px4_model_against_the_identified_sih_profile():
+    """PX4's model from its parameters (the SIH dump's values are PX4's defaults) on the assumed
+    authority (100 rad/s² per unit, SIH's quad 113): against configs/px4_sih.yaml's model
+    (identified in flight on PX4 SIH) τ within 15 %, the delay within 25 ms (longer: the safe side),
+    the tilt limit MPC_TILTMAX_AIR's; each re-tuned set moves it the way the cascade does (attitude P
+    halved: slower; rate P halved: a longer delay; doubled: shorter)."""
+    from fc_companion.autopilots.px4 import INNER_LOOP_DEFAULTS as PX4_DEFAULTS, Px4
+    ident = load_file(CompanionConfig, bundled_config("px4_sih.yaml")).controller.inner_loop
+    m = Px4(None).inner_loop_from_params(dict(PX4_DEFAULTS)).config
+    for i in (0, 1):
+        assert m.tau_s[i] == pytest.approx(ident.tau_s[i], rel=0.15)
+        assert 0.0 <= m.delay_s[i] - ident.delay_s[i] <= 0.025
+    assert m.tilt_max_rad == pytest.approx(ident.tilt_max_rad, abs=1e-3)
+    att = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, "MC_ROLL_P": 2.0, "MC_PITCH_P": 2.0}).config
+    half = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, "MC_ROLLRATE_P": 0.075, "MC_PITCHRATE_P": 0.075}).config
+    dbl = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, "MC_ROLLRATE_P": 0.3, "MC_PITCHRATE_P": 0.3}).config
+    assert att.tau_s[0] + att.delay_s[0] > m.tau_s[0] + m.delay_s[0]
+    assert half.delay_s[0] > m.delay_s[0] > dbl.delay_s[0]
+
+
+def test_px4_gains_outside_any_vehicle_give_no_model():
+    """Rate gains in other units (the bundled sim's PX4 personality holds SI gains: MC_ROLLRATE_P 16.97
+    rad/s² per rad/s, not PX4's normalised 0.15): the cascade does not settle on the assumed
+    authority, and the dialect says so (the start-up falls back to identify's conservative guess)."""
+    from fc_companion.autopilots.px4 import Px4
+    with pytest.raises(ValueError, match="does not settle"):
+        Px4(None).inner_loop_from_params({"MC_ROLLRATE_P": 16.97, "MC_PITCHRATE_P": 16.97, "MC_ROLLRATE_I": 22.6,
+                                          "MC_PITCHRATE_I": 22.6, "MC_ROLLRATE_D": 0.34, "MC_PITCHRATE_D": 0.34})

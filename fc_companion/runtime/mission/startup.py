@@ -198,12 +198,12 @@ class StartUp:
         if any(n in self.params.missing() for n in names):
             return
         params = self.view.params
+        why = f"{self.dialect.name}: the dialect derives no model from its parameters"
         try:
             derived = self.dialect.inner_loop_from_params({n: params[n] for n in names if n in params})
         except (ValueError, ArithmeticError) as exc:
-            log.warning("the inner loop's model could not be derived from the parameters: %s", exc)
-            derived = None
-        host.provide_model(derived, f"{self.dialect.name}: no model from its parameters" if derived is None else "")
+            derived, why = None, str(exc)
+        host.provide_model(derived, why)
 
     def _in_prepare(self, now, events):
         cfg = self.cfg

@@ -1,0 +1,112 @@
+"""The vehicle a user brings (issue 20): ``--profile ardupilot`` with only the connection set flies the
+hover and the 4 m square on the bundled sim's ArduPilot personality, its outer loop designed for the
+inner loop it derived at start-up from the autopilot's own ATC_* parameters — with stock parameters
+(still air and 5 m/s wind) and with three re-tuned sets (attitude P halved, rate P halved, rate P
+doubled), set on the sim at boot through its parameter table (``ardupilot.params``: the personality
+loads ATC_* into its attitude law at boot and again on every PARAM_SET of one of them).
+
+Each row: the daemon's log shows the model (each figure with its source) and the design (crossover,
+phase margin, M_s) before arming; the figures (hover and square RMS against the reference, roll and
+pitch error RMS over the hover, the tilt command's share at its limit) are recorded and printed.
+The sim boots on a shortened timeline (the EKF's GPS at 4.5 s instead of 41.6 s: the daemon's start-
+up is the same, only sooner) at ``SPEEDUP`` × real time (the daemon follows the autopilot's clock)."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from fc_common.paths import bundled_config
+from fc_companion.analysis.mission_figures import mission_figures, read_rows
+from fc_testbed.faults import FAST_LAND, start_mission
+
+pytestmark = [pytest.mark.e2e]
+
+SPEEDUP = 2.0
+DWELL_S = 10.0
+# the recorded boot's milestones, compressed (the order kept)
+FAST_BOOT = tuple(f"ardupilot.boot.{k}={v}" for k, v in (
+    ("first_heartbeat_s", 0.5), ("ready_s", 1.0), ("initialised_s", 1.2), ("ekf_init_s", 1.5), ("ekf_aligned_s", 2.0),
+    ("gps_detected_s", 2.5), ("accels_consistent_s", 3.0), ("origin_s", 3.5), ("ahrs_healthy_s", 3.7),
+    ("prearm_ok_s", 4.0), ("ekf_gps_s", 4.5)))
+WIND = {"SIM_WIND_SPD": 5.0, "SIM_WIND_DIR": 180.0, "SIM_WIND_T": 1.0}
+# (row, the sim's changed parameters, the targets: hover m, square m, roll/pitch error RMS rad)
+STOCK_HOVER_M, STOCK_SQUARE_M, STOCK_SQUARE_WIND_M, RP_RMS_RAD = 0.03, 0.25, 0.30, 0.05
+ROWS = [
+    ("stock", {}, (STOCK_HOVER_M, STOCK_SQUARE_M)),
+    ("stock_wind", WIND, (STOCK_HOVER_M, STOCK_SQUARE_WIND_M)),
+    ("att_p_half", {"ATC_ANG_RLL_P": 2.25, "ATC_ANG_PIT_P": 2.25}, (1.3 * STOCK_HOVER_M, 1.3 * STOCK_SQUARE_M)),
+    ("rate_p_half", {"ATC_RAT_RLL_P": 0.0675, "ATC_RAT_PIT_P": 0.0675}, (1.3 * STOCK_HOVER_M, 1.3 * STOCK_SQUARE_M)),
+    ("rate_p_double", {"ATC_RAT_RLL_P": 0.27, "ATC_RAT_PIT_P": 0.27}, (1.3 * STOCK_HOVER_M, 1.3 * STOCK_SQUARE_M)),
+]
+
+
+def _trajectory(path: Path) -> Path:
+    """Hover at 2 m for DWELL_S, then the 4 m square at 1 m/s (paper frame: y west)."""
+    pts = [[0.0, 0.0, 2.0], [4.0, 0.0, 2.0], [4.0, -4.0, 2.0], [0.0, -4.0, 2.0], [0.0, 0.0, 2.0]]
+    lines = ["kind: waypoints", f"duration_s: {DWELL_S + 16.0}", "waypoints:", "  timing: constant_speed",
+             "  speed_m_s: 1.0", "  points:", f"    - {{pos_m: {pts[0]}, dwell_s: {DWELL_S}}}"]
+    lines += [f"    - {{pos_m: {p}}}" for p in pts[1:]]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _params_set(changed: dict) -> str:
+    items = ", ".join(f"{{name: {k}, value: {v}}}" for k, v in changed.items())
+    return f"ardupilot.params=[{items}]"
+
+
+def fly_row(procs, tmp_path, name: str, changed: dict) -> tuple[int | None, dict, str]:
+    sets = FAST_LAND + FAST_BOOT + ((_params_set(changed),) if changed else ())
+    m = start_mission(procs, tmp_path, sim_config=bundled_config("sim_ardupilot.yaml"), sim_sets=sets,
+                      trajectory=_trajectory(tmp_path / f"{name}-t.yaml"), daemon_base=bundled_config("ardupilot.yaml"),
+                      name=name, sim_speedup=SPEEDUP)
+    rc = m.wait_daemon(150)
+    m.stop_sim()
+    s = m.daemon_summary()
+    log = m.daemon_log()
+    rows = read_rows(m.daemon_dir / "flight.csv")
+    fig = mission_figures(rows, DWELL_S, settle_s=3.0, hover_window_s=DWELL_S - 3.0, tilt_max_rad=0.5)
+    return rc, {"summary": s, "figures": fig}, log
+
+
+def _model_and_design(log: str) -> dict:
+    def num(pat):
+        m = re.search(pat, log)
+        return [float(x) for x in m.groups()] if m else None
+    return {"tau_s": num(r"roll tau = ([\d.]+) s"), "delay_s": num(r"roll delay = ([\d.]+) s"),
+            "xy": num(r"design: x, y: crossover ([\d.]+) rad/s \(bound [\d.]+\), phase margin ([\d.]+) deg .*?M_s ([\d.]+)"),
+            "z": num(r"design: z: crossover ([\d.]+) rad/s \(bound [\d.]+\), phase margin ([\d.]+) deg .*?M_s ([\d.]+)")}
+
+
+@pytest.mark.timeout(200)
+@pytest.mark.parametrize("row", ROWS, ids=[r[0] for r in ROWS])
+def test_ardupilot_profile_flies_on_the_autopilots_own_parameters(procs, tmp_path, row, record_property):
+    name, changed, (hover_target, square_target) = row
+    rc, out, log = fly_row(procs, tmp_path, name, changed)
+    s, fig = out["summary"], out["figures"]
+    assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), log[-3000:])
+    # before arming: the model from the parameters, each figure with its source, and the design
+    armed_at = log.index("armed after")
+    before = log[:armed_at]
+    assert "inner loop from the autopilot's parameters" in before, before[-3000:]
+    for p, v in changed.items():
+        if p.startswith("ATC_"):
+            assert re.search(rf"{p} = {v:g} +\[parameter: read from the autopilot\]", before), (p, before[-3000:])
+    assert "[assumption:" in before and "design: x, y: crossover" in before and "design: z: crossover" in before
+    md = _model_and_design(before)
+    h, sq = fig["hover"], fig["square"]
+    figs = {"row": name, "model": md, "hover_rms_m": h["rms_m"], "square_rms_m": sq["rms_m"],
+            "square_max_m": sq["max_m"], "roll_error_rms_rad": h.get("roll_error_rms_rad"),
+            "pitch_error_rms_rad": h.get("pitch_error_rms_rad"),
+            "tilt_saturated_fraction": h.get("tilt_saturated_fraction"),
+            "targets": {"hover_m": hover_target, "square_m": square_target, "rp_rms_rad": RP_RMS_RAD}}
+    record_property("figures", json.dumps(figs))
+    print(f"\n{name}:", json.dumps(figs))
+    # no limit cycle: the attitude follows its command, the tilt is never held at its limit
+    assert h["roll_error_rms_rad"] <= RP_RMS_RAD and h["pitch_error_rms_rad"] <= RP_RMS_RAD, figs
+    assert (h.get("tilt_saturated_fraction") or 0.0) < 0.02, figs
+    # the issue's targets (quiet machine); a loaded machine's real-time flight is held to 1.5× them
+    assert h["rms_m"] <= 1.5 * hover_target and sq["rms_m"] <= 1.5 * square_target, figs
