@@ -25,7 +25,10 @@ from fc_testbed.faults import FAST_LAND, start_mission
 pytestmark = [pytest.mark.e2e]
 
 SPEEDUP = 2.0
-DWELL_S = 10.0
+# the hover before the square: the issue's mission (25 s: 5 s settling, 20 s measured) where the
+# figure needs it (in wind the tilt that holds the vehicle takes the integrators seconds after the
+# climb), 12 s in still air (5 s settling, 7 s measured: nothing moves it)
+SETTLE_S = 5.0
 # the recorded boot's milestones, compressed (the order kept)
 FAST_BOOT = tuple(f"ardupilot.boot.{k}={v}" for k, v in (
     ("first_heartbeat_s", 0.5), ("ready_s", 1.0), ("initialised_s", 1.2), ("ekf_init_s", 1.5), ("ekf_aligned_s", 2.0),
@@ -35,19 +38,19 @@ WIND = {"SIM_WIND_SPD": 5.0, "SIM_WIND_DIR": 180.0, "SIM_WIND_T": 1.0}
 # (row, the sim's changed parameters, the targets: hover m, square m, roll/pitch error RMS rad)
 STOCK_HOVER_M, STOCK_SQUARE_M, STOCK_SQUARE_WIND_M, RP_RMS_RAD = 0.03, 0.25, 0.30, 0.05
 ROWS = [
-    ("stock", {}, (STOCK_HOVER_M, STOCK_SQUARE_M)),
-    ("stock_wind", WIND, (STOCK_HOVER_M, STOCK_SQUARE_WIND_M)),
-    ("att_p_half", {"ATC_ANG_RLL_P": 2.25, "ATC_ANG_PIT_P": 2.25}, (1.3 * STOCK_HOVER_M, 1.3 * STOCK_SQUARE_M)),
-    ("rate_p_half", {"ATC_RAT_RLL_P": 0.0675, "ATC_RAT_PIT_P": 0.0675}, (1.3 * STOCK_HOVER_M, 1.3 * STOCK_SQUARE_M)),
-    ("rate_p_double", {"ATC_RAT_RLL_P": 0.27, "ATC_RAT_PIT_P": 0.27}, (1.3 * STOCK_HOVER_M, 1.3 * STOCK_SQUARE_M)),
+    ("stock", {}, 12.0, (STOCK_HOVER_M, STOCK_SQUARE_M)),
+    ("stock_wind", WIND, 25.0, (STOCK_HOVER_M, STOCK_SQUARE_WIND_M)),
+    ("att_p_half", {"ATC_ANG_RLL_P": 2.25, "ATC_ANG_PIT_P": 2.25}, 12.0, (1.3 * STOCK_HOVER_M, 1.3 * STOCK_SQUARE_M)),
+    ("rate_p_half", {"ATC_RAT_RLL_P": 0.0675, "ATC_RAT_PIT_P": 0.0675}, 12.0, (1.3 * STOCK_HOVER_M, 1.3 * STOCK_SQUARE_M)),
+    ("rate_p_double", {"ATC_RAT_RLL_P": 0.27, "ATC_RAT_PIT_P": 0.27}, 12.0, (1.3 * STOCK_HOVER_M, 1.3 * STOCK_SQUARE_M)),
 ]
 
 
-def _trajectory(path: Path) -> Path:
-    """Hover at 2 m for DWELL_S, then the 4 m square at 1 m/s (paper frame: y west)."""
+def _trajectory(path: Path, dwell_s: float) -> Path:
+    """Hover at 2 m for ``dwell_s``, then the 4 m square at 1 m/s (paper frame: y west)."""
     pts = [[0.0, 0.0, 2.0], [4.0, 0.0, 2.0], [4.0, -4.0, 2.0], [0.0, -4.0, 2.0], [0.0, 0.0, 2.0]]
-    lines = ["kind: waypoints", f"duration_s: {DWELL_S + 16.0}", "waypoints:", "  timing: constant_speed",
-             "  speed_m_s: 1.0", "  points:", f"    - {{pos_m: {pts[0]}, dwell_s: {DWELL_S}}}"]
+    lines = ["kind: waypoints", f"duration_s: {dwell_s + 16.0}", "waypoints:", "  timing: constant_speed",
+             "  speed_m_s: 1.0", "  points:", f"    - {{pos_m: {pts[0]}, dwell_s: {dwell_s}}}"]
     lines += [f"    - {{pos_m: {p}}}" for p in pts[1:]]
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -58,18 +61,37 @@ def _params_set(changed: dict) -> str:
     return f"ardupilot.params=[{items}]"
 
 
-def fly_row(procs, tmp_path, name: str, changed: dict) -> tuple[int | None, dict, str]:
+def fly_row(procs, tmp_path, name: str, changed: dict, dwell_s: float) -> tuple[int | None, dict, str]:
     sets = FAST_LAND + FAST_BOOT + ((_params_set(changed),) if changed else ())
     m = start_mission(procs, tmp_path, sim_config=bundled_config("sim_ardupilot.yaml"), sim_sets=sets,
-                      trajectory=_trajectory(tmp_path / f"{name}-t.yaml"), daemon_base=bundled_config("ardupilot.yaml"),
+                      trajectory=_trajectory(tmp_path / f"{name}-t.yaml", dwell_s), daemon_base=bundled_config("ardupilot.yaml"),
                       name=name, sim_speedup=SPEEDUP)
     rc = m.wait_daemon(150)
     m.stop_sim()
     s = m.daemon_summary()
     log = m.daemon_log()
     rows = read_rows(m.daemon_dir / "flight.csv")
-    fig = mission_figures(rows, DWELL_S, settle_s=3.0, hover_window_s=DWELL_S - 3.0, tilt_max_rad=0.5)
+    fig = mission_figures(rows, dwell_s, settle_s=SETTLE_S, hover_window_s=dwell_s - SETTLE_S, tilt_max_rad=0.5)
+    fig["flight"] = attitude_error(rows)
     return rc, {"summary": s, "figures": fig}, log
+
+
+def attitude_error(rows: list[dict], settle_s: float = SETTLE_S, tilt_max_rad: float = 0.5) -> dict:
+    """Roll and pitch error RMS (the attitude against its command) over the whole flown trajectory
+    (hover and square, after ``settle_s``), and the share of ticks with the tilt command at its limit."""
+    import numpy as np
+    fly = [r for r in rows if r.get("phase") in ("fly", "stale") and (r.get("segment") or "main") == "main"
+           and r.get("phi_cmd_rad", "") != ""]
+    if not fly:
+        return {}
+    t = np.array([float(r["t_s"]) for r in fly])
+    sel = t - t[0] >= settle_s
+    a = np.array([[float(r["phi_rad"]), float(r["theta_rad"]), float(r["phi_cmd_rad"]), float(r["theta_cmd_rad"])]
+                  for r in fly])[sel]
+    tilt = np.arccos(np.clip(np.cos(a[:, 2]) * np.cos(a[:, 3]), -1.0, 1.0))
+    return {"roll_error_rms_rad": float(np.sqrt(np.mean((a[:, 0] - a[:, 2]) ** 2))),
+            "pitch_error_rms_rad": float(np.sqrt(np.mean((a[:, 1] - a[:, 3]) ** 2))),
+            "tilt_cmd_max_rad": float(np.max(tilt)), "tilt_saturated_fraction": float(np.mean(tilt >= tilt_max_rad - 1e-3))}
 
 
 def _model_and_design(log: str) -> dict:
@@ -84,8 +106,8 @@ def _model_and_design(log: str) -> dict:
 @pytest.mark.timeout(200)
 @pytest.mark.parametrize("row", ROWS, ids=[r[0] for r in ROWS])
 def test_ardupilot_profile_flies_on_the_autopilots_own_parameters(procs, tmp_path, row, record_property):
-    name, changed, (hover_target, square_target) = row
-    rc, out, log = fly_row(procs, tmp_path, name, changed)
+    name, changed, dwell_s, (hover_target, square_target) = row
+    rc, out, log = fly_row(procs, tmp_path, name, changed, dwell_s)
     s, fig = out["summary"], out["figures"]
     assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), log[-3000:])
     # before arming: the model from the parameters, each figure with its source, and the design
@@ -101,12 +123,17 @@ def test_ardupilot_profile_flies_on_the_autopilots_own_parameters(procs, tmp_pat
     figs = {"row": name, "model": md, "hover_rms_m": h["rms_m"], "square_rms_m": sq["rms_m"],
             "square_max_m": sq["max_m"], "roll_error_rms_rad": h.get("roll_error_rms_rad"),
             "pitch_error_rms_rad": h.get("pitch_error_rms_rad"),
-            "tilt_saturated_fraction": h.get("tilt_saturated_fraction"),
+            "tilt_saturated_fraction": h.get("tilt_saturated_fraction"), "flight": fig["flight"],
             "targets": {"hover_m": hover_target, "square_m": square_target, "rp_rms_rad": RP_RMS_RAD}}
     record_property("figures", json.dumps(figs))
     print(f"\n{name}:", json.dumps(figs))
-    # no limit cycle: the attitude follows its command, the tilt is never held at its limit
+    # no limit cycle: in the hover the attitude follows its command (the issue's figure: 0.38-0.55 rad
+    # with the paper's gains on a softened loop, the tilt at its limit on 13-36 % of the ticks); over
+    # the whole flight the tilt command reaches its limit only at the square's corners (the velocity
+    # steps there), and the attitude's lag behind the stepping command stays that of the inner loop
+    fl = fig["flight"]
     assert h["roll_error_rms_rad"] <= RP_RMS_RAD and h["pitch_error_rms_rad"] <= RP_RMS_RAD, figs
-    assert (h.get("tilt_saturated_fraction") or 0.0) < 0.02, figs
+    assert fl["tilt_saturated_fraction"] < 0.05, figs
+    assert fl["roll_error_rms_rad"] <= 2 * RP_RMS_RAD and fl["pitch_error_rms_rad"] <= 2 * RP_RMS_RAD, figs
     # the issue's targets (quiet machine); a loaded machine's real-time flight is held to 1.5× them
     assert h["rms_m"] <= 1.5 * hover_target and sq["rms_m"] <= 1.5 * square_target, figs
