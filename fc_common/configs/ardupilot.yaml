@@ -35,6 +35,7 @@ mission:
   on_airborne: refuse               # a restart never takes over an airborne vehicle (exit 3): a pilot decides
   takeoff_by: controller              # in GUIDED_NOGPS the climb is flown by our controller
   takeoff_alt_m: 2.0
+  climb_delay_s: 3.0                  # thrust has no effect for ~2.5 s after arming (ARMING_DELAY 2 s + MOT_SPOOL_TIME)
   pre_stream_s: 0.5
   engage_timeout_s: 5.0
   on_complete: land

@@ -55,7 +55,9 @@ the model, the same way for every autopilot:
    U_max/m − g vertically: beyond it the command only saturates and winds the surface up).
 4. Boundary layer β = k_max/K (never below the configured β: the design only widens the layer),
    so that the largest gain the MPC may choose is the designed loop; at smaller k the loop is
-   slower with more margin (every K below the designed one is within the bounds).
+   slower with more margin (every K below the designed one is within the bounds). The integral's
+   clamp (``sliding.integral_limit``) widened so that the integral term K·k_I·∫e alone can command
+   1.25 × the channel's cap of step 3 (a slow design's small K·k_I held a steady wind off otherwise).
 5. Tilt limit = min(configured, ``design.tilt_max_rad`` (0.5), the autopilot's own); the command
    filter (eq. 26–27's φ_d, θ_d; paper fidelity: command-filter) no slower than needed: its delay 2ζ/ω_f ≤
    (τ + d)/10 where the control rate allows (ω_f ≤ 1/T), never below the configured ω_f; the slew

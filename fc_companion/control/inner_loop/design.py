@@ -155,10 +155,21 @@ def design_outer_loop(model: InnerLoopConfig, base: ControllerConfig, *, output_
     ts = max(mpc.sample_time_s, periods * control_period_s)
     horizon_s = mpc.horizon * mpc.sample_time_s
     n_p = max(mpc.control_horizon, int(round(horizon_s / ts)))
+    # the integral's clamp (an anti-windup backstop the paper does not have: eq. 17–18's ∫e unbounded)
+    # never below what the vehicle's authority needs: the integral term alone (K·k_I·∫e inside the
+    # layer, eq. 23) able to command 1.25 × the channel's cap (g·tan(tilt), U_max/m − g). A slow
+    # design has a small K·k_I: with the configured 2 m·s the clamp held the wind's drag off (on the
+    # ArduPilot personality with ATC_INPUT_TC 0.3 in 5 m/s wind: a steady 0.29 m offset in hover)
+    ilim = list(sl.integral_limit.as_tuple())
+    for i in (0, 1, 2):
+        kk = kmax[i] / beta[i] * ki[i]
+        if kk > 0.0:
+            ilim[i] = max(ilim[i], 1.25 * caps[i] / kk)
     # (rotational entries 3–5: as configured unless rates mode scaled roll/pitch above)
     new = dataclasses.replace(
         base,
-        sliding=dataclasses.replace(sl, lam=Channels.of(*lam), k_i=Channels.of(*ki), beta=Channels.of(*beta)),
+        sliding=dataclasses.replace(sl, lam=Channels.of(*lam), k_i=Channels.of(*ki), beta=Channels.of(*beta),
+                                    integral_limit=Channels.of(*ilim)),
         mpc=dataclasses.replace(mpc, k_max=Channels.of(*kmax), sample_time_s=ts, horizon=n_p),
         limits=dataclasses.replace(lim, tilt_max_rad=tilt),
         command_filter=dataclasses.replace(cf, omega_rad_s=omega_f),
