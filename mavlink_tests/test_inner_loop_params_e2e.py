@@ -46,9 +46,9 @@ ROWS = [
 ]
 
 
-def _trajectory(path: Path, dwell_s: float) -> Path:
-    """Hover at 2 m for ``dwell_s``, then the 4 m square at 1 m/s (paper frame: y west)."""
-    pts = [[0.0, 0.0, 2.0], [4.0, 0.0, 2.0], [4.0, -4.0, 2.0], [0.0, -4.0, 2.0], [0.0, 0.0, 2.0]]
+def _trajectory(path: Path, dwell_s: float, z_m: float = 2.0) -> Path:
+    """Hover at ``z_m`` for ``dwell_s``, then the 4 m square at 1 m/s (paper frame: y west)."""
+    pts = [[0.0, 0.0, z_m], [4.0, 0.0, z_m], [4.0, -4.0, z_m], [0.0, -4.0, z_m], [0.0, 0.0, z_m]]
     lines = ["kind: waypoints", f"duration_s: {dwell_s + 16.0}", "waypoints:", "  timing: constant_speed",
              "  speed_m_s: 1.0", "  points:", f"    - {{pos_m: {pts[0]}, dwell_s: {dwell_s}}}"]
     lines += [f"    - {{pos_m: {p}}}" for p in pts[1:]]
@@ -137,3 +137,51 @@ def test_ardupilot_profile_flies_on_the_autopilots_own_parameters(procs, tmp_pat
     assert fl["roll_error_rms_rad"] <= 2 * RP_RMS_RAD and fl["pitch_error_rms_rad"] <= 2 * RP_RMS_RAD, figs
     # the issue's targets (quiet machine); a loaded machine's real-time flight is held to 1.5× them
     assert h["rms_m"] <= 1.5 * hover_target and sq["rms_m"] <= 1.5 * square_target, figs
+
+
+# ---------------------------------------------------------------- PX4: the px4 profile on the PX4 personality
+# fc-sim's PX4 personality with PX4 SIH's quadrotor and PX4's default gains (configs/sim_px4.yaml). Its
+# rate gains are SI (MC_ROLLRATE_P 16.97 rad/s² per rad/s, not PX4's normalised 0.15): the px4 dialect's
+# cascade does not settle on them and the profile flies identify's conservative guess, saying why —
+# the model from PX4's own parameters is checked in tests/test_autopilot_inner_loop.py, not flown here.
+PX4_STOCK_HOVER_M, PX4_STOCK_SQUARE_M, PX4_STOCK_RP_RAD = 0.30, 0.70, 0.03
+PX4_ROWS = [
+    ("px4_stock", (), PX4_STOCK_RP_RAD, (PX4_STOCK_HOVER_M, PX4_STOCK_SQUARE_M)),
+    ("px4_att_p_half", ("firmware.attitude.p_1_s=[2.0, 2.0, 2.8]",), RP_RMS_RAD,
+     (1.3 * PX4_STOCK_HOVER_M, 1.3 * PX4_STOCK_SQUARE_M)),
+    ("px4_rate_p_half", ("firmware.rate.p_1_s=[8.4853, 8.4853, 2.6667]",), RP_RMS_RAD,
+     (1.3 * PX4_STOCK_HOVER_M, 1.3 * PX4_STOCK_SQUARE_M)),
+    ("px4_rate_p_double", ("firmware.rate.p_1_s=[33.9411, 33.9411, 2.6667]",), RP_RMS_RAD,
+     (1.3 * PX4_STOCK_HOVER_M, 1.3 * PX4_STOCK_SQUARE_M)),
+]
+PX4_DWELL_S = 12.0
+
+
+@pytest.mark.timeout(200)
+@pytest.mark.parametrize("row", PX4_ROWS, ids=[r[0] for r in PX4_ROWS])
+def test_px4_profile_flies_with_the_model_it_could_get(procs, tmp_path, row, record_property):
+    name, sets, rp_target, (hover_target, square_target) = row
+    m = start_mission(procs, tmp_path, sim_config=bundled_config("sim_px4.yaml"), sim_sets=FAST_LAND + tuple(sets),
+                      trajectory=_trajectory(tmp_path / f"{name}-t.yaml", PX4_DWELL_S, 2.5),
+                      daemon_base=bundled_config("px4.yaml"), name=name, sim_speedup=SPEEDUP)
+    rc = m.wait_daemon(150)
+    m.stop_sim()
+    s = m.daemon_summary()
+    log = m.daemon_log()
+    assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), log[-3000:])
+    before = log[:log.index("armed after")]
+    assert "identify's conservative guess" in log and "does not settle" in log, log[-3000:]
+    assert "design: x, y: crossover" in log and "design: z: crossover" in log
+    rows = read_rows(m.daemon_dir / "flight.csv")
+    fig = mission_figures(rows, PX4_DWELL_S, settle_s=SETTLE_S, hover_window_s=PX4_DWELL_S - SETTLE_S, tilt_max_rad=0.5)
+    fl = attitude_error(rows)
+    h, sq = fig["hover"], fig["square"]
+    figs = {"row": name, "model": _model_and_design(log), "hover_rms_m": h["rms_m"], "square_rms_m": sq["rms_m"],
+            "roll_error_rms_rad": h.get("roll_error_rms_rad"), "pitch_error_rms_rad": h.get("pitch_error_rms_rad"),
+            "flight": fl, "targets": {"hover_m": hover_target, "square_m": square_target, "rp_rms_rad": rp_target}}
+    record_property("figures", json.dumps(figs))
+    print(f"\n{name}:", json.dumps(figs))
+    del before
+    assert h["roll_error_rms_rad"] <= rp_target and h["pitch_error_rms_rad"] <= rp_target, figs
+    assert fl["tilt_saturated_fraction"] < 0.05, figs
+    assert h["rms_m"] <= hover_target and sq["rms_m"] <= square_target, figs
