@@ -58,7 +58,10 @@ class Output:
         if mode == "position":
             return self._position(stamp_ms, ts, tc, ref, state)
         if cmd is None:
-            thrust = self.hover_thrust
+            # a level setpoint: at the hover thrust, or at the caller's (idle on the ground and while
+            # the motors spool up: the daemon's mission.idle_thrust; ignoring it lifted ArduPilot off
+            # level and uncontrolled for the last second of its spool-up, 1.8 m downwind in 5 m/s)
+            thrust = self.hover_thrust if thrust is None else thrust
             if mode == "torque":
                 return link.send_actuator_controls(stamp_ms * 1000, ts, tc, (0.0, 0.0, 0.0, thrust, 0.0, 0.0, 0.0, 0.0))
             if mode == "rates":
