@@ -1,4 +1,4 @@
-"""The vehicle a user brings (issue 20): ``--profile ardupilot`` with only the connection set flies the
+"""The vehicle a user brings: ``--profile ardupilot`` with only the connection set flies the
 hover and the 4 m square on the bundled sim's ArduPilot personality, its outer loop designed for the
 inner loop it derived at start-up from the autopilot's own ATC_* parameters — with stock parameters
 (still air and 5 m/s wind) and with three re-tuned sets (attitude P halved, rate P halved, rate P

@@ -1,4 +1,4 @@
-"""The inner loop from the autopilot's own parameters (issue 20): ArduPilot Copter's model from its
+"""The inner loop from the autopilot's own parameters: ArduPilot Copter's model from its
 ATC_* parameters (fc_companion/autopilots/ardupilot.py, control/inner_loop/copter.py) checked
 against the recorded ArduPilot Copter 4.7 SITL flights with stock and re-tuned gains
 (tests/data/ardupilot_copter_reference.json: the first order + delay fitted to each flight's
@@ -40,7 +40,7 @@ def test_model_against_the_recorded_ardupilot_responses(models, records):
     records' fits trade τ against the delay on the square's gentle commands: 0.127–0.152), the delay
     within 12 ms (the airframe is assumed: 28–47 ms against the
     records' 21–58), the total lag τ + d within 15 %, and the delays ordered as recorded (rate P
-    halved > stock > rate P doubled). Rows printed: the closing note quotes them."""
+    halved > stock > rate P doubled). Rows printed."""
     rows = []
     for name, m in models.items():
         il = m.config
@@ -238,8 +238,7 @@ def test_model_against_identify_on_the_sims_ardupilot_personality(models):
     τ + d not shorter than identify's (the safe side: the assumed airframe is slower than the sim's
     SITL frame) and at most 25 % longer; τ within 25 % (the model's τ is ATC_INPUT_TC's shaping,
     identify's fit trades some of it for delay: measured 123-139 ms against the model's 149, the
-    delays 26-49 ms against 28-47, the total lag 7-14 % longer). Rows printed (the closing note
-    quotes them)."""
+    delays 26-49 ms against 28-47, the total lag 7-14 % longer). Rows printed."""
     from fc_sim.firmware.copter_attitude import AP_DEFAULTS
     rows = []
     for name, changed in SETS.items():
