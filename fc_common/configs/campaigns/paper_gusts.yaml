@@ -3,10 +3,12 @@
 # force/torque steps) over 100 seeds with randomised gusts: every step gets its own amplitude
 # (× U(-2, 2): sign and size, up to twice the paper's 1 N / 1 rad/s^2) and its own switch-on time
 # (shifted by U(-4, +5) s from the paper's 5, 10, ..., 30 s). Every controller meets the same 100 draws.
-# mpfismc_bl_plus: the improved variant (control/baselines.py).
+# mpfismc_bl_plus: the improved variant (control/baselines.py); se3_geometric: the SE(3) comparator
+# (docs/comparators.md). An evaluation campaign of the variant: its search never sees these draws
+# (configs/campaigns/tuning_variant.yaml).
 name: paper_gusts
 scenarios: [paper]
-controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade]   # the first: reference of the paired comparisons
+controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade, se3_geometric]   # the first: reference of the paired comparisons
 seeds: 100
 seed: 11
 diverged_error_m: 1.0          # a flight ending with > 1 m position error over its last 5 s is "diverged"

@@ -1,10 +1,11 @@
 # An airframe-and-wind envelope on the realistic scenario (configs/rigid_body_dryden.yaml: rigid body
 # with motor lag and saturation, Dryden turbulence, steady wind, two 1-cosine gusts), every perturbation
 # the spec knows drawn at once: the controller's model errors, the motors, the wind, sensor noise and a
-# transport delay of the state and of the command.
+# transport delay of the state and of the command. An evaluation campaign of the improved variant
+# mpfismc_bl_plus (its search never sees these draws: configs/campaigns/tuning_variant.yaml).
 name: rigid_body_envelope
 scenarios: [rigid_body_dryden]
-controllers: [mpfismc_bl, ismc_bl_kmax, pid_cascade]
+controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade, se3_geometric]
 seeds: 50
 perturbations:
   mass_error_frac: {dist: truncnormal, mean: 0.0, std: 0.1, lo: -0.25, hi: 0.25}
