@@ -10,7 +10,7 @@
 name: tuning_variant
 scenarios: [../tuning_campaign_rigid.yaml, ../tuning_campaign_paper_plant.yaml]
 controllers: [mpfismc_bl_plus, mpfismc_bl, ismc_bl_kmax, pid_cascade, se3_geometric]   # the first: reference
-seeds: 10                      # per scenario: 20 draws
+seeds: 20                      # per scenario: 40 draws
 seed: 2027
 diverged_error_m: 1.0
 settle_window_s: 5.0
