@@ -305,6 +305,11 @@ class PlusConfig:
                                            "(rotational channels: torque acts at once; x, y, z off: their acceleration "
                                            "passes through the attitude loop, whose lag the estimate would feed back, "
                                            "and z's stepped estimate costs thrust effort)")
+    torque_link_delay_s: float = param(0.0, lo=0.0, hi=0.5, unit="s",
+                                       doc="torque mode without a design (in-process flights, repro, campaigns): > 0 flies "
+                                           "the variant on the state predicted over this assumed round trip with the "
+                                           "torques in flight (control/prediction.py, eq. 8 integrated); 0: the state as "
+                                           "measured (eq. 17-28 on the sample)")
     predict: bool = param(True, doc="attitude mode with an inner-loop model (design applied): fly on the predicted "
                                     "state with the model residual fed forward (control/prediction.py)")
     bias_tau_s: float = param(1.0, lo=0.005, hi=10.0, unit="s", doc="low-pass of the predictor's residual "

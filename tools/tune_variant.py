@@ -7,9 +7,11 @@ Procedure:
 * the campaign's plan (fc_companion.campaign.plan: the same draws, loop effects and metrics as
   ``fc-companion campaign``) is flown once for the comparators (mpfismc_bl, ismc_bl_kmax, pid_cascade,
   se3_geometric) and once per candidate of the variant (``controller.plus`` replaced in every run);
-* stage ``structure``: integral_start × gain_hold × dhat_feedforward (none, rotational, all) at the
-  present gains; stage ``gains``: pos_scale × att_scale × beta_scale with the best structure of the
-  first stage; stage ``mpc``: mpc_variant and mu_k with the best of the second;
+* stages, each from the best candidate so far (the variant's defaults before this search, START, to
+  begin with): ``structure``: integral_start × gain_hold × dhat_feedforward (none, rotational, all);
+  ``gains``: pos_scale × beta_scale; ``att``: att_scale; ``mpc``: mpc_variant × mu_effort;
+  ``predict``: the assumed round trip over which the variant predicts its state in torque mode
+  (PlusConfig.torque_link_delay_s; 0 = off);
 * objective, per candidate: the paired position-ISE_paper win rate against each comparator on the
   same draws (a run not ok counts as lost; one the comparator did not fly to the end as won), and the
   median IADU(U) of the variant against each comparator's. Feasible: median IADU(U) no higher than
@@ -20,7 +22,7 @@ and tools/data/tune_variant.txt (a partial file is resumed: flights already in i
 The winner goes into config.PlusConfig's defaults (and configs/paper.yaml's controller.plus) by hand,
 only if it is better on the tuning campaign than the defaults it replaces.
 
-    nice -n 15 .venv/bin/python tools/tune_variant.py [--jobs 2] [--stages structure,gains,mpc,structure] [--quick]
+    nice -n 15 .venv/bin/python tools/tune_variant.py [--jobs 2] [--stages structure,gains,att,mpc,predict] [--quick]
 """
 from __future__ import annotations
 
@@ -50,12 +52,15 @@ COMPARATORS = ("mpfismc_bl", "ismc_bl_kmax", "pid_cascade", "se3_geometric")
 FF = {"none": (0.0,) * 6, "rot": (0.0, 0.0, 0.0, 1.0, 1.0, 1.0), "all": (1.0,) * 6}
 # the variant's defaults before this search (config.PlusConfig as it was): the candidate to beat
 START = {"integral_start": "surface", "gain_hold": "ramp", "dhat_feedforward": "rot", "pos_scale": 2.5,
-         "att_scale": 4.0, "beta_scale": 4.0, "mpc_variant": "moving", "mu_k": 0.1, "mu_effort": 0.0}
+         "att_scale": 4.0, "beta_scale": 4.0, "mpc_variant": "moving", "mu_k": 0.1, "mu_effort": 0.0,
+         "torque_link_delay_s": 0.0}
 STAGES = {
     "structure": {"integral_start": ("zero", "surface"), "gain_hold": ("step", "ramp"),
                   "dhat_feedforward": ("none", "rot", "all")},
-    "gains": {"pos_scale": (1.5, 2.5, 3.5, 5.0), "att_scale": (2.0, 4.0, 6.0), "beta_scale": (0.5, 1.0, 2.0, 4.0)},
-    "mpc": {"mpc_variant": ("faithful", "moving"), "mu_k": (0.1, 1.0), "mu_effort": (0.0, 0.002)},
+    "gains": {"pos_scale": (1.5, 2.5, 4.0), "beta_scale": (1.0, 2.0, 4.0)},
+    "att": {"att_scale": (2.0, 4.0, 6.0)},
+    "mpc": {"mpc_variant": ("faithful", "moving"), "mu_effort": (0.0, 0.002)},
+    "predict": {"torque_link_delay_s": (0.0, 0.01, 0.02, 0.04)},
 }
 QUICK_SEEDS = 2
 
@@ -66,8 +71,13 @@ def _grid(base: dict, axes: dict) -> list[dict]:
     return [dict(base, **dict(zip(keys, vals))) for vals in itertools.product(*(axes[k] for k in keys))]
 
 
+# options added after the first stages had been flown: left out of a candidate's key at their
+# neutral value (the key names the flights in the results file)
+NEUTRAL = {"torque_link_delay_s": 0.0}
+
+
 def point_key(p: dict) -> str:
-    return " ".join(f"{k}={p[k]}" for k in sorted(p))
+    return " ".join(f"{k}={p[k]}" for k in sorted(p) if not (k in NEUTRAL and p[k] == NEUTRAL[k]))
 
 
 def plus_of(base, p: dict):
@@ -163,7 +173,7 @@ def rank_key(s: dict):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=1, help="processes (the machine is shared: default 1)")
-    ap.add_argument("--stages", default="structure,gains,mpc,structure", help="stages to run, in order")
+    ap.add_argument("--stages", default="structure,gains,att,mpc,predict", help="stages to run, in order")
     ap.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds per scenario (a smoke run)")
     ap.add_argument("--out", default=str(OUT_JSON), help="results JSON (resumed if present)")
     args = ap.parse_args(argv)

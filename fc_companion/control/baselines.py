@@ -216,6 +216,18 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
                                     link_delay_s=cfg.design.extra_delay_s, bias_tau_s=cfg.plus.bias_tau_s)
             c.name = name
             return c
+        if cfg.plus.torque_link_delay_s > 0.0 and cfg.design.applied_for in ("", "torque") and not cfg.design.predict:
+            # deviation (paper fidelity: improved-variant): eq. 17-28 evaluated on the state predicted over an
+            # assumed round trip with the torques in flight (eq. 8 integrated through the rigid body,
+            # control/prediction.py) instead of on the delayed sample; no bias fed forward (the integrals
+            # of eq. 17-21 and the MPC's d-hat carry the residual)
+            from .prediction import PredictedController
+            c = PredictedController(c, cfg.inner_loop, cfg.mass_kg, cfg.gravity_m_s2,
+                                    link_delay_s=cfg.plus.torque_link_delay_s, bias_feedforward=False,
+                                    bias_tau_s=cfg.plus.bias_tau_s, output="torque",
+                                    inertia_kg_m2=tuple(cfg.inertia_kg_m2))
+            c.name = name
+            return c
         return _predicted(cfg, c)
     if name == "ismc_bl_kmin":
         return _predicted(cfg, ismc_bl(cfg, "min", control_period_s))
