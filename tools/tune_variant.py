@@ -9,7 +9,8 @@ Procedure:
   se3_geometric) and once per candidate of the variant (``controller.plus`` replaced in every run);
 * stages, each from the best candidate so far (the variant's defaults before this search, START, to
   begin with): ``structure``: integral_start × gain_hold × dhat_feedforward (none, rotational, all);
-  ``gains``: pos_scale × beta_scale; ``att``: att_scale; ``mpc``: mpc_variant × mu_effort;
+  ``gains``: pos_scale × beta_scale; ``wide``: wider layers (the best β of ``gains`` was its
+  largest); ``att``: att_scale; ``mpc``: mpc_variant × mu_effort;
   ``predict``: the assumed round trip over which the variant predicts its state in torque mode
   (PlusConfig.torque_link_delay_s; 0 = off);
 * objective, per candidate: the paired position-ISE_paper win rate against each comparator on the
@@ -22,7 +23,7 @@ and tools/data/tune_variant.txt (a partial file is resumed: flights already in i
 The winner goes into config.PlusConfig's defaults (and configs/paper.yaml's controller.plus) by hand,
 only if it is better on the tuning campaign than the defaults it replaces.
 
-    nice -n 15 .venv/bin/python tools/tune_variant.py [--jobs 2] [--stages structure,gains,att,mpc,predict] [--quick]
+    nice -n 15 .venv/bin/python tools/tune_variant.py [--jobs 2] [--stages structure,gains,wide,att,mpc,predict] [--quick]
 """
 from __future__ import annotations
 
@@ -58,6 +59,7 @@ STAGES = {
     "structure": {"integral_start": ("zero", "surface"), "gain_hold": ("step", "ramp"),
                   "dhat_feedforward": ("none", "rot", "all")},
     "gains": {"pos_scale": (1.5, 2.5, 4.0), "beta_scale": (1.0, 2.0, 4.0)},
+    "wide": {"pos_scale": (2.5, 4.0), "beta_scale": (4.0, 6.0, 8.0)},   # gains' best β was the grid's edge
     "att": {"att_scale": (2.0, 4.0, 6.0)},
     "mpc": {"mpc_variant": ("faithful", "moving"), "mu_effort": (0.0, 0.002)},
     "predict": {"torque_link_delay_s": (0.0, 0.01, 0.02, 0.04)},
@@ -173,7 +175,7 @@ def rank_key(s: dict):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=1, help="processes (the machine is shared: default 1)")
-    ap.add_argument("--stages", default="structure,gains,att,mpc,predict", help="stages to run, in order")
+    ap.add_argument("--stages", default="structure,gains,wide,att,mpc,predict", help="stages to run, in order")
     ap.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds per scenario (a smoke run)")
     ap.add_argument("--out", default=str(OUT_JSON), help="results JSON (resumed if present)")
     args = ap.parse_args(argv)
