@@ -283,29 +283,32 @@ class ExcitationConfig:
 @dataclass(frozen=True)
 class PlusConfig:
     """The improved variant ``mpfismc_bl_plus`` (control/baselines.py; docs/paper_fidelity.md#improved-variant): the
-    faithful structure with the MPC's prediction in which σ moves (``mpc.variant`` moving) and an
-    effort weight, and its slopes, integral gains and boundary layers scaled from the faithful ones
-    by tools/tune_variant.py (the PID's procedure, on configs/tuning.yaml, never on the paper
-    scenario). Scales: translational λ × pos_scale, k_I × pos_scale²; rotational λ (the fuzzy
-    outputs λ_S, λ_L and λ_ψ) × att_scale, k_I × att_scale²; every β × beta_scale."""
+    faithful laws (eq. 17-28) with their slopes, integral gains and boundary layers scaled from the
+    faithful ones, the MPC's gains ramped over T_s, and the state predicted over an assumed round trip
+    in torque mode, as chosen by tools/tune_variant.py on the tuning campaign
+    configs/campaigns/tuning_variant.yaml only (never the evaluation campaigns nor the paper scenario).
+    Scales: translational λ × pos_scale, k_I × pos_scale²; rotational λ (the fuzzy outputs λ_S, λ_L
+    and λ_ψ) × att_scale, k_I × att_scale²; every β × beta_scale."""
 
-    # tools/tune_variant.py's choice (configs/tuning.yaml, 216-point grid; total ISE_paper 1.895 there,
-    # IADU(U) 12.66 ≤ the tuned PID's 12.79, IADU(τφ + τθ) 4.18 ≤ the faithful's 11.65)
+    # tools/tune_variant.py's choice (tools/data/tune_variant.txt: 40 draws of the tuning campaign; paired
+    # position-ISE_paper wins 100 % / 97 % / 97 % / 82 % against mpfismc_bl / ismc_bl_kmax / pid_cascade /
+    # se3_geometric, median IADU(U) 931 N below each's (981-1385), no run diverged; the defaults before it
+    # (moving MPC, d-hat fed forward on the rotational channels, s(0) = 0, no prediction) won 95 / 88 / 93 / 75 %
+    # with 4 runs diverged: the rotational d-hat feed-forward feeds a delayed or noisy estimate back)
     pos_scale: float = param(2.5, lo=0.1, hi=20.0)
     att_scale: float = param(4.0, lo=0.1, hi=20.0)
     beta_scale: float = param(4.0, lo=0.05, hi=20.0)
-    mpc_variant: str = param("moving", choices=("faithful", "effort", "moving"))
+    mpc_variant: str = param("faithful", choices=("faithful", "effort", "moving"))
     mu_effort: float = param(0.0, lo=0.0, hi=1e6, doc="weight on Σk² of the MPC (effort and moving variants)")
     gain_hold: str = param("ramp", choices=("step", "ramp"), doc="how the MPC's new gains are applied")
     mu_k: float = param(0.1, lo=0.0, hi=1e6, lo_open=True, doc="the MPC's weight on Δk² (eq. 29)")
-    integral_start: str = param("surface", choices=("zero", "surface", "surface_translational"),
+    integral_start: str = param("zero", choices=("zero", "surface", "surface_translational"),
                                 doc="sliding.integral_start of the variant")
-    dhat_feedforward: Channels = param(default_factory=lambda: Channels.of(0.0, 0.0, 0.0, 1.0, 1.0, 1.0),
+    dhat_feedforward: Channels = param(default_factory=lambda: Channels.of(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
                                        doc="per channel, the fraction of the MPC's disturbance estimate fed forward "
-                                           "(rotational channels: torque acts at once; x, y, z off: their acceleration "
-                                           "passes through the attitude loop, whose lag the estimate would feed back, "
-                                           "and z's stepped estimate costs thrust effort)")
-    torque_link_delay_s: float = param(0.0, lo=0.0, hi=0.5, unit="s",
+                                           "(0: eq. 26-28 as the paper has them; the search found the rotational "
+                                           "feed-forward diverging under a 20 ms link delay)")
+    torque_link_delay_s: float = param(0.02, lo=0.0, hi=0.5, unit="s",
                                        doc="torque mode without a design (in-process flights, repro, campaigns): > 0 flies "
                                            "the variant on the state predicted over this assumed round trip with the "
                                            "torques in flight (control/prediction.py, eq. 8 integrated); 0: the state as "

@@ -280,12 +280,14 @@ def test_the_flying_disturbance_estimate_recovers_a_known_disturbance_in_a_trans
 
 # ---------------------------------------------------------------- the improved variant mpfismc_bl_plus
 def test_plus_variant_structure(cfg):
-    """Registered by name; its MPC predicts with σ moving, ramps its gains, feeds d̂ forward on the
-    rotational channels; its surfaces are the faithful ones scaled (controller.plus)."""
+    """Registered by name; its MPC's prediction, gain hold, d̂ feed-forward and integral start are
+    controller.plus's (tools/tune_variant.py's choice); its surfaces are the faithful ones scaled."""
     c = make_controller(cfg, "mpfismc_bl_plus", 0.01)
     p = cfg.plus
-    assert c.name == "mpfismc_bl_plus" and c.cfg.mpc.variant == p.mpc_variant == "moving"
-    assert c.cfg.mpc.gain_hold == "ramp" and c.cfg.mpc.disturbance_feedforward.as_tuple() == (0, 0, 0, 1, 1, 1)
+    c = getattr(c, "inner", c)                  # on the predicted state when plus.torque_link_delay_s > 0
+    assert c.name == "mpfismc_bl_plus" and c.cfg.mpc.variant == p.mpc_variant
+    assert c.cfg.mpc.gain_hold == p.gain_hold and c.cfg.mpc.disturbance_feedforward == p.dhat_feedforward
+    assert c.cfg.sliding.integral_start == p.integral_start
     assert c.cfg.sliding.lam.x == pytest.approx(cfg.sliding.lam.x * p.pos_scale)
     assert c.cfg.sliding.k_i.z == pytest.approx(cfg.sliding.k_i.z * p.pos_scale ** 2)
     assert c.cfg.sliding.k_i.psi == pytest.approx(cfg.sliding.k_i.psi * p.att_scale ** 2)

@@ -73,14 +73,16 @@ controller:
     vel_d: [0.4, 0.4, 0.0]
     att_p: [13.0, 13.0, 5.6]
   plus:                         # the improved variant mpfismc_bl_plus (paper fidelity: improved-variant): tools/tune_variant.py's
-    pos_scale: 2.5              # grid on configs/tuning.yaml (never this scenario): translational lambda x2.5, k_I x6.25
+    pos_scale: 2.5              # search on configs/campaigns/tuning_variant.yaml (never this scenario): translational lambda x2.5, k_I x6.25
     att_scale: 4.0              # rotational lambda (fuzzy outputs, lambda_psi) x4, k_I x16
     beta_scale: 4.0             # boundary layers x4
-    mpc_variant: moving         # sigma moves along the MPC's prediction
+    mpc_variant: faithful       # eq. 29-35's prediction (sigma frozen over the horizon)
     mu_effort: 0.0
     mu_k: 0.1
     gain_hold: ramp             # new gains reached over T_s
-    integral_start: surface     # s(0) = 0: no reaching phase
+    integral_start: zero        # eq. 17-21's integrals from 0
+    dhat_feedforward: {x: 0.0, y: 0.0, z: 0.0, phi: 0.0, theta: 0.0, psi: 0.0}   # no d-hat fed forward (eq. 26-28)
+    torque_link_delay_s: 0.02   # the state predicted over an assumed 20 ms round trip (eq. 8 integrated)
   # The comparators (docs/comparators.md): tools/tune_comparators.py's grid on configs/tuning.yaml (the PID's
   # procedure, never this scenario; tools/data/tune_comparators.txt), the same values as the config defaults.
   mpc_hinf:                     # the paper's "MPC + NL H-inf [75]" structure, reconstructed (Raffo et al. 2010)
