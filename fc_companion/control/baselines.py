@@ -32,15 +32,18 @@ def ismc_bl(cfg: ControllerConfig, gains: str = "min", control_period_s: float =
 
 
 def plus_config(cfg: ControllerConfig) -> ControllerConfig:
-    """The improved variant's configuration (``cfg.plus``; config.PlusConfig, paper fidelity: improved-variant):
-    * MPC (eq. 29–35): σ = sat(s/β) moves along the prediction (gains_mpc variant 'moving': the
-      sliding dynamics ṡ = d − k·sat(s/β) integrated, linearised about the gain in force) instead of
-      being frozen over the 1 s horizon, with μ_effort·Σk² added to eq. 29 (the frozen model asks
-      for k = d̂/σ, i.e. k_max whenever σ is small; the moving one knows that inside the layer s
-      decays by itself at k/β);
+    """The improved variant's configuration (``cfg.plus``; config.PlusConfig, paper fidelity: improved-variant),
+    each option chosen by tools/tune_variant.py on the tuning campaign (configs/campaigns/tuning_variant.yaml):
+    * MPC (eq. 29–35): ``plus.mpc_variant`` (faithful: σ frozen over the horizon; moving: σ = sat(s/β)
+      integrated along the prediction, linearised about the gain in force), with μ_effort·Σk² added to
+      eq. 29 in the effort and moving variants, the new gains ramped over T_s (``plus.gain_hold``) and
+      ``plus.dhat_feedforward`` of the estimate d̂ subtracted in eq. 26–28 (0: the paper's laws);
     * sliding surfaces eq. 17–21: λ and k_I scaled (translational by pos_scale, rotational by
-      att_scale; k_I by the square: the surfaces' damping kept), boundary layers β × beta_scale —
-      §4's values replaced by the tuning procedure's (tools/tune_variant.py)."""
+      att_scale; k_I by the square: the surfaces' damping kept), boundary layers β × beta_scale, the
+      integrals started at 0 (eq. 17–21) or so that s(0) = 0 (``plus.integral_start``) — §4's values
+      replaced by the search's;
+    * in torque mode without a design, ``plus.torque_link_delay_s`` > 0 flies the laws on the state
+      predicted over that round trip (make_controller)."""
     p = cfg.plus
     lam, ki, beta = list(cfg.sliding.lam.as_tuple()), list(cfg.sliding.k_i.as_tuple()), list(cfg.sliding.beta.as_tuple())
     fz = cfg.fuzzy
