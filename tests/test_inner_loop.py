@@ -366,11 +366,17 @@ def test_the_plus_variant_on_an_inner_loop_keeps_the_design_and_flies_on_the_pre
     cmd = c.update(0.0, VehicleState(0.0, (0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3, (0.0,) * 3),
                    Reference(0.0, (0.1, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3))
     assert cmd.attitude_q is not None and math.isfinite(cmd.thrust_n)
-    # torque mode: no inner loop, the variant's own scales
+    # torque mode: no inner loop, the variant's own scales, on the state predicted over its assumed
+    # round trip (plus.torque_link_delay_s; a measured one replaces it through set_link_delay)
     tq = il.apply_design(cfg, "torque", DT)
     c2 = make_controller(tq, "mpfismc_bl_plus", DT)
-    assert isinstance(c2, MPFISMC)
-    assert c2.cfg.sliding.lam.x == pytest.approx(cfg.sliding.lam.x * cfg.plus.pos_scale)
+    assert cfg.plus.torque_link_delay_s > 0.0
+    assert isinstance(c2, PredictedController) and c2.output == "torque" and c2.name == "mpfismc_bl_plus"
+    assert c2.horizon_s() == pytest.approx(cfg.plus.torque_link_delay_s)
+    assert isinstance(c2.inner, MPFISMC)
+    assert c2.inner.cfg.sliding.lam.x == pytest.approx(cfg.sliding.lam.x * cfg.plus.pos_scale)
+    off = dataclasses.replace(tq, plus=dataclasses.replace(tq.plus, torque_link_delay_s=0.0))
+    assert isinstance(make_controller(off, "mpfismc_bl_plus", DT), MPFISMC)
 
 
 # ---------------------------------------------------------------- flown on the bundled sim's PX4 preset
