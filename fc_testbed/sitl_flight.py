@@ -8,11 +8,20 @@ both in the autopilot's namespace, a ground-station watcher on the GCS port, the
 The SITL profiles (configs/px4_sih.yaml, configs/ardupilot_sitl.yaml) fly ground start → take-off →
 hover → the 4 m square → land → disarm. ``link_via`` puts fc-linkem between the autopilot and the
 daemon (its own arguments, e.g. an outage), inside the namespace too.
+
+``sitl`` may also be a factory whose ``ardupilot()`` starts fc-sim's ArduPilot personality
+(sitl.ArduPilotPersonality: the same interface, free ports, no namespace; the tests' ``sitl``
+fixture on a personality row): the daemon then flies configs/ardupilot_sitl.yaml unchanged but for
+the connection (``--connect udpin:127.0.0.1:<its api port>``).
+
+    params_put_back(mission)      the parameters the daemon changed at start, read from the
+                                  autopilot after its exit: (name, original, now) each
 """
 from __future__ import annotations
 
 import contextlib
 import json
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -180,8 +189,10 @@ def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", sp
     port = run.api_port
     linkem = None
     if link_via is not None:
+        # inside a SITL's namespace a fixed port; beside the ArduPilot personality (no namespace) a free one
+        linkem_port = getattr(run, "linkem_port", LINKEM_PORT)
         linkem = run.spawn([sys.executable, "-m", "fc_linkem.linkem", "--a", f"udpin:127.0.0.1:{run.api_port}",
-                            "--b", f"udpout:127.0.0.1:{LINKEM_PORT}", "--stats", str(run.run_dir / "linkem.json"),
+                            "--b", f"udpout:127.0.0.1:{linkem_port}", "--stats", str(run.run_dir / "linkem.json"),
                             "--stats-interval", "3600", *link_via], "fc-linkem", nice=DAEMON_NICE)
         # its stats file only at start and exit: fc-linkem rewrites it (mkstemp + rename) inside its
         # forwarding loop, and a rename on a disk busy with the suite's other writes blocked it for
@@ -190,13 +201,39 @@ def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", sp
         # the link emulator stands for the radio between them: at the daemon's priority (as the
         # latency flights run it, latency_flight.FLIGHT_NICE), not at the busy loops' — starved, it
         # would add its own queueing delay to the link it emulates
-        port = LINKEM_PORT
+        port = linkem_port
     daemon = run.spawn(daemon_command(autopilot, log_dir, mode=mode, port=port, sets=sets, config=config,
                                       connect=connect), "fc-companion", nice=DAEMON_NICE)
     kw = {"fast_heartbeat_hz": 10.0}
     kw.update(watcher_kw or {})
     w = run.watcher(**kw)
     return Mission(autopilot, run, daemon, w, log_dir, time.monotonic(), linkem, speedup=speedup, speedup_why=why)
+
+
+_SETTING = re.compile(r"setting (\w+) (-?[0-9.]+(?:[eE][-+]?[0-9]+)?) -> (-?[0-9.]+(?:[eE][-+]?[0-9]+)?)")
+_PUTTING_BACK = re.compile(r"putting back parameters (.+)$", re.M)
+
+
+def params_put_back(m: Mission, timeout_s: float = 10.0) -> dict[str, dict]:
+    """The parameters the daemon changed at start (its log: ``setting NAME ORIGINAL -> VALUE``), each
+    as {"original", "set", "put_back": named in its ``putting back parameters ...`` line, "now": the
+    value the autopilot reports now, read by the ground-station watcher (ArduPilot sends every value
+    as the float itself, whatever its type; None: no answer)}. Call after the daemon's exit, with
+    the autopilot still up."""
+    import struct
+    err = m.daemon.stderr_text()
+    named = {n.strip() for line in _PUTTING_BACK.findall(err) for n in line.split(",")}
+    out: dict[str, dict] = {}
+    for name, orig, new in _SETTING.findall(err):
+        got = m.watcher.param_get(name, timeout_s=timeout_s)
+        if got is None:
+            now = None
+        elif m.autopilot == "ardupilot":
+            now = struct.unpack("<f", got[2])[0]
+        else:
+            now = float(got[0])
+        out[name] = {"original": float(orig), "set": float(new), "put_back": name in named, "now": now}
+    return out
 
 
 def mode_sequence(modes, start_boot_ms: int | None = None) -> list[str]:

@@ -62,15 +62,27 @@ class SitlFactory:
     """``sitl.px4(**kw)`` / ``sitl.ardupilot(**kw)``: a started autopilot in its own namespace and run
     folder under the test's tmp_path (``<tmp>/<name>``; records stay there after the test). Every
     run, its watchers and its namespace are stopped at teardown, even when the test fails; the
-    autopilot's last output lines are attached to a failing test's report."""
+    autopilot's last output lines are attached to a failing test's report.
 
-    def __init__(self, request, tmp_path):
+    ``target`` "personality" (a row of ``markers.sitl_targets``): ``sitl.ardupilot(**kw)`` starts
+    fc-sim's ArduPilot personality instead (sitl.ArduPilotPersonality: the same interface, no build,
+    no namespace), so that the test's body flies it unchanged; ``px4()`` and the serial links are
+    not offered there."""
+
+    def __init__(self, request, tmp_path, target: str = "build"):
         from fc_testbed.harness import ProcessGroup
+        if target not in ("build", "personality"):
+            raise ValueError(f"sitl target {target!r}: 'build' or 'personality'")
         self.request = request
         self.tmp_path = tmp_path
+        self.target = target
         self.group = ProcessGroup(tmp_path / "sitl-procs")
         self.runs: list = []
         self.ptys: list = []
+
+    @property
+    def personality(self) -> bool:
+        return self.target == "personality"
 
     def _dir(self, name: str):
         d = self.tmp_path / name
@@ -79,12 +91,19 @@ class SitlFactory:
         return d
 
     def px4(self, name: str = "px4", **kw):
+        if self.personality:
+            raise RuntimeError("a personality row flies fc-sim's ArduPilot personality only (no PX4 row of its own)")
         from fc_testbed.sitl import Px4Sitl
         run = Px4Sitl(self.group, self._dir(name), self.request.getfixturevalue("px4_dir"), **kw)
         self.runs.append(run)
         return run.start()
 
     def ardupilot(self, name: str = "ardupilot", **kw):
+        if self.personality:
+            from fc_testbed.sitl import ArduPilotPersonality
+            run = ArduPilotPersonality(self.group, self._dir(name), **kw)
+            self.runs.append(run)
+            return run.start()
         from fc_testbed.sitl import ArduPilotSitl
         run = ArduPilotSitl(self.group, self._dir(name), self.request.getfixturevalue("ardupilot_dir"), **kw)
         self.runs.append(run)
@@ -95,6 +114,8 @@ class SitlFactory:
         MAVLink port); ``run.client_device`` is the other end in pymavlink's ``DEVICE,BAUD`` form, for
         the daemon (``--connect /dev/pts/M,BAUD``). ``throttle``: the bridge moves at most baud/10
         bytes/s each way (a pty alone ignores the baud rate); ``run.pty`` has the byte counts."""
+        if self.personality:
+            raise RuntimeError("fc-sim's links are UDP only: no serial link for the ArduPilot personality")
         from fc_testbed.sitl import open_pty_pair
         pair = open_pty_pair(baud if throttle else None)
         self.ptys.append(pair)
@@ -121,7 +142,12 @@ class SitlFactory:
 
 @pytest.fixture
 def sitl(request, tmp_path):
-    f = SitlFactory(request, tmp_path)
+    """The SITL factory; parametrised indirectly (``markers.sitl_targets``) it is the target of the
+    row: "build" (the real autopilots) or "personality" (fc-sim's ArduPilot personality, after the
+    sim kernels' warm-up: outside the test's time bound)."""
+    f = SitlFactory(request, tmp_path, getattr(request, "param", "build"))
+    if f.personality:
+        request.getfixturevalue("numba_warm")
     try:
         yield f
     finally:

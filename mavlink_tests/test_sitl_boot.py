@@ -2,7 +2,13 @@
 ports and /tmp files inside) and ArduPilot Copter boot from cold, a ground-station watcher on each
 GCS port sees the autopilot's heartbeat and clock, a GCS mode switch is acknowledged and shown, and
 stopping leaves no process and no namespace behind while the autopilots' own records stay readable
-outside. Speeds: PX4 PX4_SIM_SPEED_FACTOR 2, ArduPilot --speedup 5 (both hold with both cores busy)."""
+outside. Speeds: PX4 PX4_SIM_SPEED_FACTOR 2, ArduPilot --speedup 5 (both hold with both cores busy).
+
+fc-sim's ArduPilot personality through the same launcher interface (sitl.ArduPilotPersonality; no
+build, no namespace: free ports of 127.0.0.1, so in CI), twice at once: boots cold, the watcher on its
+GCS port sees its heartbeat and clock, a GCS mode switch is acknowledged and shown (ALT_HOLD: the
+build's row asks GUIDED, which the personality refuses with ArduPilot's text, a documented difference
+checked here), stopping leaves no process behind and its records readable."""
 from __future__ import annotations
 
 import os
@@ -10,9 +16,10 @@ import time
 
 import pytest
 
+from mavlink_tests.markers import PERSONALITY_ID, SITL_BUILD
 from fc_testbed.sitl import Px4Sitl
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
 
 
 def _wait_clock(w, boot_ms: int, timeout_s: float) -> bool:
@@ -24,6 +31,8 @@ def _wait_clock(w, boot_ms: int, timeout_s: float) -> bool:
     return False
 
 
+@SITL_BUILD[0]
+@SITL_BUILD[1]
 def test_px4_twice_and_ardupilot_boot_cold_in_parallel_and_stop_cleanly(sitl, record_property):
     a = sitl.px4("px4-a", speed_factor=2)
     b = sitl.px4("px4-b", speed_factor=2)
@@ -71,6 +80,41 @@ def test_px4_twice_and_ardupilot_boot_cold_in_parallel_and_stop_cleanly(sitl, re
     assert (ap.work / "eeprom.bin").exists()
 
 
+@pytest.mark.parametrize("sitl", [pytest.param("personality", id=PERSONALITY_ID)], indirect=True)
+def test_ardupilot_personality_boots_cold_twice_in_parallel_and_stops_cleanly(sitl, record_property):
+    runs = {n: sitl.ardupilot(n, speedup=5) for n in ("ap-a", "ap-b")}
+    # no namespace: each on free ports of its own
+    ports = [p for r in runs.values() for p in (r.api_port, r.gcs_port, r.linkem_port)]
+    assert len(set(ports)) == len(ports) and all(r.ns is None for r in runs.values()), ports
+    watchers = {n: r.watcher() for n, r in runs.items()}
+    for name, w in watchers.items():
+        ev = w.wait_heartbeat(60)
+        assert ev is not None, (name, runs[name].log_tail())
+        assert (ev.data["autopilot"], ev.data["type"], ev.data["mode"], ev.data["armed"]) == (3, 2, "STABILIZE", False)
+        assert _wait_clock(w, 3000, 60), (name, w.last_boot_ms)
+    w = watchers["ap-a"]
+    # GUIDED needs a position the personality does not fly (docs/sim_ardupilot.md: only STABILIZE,
+    # ALT_HOLD, LAND and GUIDED_NOGPS): refused as ArduPilot refuses a mode, with its text
+    n = len(w.events)
+    ack = w.set_mode(4)
+    assert ack is not None and ack.data["result"] == 4, w.events[-5:]
+    assert w.wait_event(lambda e: e.kind == "statustext" and e.data["text"].startswith("Mode change to GUIDED failed"),
+                        10, start=n) is not None, w.texts()[-5:]
+    ack = w.set_mode(2)                                                  # ALT_HOLD: flown
+    assert ack is not None and ack.data["result"] == 0, w.events[-5:]
+    assert w.wait_event(lambda e: e.kind == "heartbeat" and e.data["mode"] == "ALT_HOLD", 30) is not None
+    record_property("first_heartbeat_boot_ms", {n: w.heartbeats()[0].boot_ms for n, w in watchers.items()})
+    for r in runs.values():
+        r.stop()
+    assert not any(p.alive() for p in sitl.group.procs), [(p.name, p.alive()) for p in sitl.group.procs]
+    for r in runs.values():
+        s = r.summary()                                       # written at its exit
+        assert s["sim_time_s"] >= 3.0, s
+        assert (r.work / "sim.tlog").stat().st_size > 1000
+
+
+@SITL_BUILD[0]
+@SITL_BUILD[1]
 def test_px4_run_folder_must_be_fresh(tmp_path, px4_dir):
     from fc_testbed.harness import ProcessGroup
     (tmp_path / "px4").mkdir()

@@ -106,3 +106,58 @@ def test_require_sitl_makes_sitl_skips_fail(tmp_path):
     assert "FC_REQUIRE_SITL=1" in out and "no ArduPilot build here" in out and "PX4_SITL_DIR is not set" in out
     # docker / mavsdk skips are CI's rule, not this one's; an xfail stays an xfail
     assert "3 skipped" in out and "1 xfailed" in out and "1 passed" in out, out
+
+
+# ---------------------------------------------------------------- the ArduPilot personality's rows
+MARKS_PLUGIN = textwrap.dedent('''
+    import json, os
+
+    def pytest_collection_finish(session):
+        out = {}
+        for it in session.items:
+            groups = [m.args[0] if m.args else m.kwargs.get("name") for m in it.iter_markers("xdist_group")]
+            skips = [m.kwargs.get("reason", "") for m in it.iter_markers("skip")]
+            out[it.nodeid] = {"marks": sorted({m.name for m in it.iter_markers()}), "groups": groups, "skips": skips}
+        with open(os.environ["FC_MARKS_OUT"], "w") as f:
+            json.dump(out, f)
+''')
+# the build tests flying ArduPilot that are not rows of a parametrised test, and their personality twin
+TWINS = {"test_sitl_boot.py::test_px4_twice_and_ardupilot_boot_cold_in_parallel_and_stop_cleanly":
+         "test_sitl_boot.py::test_ardupilot_personality_boots_cold_twice_in_parallel_and_stops_cleanly"
+         "[ardupilot_personality]"}
+# what the personality cannot fly (skipped there with the documented difference as the reason)
+PERSONALITY_SKIPS = {"test_sitl_serial.py": "UDP only"}
+
+
+@pytest.mark.timeout(120)
+def test_every_ardupilot_sitl_row_has_an_unmarked_personality_twin(tmp_path):
+    """The ArduPilot SITL tests (test_sitl_*.py) also fly fc-sim's ArduPilot personality: each build
+    row (id ``ardupilot``, marked ``sitl``, in the ``sitl`` xdist group) has an ``ardupilot_personality``
+    twin that is neither (CI runs it), skipped only where a documented difference says why."""
+    import json
+    here = Path(__file__).resolve().parent
+    (tmp_path / "marks_plugin.py").write_text(MARKS_PLUGIN)
+    out = tmp_path / "marks.json"
+    env = {**os.environ, "FC_MARKS_OUT": str(out),
+           "PYTHONPATH": os.pathsep.join([str(tmp_path), str(here.parent), os.environ.get("PYTHONPATH", "")])}
+    r = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider",
+                        "-p", "marks_plugin", *sorted(str(p) for p in here.glob("test_sitl_*.py"))],
+                       cwd=here.parent, env=env, capture_output=True, text=True, timeout=100)
+    assert r.returncode == 0, r.stdout + r.stderr
+    items = {k.split("mavlink_tests/", 1)[-1]: v for k, v in json.loads(out.read_text()).items()}
+    build = {k: v for k, v in items.items() if "sitl" in v["marks"]}
+    personality = {k: v for k, v in items.items() if k.endswith("ardupilot_personality]")}
+    assert personality, sorted(items)
+    for k, v in personality.items():
+        assert "sitl" not in v["marks"] and "sitl" not in v["groups"], (k, v)
+        want = next((why for f, why in PERSONALITY_SKIPS.items() if k.startswith(f)), None)
+        if want is None:
+            assert not v["skips"], (k, v)
+        else:
+            assert v["skips"] and all(want in s and s.startswith("ArduPilot personality: ") for s in v["skips"]), (k, v)
+    ardupilot_rows = [k for k in build if k.endswith("ardupilot]") or k in TWINS]
+    assert ardupilot_rows, sorted(build)
+    for k in ardupilot_rows:
+        assert "sitl" in build[k]["groups"], (k, build[k])
+        twin = TWINS.get(k) or k[: -len("ardupilot]")] + "ardupilot_personality]"
+        assert twin in personality, (k, twin, sorted(personality))

@@ -10,7 +10,12 @@ daemon started together, faster than real time:
 * a 3 s link outage (fc-linkem) mid-flight → a safe state (held or landing), the modes reported;
 * the safety envelope: a 2 m distance limit that the 4 m square leaves → control handed back with
   the reason.
-Times are compared on the autopilot's own clock (time_boot_ms as its ground station saw it)."""
+Times are compared on the autopilot's own clock (time_boot_ms as its ground station saw it).
+
+Every ArduPilot row is flown on fc-sim's ArduPilot personality too (``ardupilot_personality``: its
+FS_GCS_* failsafe, mode answers and COMMAND_ACKs as recorded; configs/ardupilot_sitl.yaml unchanged
+but for the connection; no build, so in CI). After SIGTERM the parameters the daemon wrote at start
+are read back from the autopilot: put back."""
 from __future__ import annotations
 
 import os
@@ -20,14 +25,14 @@ import time
 
 import pytest
 
-from mavlink_tests.markers import REFLOWN_ON_PX4_SENSOR_LOSS
+from mavlink_tests.markers import REFLOWN_ON_PX4_SENSOR_LOSS, sitl_targets
 from fc_testbed.flight import commands_answered_after
-from fc_testbed.sitl_flight import mode_sequence, start_mission
+from fc_testbed.sitl_flight import mode_sequence, params_put_back, start_mission
 
 DO_SET_MODE = 176
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300),
-              REFLOWN_ON_PX4_SENSOR_LOSS]
+# the rows on a build are marked sitl and pinned to the sitl xdist group (markers.sitl_targets)
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300), REFLOWN_ON_PX4_SENSOR_LOSS]
 
 # the speed-up of these flights: PX4 SIH at 3x lost its simulated baro and compass mid-flight in 2 of
 # 2 runs ("No valid data from Baro 0", blind land), at 5x in none of the idle runs
@@ -48,7 +53,7 @@ def _engaged(m, timeout_s: float = 120.0):
     return ev
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@sitl_targets("px4", "ardupilot")
 def test_daemon_sigkill_autopilot_takes_over(sitl, autopilot, record_property):
     m = start_mission(sitl, autopilot, f"{autopilot}-kill", speedup=SPEEDUP[autopilot], adapt_to_load=True, sets=SHORT)
     _engaged(m)
@@ -83,7 +88,7 @@ def test_daemon_sigkill_autopilot_takes_over(sitl, autopilot, record_property):
         assert landed is not None, m.modes()
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@sitl_targets("px4", "ardupilot")
 def test_gcs_mode_switch_daemon_yields(sitl, autopilot):
     m = start_mission(sitl, autopilot, f"{autopilot}-gcs", speedup=SPEEDUP[autopilot], adapt_to_load=True, sets=SHORT)
     _engaged(m)
@@ -105,7 +110,7 @@ def test_gcs_mode_switch_daemon_yields(sitl, autopilot):
     assert sent.get("COMMAND_LONG", 0) >= 1
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@sitl_targets("px4", "ardupilot")
 def test_sigterm_requests_hold_or_land(sitl, autopilot):
     m = start_mission(sitl, autopilot, f"{autopilot}-term", speedup=SPEEDUP[autopilot], adapt_to_load=True, sets=SHORT)
     _engaged(m)
@@ -126,9 +131,15 @@ def test_sigterm_requests_hold_or_land(sitl, autopilot):
     ours = [(c, a) for c, a in answered if mode_of(c) == asked]
     assert ours, ([(mode_of(c), a) for c, a in answered], m.explain())
     assert any(a is not None and a.result == 0 for _c, a in ours), ([(mode_of(c), a) for c, a in ours], m.explain())
+    # what the daemon changed at start (ArduPilot: MAV_GCS_SYSID, FS_GCS_ENABLE, GUID_OPTIONS), put back
+    back = params_put_back(m)
+    print(f"\n{autopilot}: SIGTERM -> {want[0]} acknowledged; parameters put back {back}")
+    if autopilot == "ardupilot":
+        assert {"MAV_GCS_SYSID", "FS_GCS_ENABLE"} <= set(back), (back, m.explain())
+    assert all(v["put_back"] and v["now"] == v["original"] for v in back.values()), (back, m.explain())
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@sitl_targets("px4", "ardupilot")
 def test_link_outage_ends_in_a_safe_state(sitl, autopilot, record_property):
     # fc-linkem between the autopilot and the daemon: the whole link is gone for 3 s of wall time
     # (15 s of the autopilot's at 5x) from a moment well into the hover
@@ -150,7 +161,7 @@ def test_link_outage_ends_in_a_safe_state(sitl, autopilot, record_property):
     assert tail and tail[-1] in SAFE[autopilot], (seq, m.explain())
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@sitl_targets("px4", "ardupilot")
 def test_envelope_hands_control_back(sitl, autopilot):
     m = start_mission(sitl, autopilot, f"{autopilot}-envelope", speedup=SPEEDUP[autopilot], adapt_to_load=True,
                       sets=("envelope.max_distance_m=2.0",))

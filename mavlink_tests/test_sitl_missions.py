@@ -3,19 +3,25 @@ vehicle): ground start → take-off → hover → the 4 m square at 1 m/s → la
 attitude and in rates mode, on PX4 SIH and on ArduPilot Copter SITL, faster than real time (the
 daemon on the autopilot's clock). Behaviour is asserted — the mission completed, the modes in order
 on the autopilot's own clock, a sanity bound on the square; flight-quality figures come from
-``fc-companion bench --sitl``."""
+``fc-companion bench --sitl``. The parameters the daemon wrote at start (ArduPilot: MAV_GCS_SYSID,
+FS_GCS_ENABLE, GUID_OPTIONS) are read back from the autopilot after its exit: put back.
+
+Every ArduPilot row is flown on fc-sim's ArduPilot personality too (``ardupilot_personality``:
+configs/ardupilot_sitl.yaml unchanged but for the connection; no build, so in CI)."""
 from __future__ import annotations
 
 import json
 
 import pytest
 
-from mavlink_tests.markers import REFLOWN_ON_PX4_SENSOR_LOSS
+from mavlink_tests.markers import REFLOWN_ON_PX4_SENSOR_LOSS, sitl_targets
 from fc_companion.bench.sitl import flight_figures
-from fc_testbed.sitl_flight import mode_sequence, start_mission
+from fc_testbed.sitl_flight import mode_sequence, params_put_back, start_mission
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(300),
-              REFLOWN_ON_PX4_SENSOR_LOSS]
+# the rows on a build are marked sitl and pinned to the sitl xdist group (markers.sitl_targets)
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(300), REFLOWN_ON_PX4_SENSOR_LOSS]
+# the parameters the ArduPilot profile writes at start (profile.set_params) and must put back
+SET_AT_START = {"px4": set(), "ardupilot": {"MAV_GCS_SYSID", "FS_GCS_ENABLE"}}
 
 # the nominal speed-up of each mode (halved on a busy machine: sitl.load_speedup): a stall of the
 # daemon at 5x is 5x longer in the autopilot's time, and in rates mode the held rate command
@@ -30,7 +36,7 @@ EXPECTED = {"px4": ["AUTO.LOITER", "AUTO.TAKEOFF", "OFFBOARD", "AUTO.LAND"],
             "ardupilot": ["STABILIZE", "GUIDED_NOGPS", "LAND"]}
 
 
-@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+@sitl_targets("px4", "ardupilot")
 @pytest.mark.parametrize("mode", ["attitude", "rates"])
 def test_mission_from_cold_boot(sitl, autopilot, mode, record_property):
     m = start_mission(sitl, autopilot, f"{autopilot}-{mode}", mode=mode, speedup=SPEEDUP[(autopilot, mode)],
@@ -49,3 +55,9 @@ def test_mission_from_cold_boot(sitl, autopilot, mode, record_property):
     record_property("speedup_why", m.speedup_why)
     print(f"\n{autopilot} {mode} x{speedup:g}:", json.dumps(f, default=str))
     assert f["square"]["rms_m"] < 1.0 and f["hover"]["rms_m"] < 1.0, f      # sanity, not quality
+    # what the daemon changed at start, put back at its exit (read from the autopilot, still up)
+    back = params_put_back(m)
+    record_property("params_put_back", json.dumps(back))
+    print(f"{autopilot} {mode}: parameters put back {back}")
+    assert SET_AT_START[autopilot] <= set(back), (back, m.explain())
+    assert all(v["put_back"] and v["now"] == v["original"] for v in back.values()), (back, m.explain())

@@ -6,7 +6,10 @@ A pty ignores the baud rate set on it (measured, docs/sitl.md: ArduPilot pushed 
 "57600 baud" pty), so the harness's bridge throttles each direction to baud/10 bytes/s (8N1, never
 dropping: the writer waits, as on a UART). Checked: heartbeats arrive at both rates; asked for every
 stream at 50 Hz, the 57600 link carries no more than its budget while the 921600 one carries more
-than the 57600 budget could."""
+than the 57600 budget could.
+
+The ArduPilot personality's rows (``ardupilot_personality``) are skipped: fc-sim's links are UDP only
+(docs/sim_ardupilot.md, differences)."""
 from __future__ import annotations
 
 import os
@@ -14,7 +17,12 @@ import time
 
 import pytest
 
-pytestmark = [pytest.mark.sitl, pytest.mark.e2e, pytest.mark.xdist_group("sitl"), pytest.mark.timeout(180)]
+from mavlink_tests.markers import sitl_kinds
+
+# the rows on a build are marked sitl and pinned to the sitl xdist group (markers.sitl_kinds)
+pytestmark = [pytest.mark.e2e, pytest.mark.timeout(180)]
+NO_SERIAL = ("fc-sim's links are UDP only (no serial transport: ArduPilot's --serial0 uart: on a pty, its "
+             "baud-rate budget and full-transmit-buffer skipping are not modelled; docs/sim_ardupilot.md)")
 os.environ.setdefault("MAVLINK20", "1")
 
 
@@ -25,6 +33,7 @@ def _client(device: str):
                                       dialect="common", autoreconnect=False)
 
 
+@sitl_kinds(personality_skip=NO_SERIAL)
 def test_heartbeats_over_pty_pairs_at_57600_and_921600_within_the_baud_budget(sitl, record_property):
     runs = {b: sitl.ardupilot_over_pty(b, name=f"ardupilot-{b}") for b in (57600, 921600)}
     conns = {}
@@ -58,6 +67,7 @@ def test_heartbeats_over_pty_pairs_at_57600_and_921600_within_the_baud_budget(si
             c.close()
 
 
+@sitl_kinds(personality_skip=NO_SERIAL)
 @pytest.mark.timeout(300)
 def test_daemon_flies_over_serial_at_57600_and_921600(sitl, record_property):
     """The daemon on the client end of the pty pairs (``--connect /dev/pts/M,BAUD``), ArduPilot in real

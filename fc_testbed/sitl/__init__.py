@@ -19,6 +19,9 @@ Pieces (the SITL tests and the daemon's SITL flights build on them):
     Px4Sitl / ArduPilotSitl           start the autopilot in a namespace, in a fresh working folder,
                                       at a speed-up; its stdout, ulog / logs/ folder stay in the run
                                       folder, reachable from outside
+    ArduPilotPersonality              fc-sim's ArduPilot personality (--config sim_ardupilot) behind
+                                      ArduPilotSitl's interface: no build, no namespace, free ports
+                                      (the SITL tests' ``ardupilot_personality`` rows, run in CI)
     GcsWatcher                        a ground station on the GCS port: records HEARTBEAT mode/armed
                                       changes and STATUSTEXT with the autopilot's time_boot_ms, can
                                       switch the mode like a GCS
@@ -39,7 +42,7 @@ Modules (their public names are importable from ``fc_testbed.sitl`` itself):
     namespace   Namespace, namespaces_available(), the holder process, mounts, loopback up
     mavlink     the autopilots' ports, PREARM_BIT, param_value_decoded(), newest_boot_ms()
     watcher     GcsWatcher and its Event
-    launchers   Px4Sitl, ArduPilotSitl and their common base
+    launchers   Px4Sitl, ArduPilotSitl and their common base, ArduPilotPersonality
     pty         PtyPair, open_pty_pair()
     probes      ClockSamples, achieved_ratio(), StreamProbe, flowing_rates()
     cli         the probes of ``python -m fc_testbed.sitl`` and the holder's entry (``holder``)
@@ -53,7 +56,7 @@ import os
 # every public name of the package, importable from here (``__all__`` lists the core of them)
 from fc_testbed.sitl.builds import ARDUPILOT_LAYOUTS, ENV_ARDUPILOT, ENV_PX4, PX4_LAYOUTS, PX4_NEEDS, ardupilot_files, default_sitl_home, find_ardupilot, find_px4  # noqa: F401
 from fc_testbed.sitl.cli import main  # noqa: F401
-from fc_testbed.sitl.launchers import ArduPilotSitl, Px4Sitl
+from fc_testbed.sitl.launchers import ArduPilotPersonality, ArduPilotSitl, Px4Sitl
 from fc_testbed.sitl.load import BUSY_CPU_PRESSURE_10S, BUSY_CPU_PRESSURE_60S, cpu_pressure, load_speedup, machine_busy  # noqa: F401
 from fc_testbed.sitl.mavlink import ARDUPILOT_API_PORT, ARDUPILOT_GCS_PORT, PREARM_BIT, PX4_API_PORT, PX4_GCS_PORT, newest_boot_ms, param_value_decoded  # noqa: F401
 from fc_testbed.sitl.namespace import CLONE_NEWNET, Namespace, NamespaceError, namespaces_available  # noqa: F401
@@ -64,6 +67,6 @@ from fc_testbed.sitl.watcher import Event, GcsWatcher  # noqa: F401
 os.environ.setdefault("MAVLINK20", "1")
 
 __all__ = ["ENV_PX4", "ENV_ARDUPILOT", "find_px4", "find_ardupilot", "default_sitl_home", "ardupilot_files", "Namespace", "NamespaceError", "Px4Sitl",
-           "ArduPilotSitl", "GcsWatcher", "PtyPair", "open_pty_pair", "achieved_ratio", "PX4_API_PORT",
+           "ArduPilotSitl", "ArduPilotPersonality", "GcsWatcher", "PtyPair", "open_pty_pair", "achieved_ratio", "PX4_API_PORT",
            "PX4_GCS_PORT", "ARDUPILOT_GCS_PORT", "ARDUPILOT_API_PORT",
            "param_value_decoded", "ClockSamples", "StreamProbe", "namespaces_available"]

@@ -1,12 +1,17 @@
 """The autopilot launchers: ``Px4Sitl`` (PX4 SIH) and ``ArduPilotSitl`` (ArduPilot Copter) and their
-common base, each starting the autopilot in a namespace, in a fresh working folder, at a speed-up."""
+common base, each starting the autopilot in a namespace, in a fresh working folder, at a speed-up;
+and ``ArduPilotPersonality``: fc-sim as ArduPilot Copter (``--config sim_ardupilot``) behind the same
+interface as ``ArduPilotSitl``, needing no build and no namespace (free ports on 127.0.0.1), so that
+the ArduPilot SITL tests fly it too wherever they run (CI has no builds)."""
 from __future__ import annotations
 
 import contextlib
 import time
 from pathlib import Path
 
-from fc_testbed.harness import AUTOPILOT_NICE
+from fc_common.net import free_udp_ports
+from fc_common.paths import bundled_config
+from fc_testbed.harness import AUTOPILOT_NICE, niced, sim_command
 from fc_testbed.sitl.builds import ardupilot_files
 from fc_testbed.sitl.mavlink import ARDUPILOT_API_PORT, ARDUPILOT_GCS_PORT, PX4_API_PORT, PX4_GCS_PORT
 from fc_testbed.sitl.namespace import Namespace
@@ -178,3 +183,107 @@ class ArduPilotSitl(_Sitl):
 
     def logs(self) -> list[Path]:
         return sorted((self.work / "logs").glob("*"))
+
+
+class ArduPilotPersonality:
+    """fc-sim's ArduPilot Copter personality (``fc-sim --config sim_ardupilot``, docs/sim_ardupilot.md)
+    presented as :class:`ArduPilotSitl`: ``api_port`` (where the autopilot sends the companion's link:
+    the daemon listens there, ``udpin``), ``gcs_port`` (its ground-station link: ``watcher()``),
+    ``linkem_port`` (a further free port: fc-linkem's daemon side), ``spawn()``, ``watcher()``,
+    ``stdout_text()`` / ``log_tail()``, ``stop()``, ``speedup`` (fc-sim's ``--speedup``: its clock, which
+    the daemon follows, runs that much faster than the wall's). It boots as recorded (first heartbeat
+    1 s, EKF origin 20 s, pre-arm 23.4 s, LOCAL_POSITION_NED from 41.6 s of its own clock).
+
+    No build and no namespace: every port is a free one of 127.0.0.1 (fc_common.net), chosen when the
+    launcher is made; ``ns`` is None. ``params``: boot values differing from the parameter dump
+    (``ardupilot.params``, as ArduPilotSitl's extra.parm); ``sets``: further ``--set`` of the sim's
+    YAML. Records: the sim's ``summary.json``, ``sim.tlog``, ``truth.csv`` in ``<run>/sim_ardupilot``
+    (``work``), its output in the group's log folder. ``stop()`` stops the watchers, every process
+    started through ``spawn()`` (newest first) and the sim."""
+
+    kind = "sim_ardupilot"
+    personality = True
+    config = bundled_config("sim_ardupilot.yaml")
+
+    def __init__(self, group, run_dir: Path, *, speedup: float = 1.0, params: dict | None = None,
+                 sets: tuple[str, ...] | list[str] = (), log_level: str = "info"):
+        self.group = group
+        self.run_dir = Path(run_dir).resolve()
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.work = self.run_dir / self.kind
+        if self.work.exists():
+            raise FileExistsError(f"{self.work} exists: every run needs a fresh working folder")
+        self.work.mkdir()
+        self.speedup = float(speedup)
+        self.params = dict(params or {})
+        self.sets = tuple(sets)
+        self.log_level = log_level
+        self.api_port, self.gcs_port, self.linkem_port = free_udp_ports(3)
+        self.ns = None
+        self.own_ns = False
+        self.proc = None
+        self.started_wall: float | None = None
+        self._watchers: list[GcsWatcher] = []
+        self._spawned: list = []
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def command(self) -> tuple[list[str], dict]:
+        sets = list(self.sets)
+        if self.params:
+            sets.append("ardupilot.params=[" + ", ".join(f"{{name: {k}, value: {v}}}" for k, v in self.params.items())
+                        + "]")
+        return sim_command(self.api_port, self.gcs_port, config=self.config, speedup=self.speedup,
+                           log_dir=self.work, sets=sets, log_level=self.log_level), {}
+
+    def start(self):
+        cmd, env = self.command()
+        self.started_wall = time.monotonic()
+        # the autopilot's priority, as the SITLs' (ArduPilotSitl.start)
+        self.proc = self.group.start(niced(cmd, AUTOPILOT_NICE), self.kind, env=env, cwd=self.work)
+        return self
+
+    def spawn(self, cmd: list[str], name: str, env: dict | None = None, cwd: Path | None = None,
+              nice: int | None = None):
+        """Another process beside the autopilot (the daemon, fc-linkem, a client), stopped with it."""
+        p = self.group.start(niced(cmd, nice), name, env=env, cwd=cwd or self.run_dir)
+        self._spawned.append(p)
+        return p
+
+    def watcher(self, **kw) -> GcsWatcher:
+        w = GcsWatcher(None, self.gcs_port, **kw)
+        self._watchers.append(w)
+        return w
+
+    def stdout_text(self) -> str:
+        """The sim's output so far (its log goes to stderr; also after stop())."""
+        if self.proc is None:
+            return ""
+        return self.proc.stdout_path.read_text(errors="replace") + self.proc.stderr_path.read_text(errors="replace")
+
+    def log_tail(self, n: int = 60) -> str:
+        if self.proc is None:
+            return ""
+        return "\n".join(self.stdout_text().splitlines()[-n:])
+
+    def summary(self) -> dict:
+        """The sim's summary.json (written when it stops)."""
+        import json
+        return json.loads((self.work / "summary.json").read_text())
+
+    def stop(self) -> int | None:
+        """Stop the watchers, what was spawned beside it and the sim: nothing survives."""
+        for w in self._watchers:
+            with contextlib.suppress(Exception):
+                w.close()
+        for p in reversed(self._spawned):
+            with contextlib.suppress(Exception):
+                p.stop(timeout=5.0)
+        rc = None
+        if self.proc is not None:
+            rc = self.proc.stop(timeout=10.0)
+        return rc
