@@ -211,7 +211,7 @@ def start_mission(sitl, autopilot: str, name: str, *, mode: str = "attitude", sp
 
 
 _SETTING = re.compile(r"setting (\w+) (-?[0-9.]+(?:[eE][-+]?[0-9]+)?) -> (-?[0-9.]+(?:[eE][-+]?[0-9]+)?)")
-_PUTTING_BACK = re.compile(r"putting back parameters (.+)$", re.M)
+_PUTTING_BACK = re.compile(r"putting back parameters (.+)$", re.MULTILINE)
 
 
 def params_put_back(m: Mission, timeout_s: float = 10.0) -> dict[str, dict]:
