@@ -16,7 +16,7 @@ import time
 
 import pytest
 
-from mavlink_tests.markers import PERSONALITY_ID, SITL_BUILD
+from mavlink_tests.markers import PERSONALITY_ID
 from fc_testbed.sitl import Px4Sitl
 
 pytestmark = [pytest.mark.e2e, pytest.mark.timeout(240)]
@@ -31,8 +31,8 @@ def _wait_clock(w, boot_ms: int, timeout_s: float) -> bool:
     return False
 
 
-@SITL_BUILD[0]
-@SITL_BUILD[1]
+@pytest.mark.sitl
+@pytest.mark.xdist_group("sitl")
 def test_px4_twice_and_ardupilot_boot_cold_in_parallel_and_stop_cleanly(sitl, record_property):
     a = sitl.px4("px4-a", speed_factor=2)
     b = sitl.px4("px4-b", speed_factor=2)
@@ -113,8 +113,8 @@ def test_ardupilot_personality_boots_cold_twice_in_parallel_and_stops_cleanly(si
         assert (r.work / "sim.tlog").stat().st_size > 1000
 
 
-@SITL_BUILD[0]
-@SITL_BUILD[1]
+@pytest.mark.sitl
+@pytest.mark.xdist_group("sitl")
 def test_px4_run_folder_must_be_fresh(tmp_path, px4_dir):
     from fc_testbed.harness import ProcessGroup
     (tmp_path / "px4").mkdir()
