@@ -103,7 +103,9 @@ def test_ardupilot_personality_boots_cold_twice_in_parallel_and_stops_cleanly(si
     ack = w.set_mode(2)                                                  # ALT_HOLD: flown
     assert ack is not None and ack.data["result"] == 0, w.events[-5:]
     assert w.wait_event(lambda e: e.kind == "heartbeat" and e.data["mode"] == "ALT_HOLD", 30) is not None
-    record_property("first_heartbeat_boot_ms", {n: w.heartbeats()[0].boot_ms for n, w in watchers.items()})
+    # (its first heartbeats come before any stamped message: their boot_ms is unknown to the watcher)
+    record_property("first_heartbeat_wall_s", {n: round(w.heartbeats()[0].wall_s - runs[n].started_wall, 2)
+                                               for n, w in watchers.items()})
     for r in runs.values():
         r.stop()
     assert not any(p.alive() for p in sitl.group.procs), [(p.name, p.alive()) for p in sitl.group.procs]
