@@ -137,6 +137,12 @@ def test_real_time_100hz_20s_lateness_reported(procs, tmp_path, record_property)
     loop = f.daemon["loop"]
     record_property("loop_timing", json.dumps(loop))
     assert loop["bare_timer_lateness_us"]["count"] >= 90     # the daemon's own bare-timer calibration ran
+    # CPU time per tick (the process, all threads, first flight tick to last): present, positive, its
+    # parts adding up, and within what the wall time per tick allows the process's threads
+    cpu = loop["cpu_per_tick_us"]
+    assert cpu["ticks"] == loop["lateness_us"]["count"] - 1 and cpu["total"] > 0, cpu
+    assert cpu["total"] == pytest.approx(cpu["user"] + cpu["system"] + cpu["children"])
+    assert cpu["total"] <= cpu["wall_per_tick_us"] * cpu["threads"], cpu
     # every control tick is in the CSV, every setpoint sent is in the tlog and reached the sim
     rows = csv_rows(f.daemon_dir / "flight.csv")
     assert len([r for r in rows if r["phase"] in ("fly", "stale")]) == loop["lateness_us"]["count"]

@@ -61,3 +61,25 @@ def test_latency_bench_figures_mark_the_2x_target_per_channel_and_keep_failed_ru
     assert figs["torque_paper_plant.0.ise_ratio.phi"].met is None          # reported, no target
     assert figs["torque_paper_plant.1.error"].value is None and "envelope" in figs["torque_paper_plant.1.error"].label
     assert "✗" in format_figures(list(figs.values()))
+
+
+def test_udp_figures_report_cpu_per_tick_beside_the_wall_figures_and_tolerate_its_absence():
+    """bench over UDP: the daemon's CPU time per tick (its summary's cpu_per_tick_us) is a reported
+    figure at 100, 250 and 500 Hz and in lockstep, with user/system and the wall processing in its
+    note; a result without it (an older daemon) prints "not measured", never a dead bench."""
+    from fc_companion.bench.udp import udp_figures
+    cpu = {"total": 80.0, "user": 60.0, "system": 20.0, "children": 0.0, "wall_per_tick_us": 10000.0,
+           "ticks": 1999, "threads": 3}
+    res = {"real_time_100hz": {"cpu_per_tick_us": cpu, "processing_us": {"median": 120.0, "p99": 300.0}},
+           "real_time_500hz": {"control_ticks": 2490, "expected_ticks": 2500, "cpu_per_tick_us": dict(cpu, total=70.0)},
+           "lockstep_paper_udp": {"cpu_per_tick_us": dict(cpu, total=90.0)}}
+    figs = {f.key: f for f in udp_figures(res)}
+    f = figs["cpu_per_tick_us"]
+    assert f.value == 80.0 and f.unit == "us" and f.target is None
+    assert "user 60 + system 20 us" in f.note and "processing median 120 us" in f.note and "3 threads" in f.note
+    assert figs["real_time_500hz.cpu_per_tick_us"].value == 70.0
+    assert figs["lockstep_paper_udp.cpu_per_tick_us"].value == 90.0
+    assert not figs["real_time_250hz.cpu_per_tick_us"].measured
+    old = {f.key: f for f in udp_figures({"real_time_100hz": {"processing_us": {"median": 1.0}}})}
+    assert not old["cpu_per_tick_us"].measured and "not measured" in format_figures([old["cpu_per_tick_us"]])
+    assert json.loads(json.dumps(figures_json(list(figs.values()))))["cpu_per_tick_us"]["value"] == 80.0

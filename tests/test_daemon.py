@@ -104,6 +104,35 @@ def test_airborne_lifecycle_engages_offboard_flies_and_lands():
     assert s["flight"]["ticks"] >= 95 and s["counters"]["setpoints_sent"] > 100
 
 
+def test_summary_reports_cpu_time_per_tick_of_the_flight():
+    """The loop summary's CPU time per tick: the process's CPU (all threads) from the flight's first
+    recorded tick to its last, over the ticks between; present, positive, user + system (+ children),
+    and no more than the wall time per tick times the process's threads (no timing threshold)."""
+    d, ap, clock = make()
+    ap.heartbeat()
+    fly(d, ap, clock, 3.0)
+    s = d.summary()
+    cpu = s["loop"]["cpu_per_tick_us"]
+    assert cpu is not None, s["loop"]
+    assert cpu["ticks"] == len(d.records.track) - 1 >= 90
+    assert cpu["total"] > 0 and cpu["user"] >= 0 and cpu["system"] >= 0 and cpu["children"] >= 0
+    assert cpu["total"] == pytest.approx(cpu["user"] + cpu["system"] + cpu["children"])
+    assert cpu["cpu_s"] == pytest.approx(cpu["total"] * cpu["ticks"] / 1e6)
+    assert cpu["wall_per_tick_us"] > 0 and cpu["threads"] >= 1
+    assert cpu["total"] <= cpu["wall_per_tick_us"] * cpu["threads"], cpu
+    assert 0 < cpu["cpu_fraction"] <= cpu["threads"]
+
+
+def test_cpu_per_tick_needs_two_ticks():
+    from fc_companion.runtime.records import Records
+    r = Records()
+    assert r.cpu_per_tick() is None and r.loop_summary()["cpu_per_tick_us"] is None
+    r._cpu_mark()
+    assert r.cpu_per_tick() is None
+    r._cpu_mark()
+    assert r.cpu_per_tick()["ticks"] == 1
+
+
 def test_setpoints_echo_state_stamp_and_encode_frames():
     d, ap, clock = make({"loop": {"lockstep": True}})
     ap.heartbeat()

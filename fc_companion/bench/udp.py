@@ -116,7 +116,8 @@ def run_udp_bench(out: Path | None = None, sim_bench: bool = True) -> dict:
             "daemon_exit": f.get("daemon_exit"), "flight_s": fl.get("t_end_s"), "flight_wall_s": fl.get("wall_s"),
             "real_time_factor": (fl["t_end_s"] / fl["wall_s"]) if fl.get("wall_s") else None,
             "process_wall_s": f.get("wall_s"), "sim_lockstep": f.get("sim_lockstep"),
-            "state_age_at_send_us": age, "processing_us": proc, "daemon_rss_peak_mb": f.get("daemon_rss_peak_mb")}
+            "state_age_at_send_us": age, "processing_us": proc, "cpu_per_tick_us": f.get("loop", {}).get("cpu_per_tick_us"),
+            "daemon_rss_peak_mb": f.get("daemon_rss_peak_mb")}
     log.info("real time: 20 s at 100 Hz")
     f = flight("real_time_100hz", "torque", tmp, False, 90.0, ("--trajectory", _hover(tmp, 20.0), "--rate", "100"),
                name="realtime_100hz", plots=False)
@@ -127,6 +128,7 @@ def run_udp_bench(out: Path | None = None, sim_bench: bool = True) -> dict:
                                   "overruns": lp.get("overruns"), "lateness_us": lp.get("lateness_us"),
                                   "bare_timer_lateness_us": lp.get("bare_timer_lateness_us"),
                                   "state_age_at_send_us": age, "processing_us": proc,
+                                  "cpu_per_tick_us": lp.get("cpu_per_tick_us"),
                                   "daemon_rss_peak_mb": f.get("daemon_rss_peak_mb")}
     for rate in (250, 500):
         log.info("real time: 5 s at %d Hz", rate)
@@ -137,7 +139,8 @@ def run_udp_bench(out: Path | None = None, sim_bench: bool = True) -> dict:
             res[f"real_time_{rate}hz"] = {"daemon_exit": f.get("daemon_exit"),
                                           "control_ticks": f.get("flight", {}).get("ticks"),
                                           "expected_ticks": int(5.0 * rate), "overruns": lp.get("overruns"),
-                                          "lateness_us": lp.get("lateness_us"), "processing_us": _loop_latency(lp)[1]}
+                                          "lateness_us": lp.get("lateness_us"), "processing_us": _loop_latency(lp)[1],
+                                          "cpu_per_tick_us": lp.get("cpu_per_tick_us")}
     hb = first_heartbeat_s()
     res["first_heartbeat_s"] = hb
     if hb != hb:
@@ -187,12 +190,15 @@ def udp_figures(res: dict) -> list[Figure]:
                     f"{_f(late.get('p99'), '.0f')} us vs {_f(bare.get('p99'), '.0f')} us; {rt.get('ticks')} ticks, "
                     f"{rt.get('overruns')} overruns"),
     ]
+    figs.append(cpu_figure("cpu_per_tick_us", "CPU time per tick (the daemon process, all threads), 100 Hz", rt))
     for rate, target in ((250, 0.99), (500, None)):
         r = res.get(f"real_time_{rate}hz") or {}
         frac = _ratio(r.get("control_ticks"), r.get("expected_ticks"))
         figs.append(Figure(f"real_time_{rate}hz.ticks_fraction", f"real time {rate} Hz, 5 s: control ticks / expected",
                            frac, "", ">=" if target else None, target,
                            note=f"{r.get('control_ticks')} of {r.get('expected_ticks')}, {r.get('overruns')} overruns"))
+        figs.append(cpu_figure(f"real_time_{rate}hz.cpu_per_tick_us", f"  CPU time per tick, {rate} Hz", r))
+    figs.append(cpu_figure("lockstep_paper_udp.cpu_per_tick_us", "CPU time per tick, the paper scenario in lockstep", ls))
     rss = [x for x in (ls.get("daemon_rss_peak_mb"), rt.get("daemon_rss_peak_mb")) if x]
     figs.append(Figure("daemon_rss_peak_mb", "daemon resident memory, peak", max(rss) if rss else None, "MB", "<=", 150))
     figs.append(Figure("first_heartbeat_s", "first heartbeat after start", res.get("first_heartbeat_s"), "s", "<=", 1.5))
@@ -210,6 +216,18 @@ def udp_figures(res: dict) -> list[Figure]:
                        note=f"p50 {_f(a.get('abs_dev_p50_us'), '.0f')} us; bare timer p50 "
                             f"{_f(b.get('abs_dev_p50_us'), '.0f')} us p99 {_f(b.get('abs_dev_p99_us'), '.0f')} us"))
     return figs
+
+
+def cpu_figure(key: str, label: str, part: dict) -> Figure:
+    """The daemon's CPU time per tick (its loop summary's ``cpu_per_tick_us``: the process's CPU, all
+    threads, over the flight's ticks / ticks), split into user and system, beside the wall figures of
+    the same flight: a tick's processing (median) and the wall time per tick (the period held)."""
+    c = part.get("cpu_per_tick_us") or {}
+    proc = part.get("processing_us") or {}
+    note = (f"user {_f(c.get('user'), '.0f')} + system {_f(c.get('system'), '.0f')} us; wall: processing median "
+            f"{_f(proc.get('median'), '.0f')} us, {_f(c.get('wall_per_tick_us'), '.0f')} us per tick; "
+            f"{c.get('ticks')} ticks, {c.get('threads')} threads") if c else ""
+    return Figure(key, label, c.get("total"), "us", note=note)
 
 
 def _get(d, keys):

@@ -7,10 +7,21 @@ Timing figures of a control tick (µs, wall clock):
 * ``processing``: from the tick's start to the setpoint leaving (our own work);
 * ``lateness``: from what triggered the tick (a state's arrival, or the fallback deadline when no
   state came) to the tick's start (wake-up delay).
+
+CPU time per tick (µs, ``cpu_per_tick_us`` in the loop summary): the process's CPU time, every thread
+of it (``getrusage(RUSAGE_SELF)``: user and system), from the first recorded tick of the flight to
+the last, over the ticks between them; beside it the wall time per tick over the same stretch (the
+period, when the loop holds its rate). The CPU is read once per recorded tick, after its setpoint
+left (one ``getrusage``, outside ``processing``); children's CPU (``RUSAGE_CHILDREN``: the children
+waited for, none in a flight) is read at the first tick and when the summary is made.
 """
 from __future__ import annotations
 
 import csv
+import os
+import resource
+import threading
+import time
 from pathlib import Path
 
 from ..analysis import indices
@@ -35,6 +46,9 @@ class Records:
         self.compute_us: list[float] = []
         self.state_age_us: list[float] = []
         self.bare_lateness_us: list[float] = []
+        self.cpu_ticks = 0                     # recorded ticks with a CPU reading
+        self._cpu_first: tuple | None = None   # (monotonic s, rusage self, rusage children, threads)
+        self._cpu_last: tuple | None = None    # (monotonic s, rusage self)
 
     def open(self, log_dir: str | Path) -> None:
         d = Path(log_dir)
@@ -57,6 +71,7 @@ class Records:
             d = cmd.diag
             self.history.append((t, st.pos_m, ref.pos_m, st.euler_rad, cmd.attitude_rad, d.error, cmd.thrust_n,
                                  cmd.torque_nm, cmd.ang_acc_rad_s2, d.s, d.k, d.lam))
+        self._cpu_mark()
         if self.csv is None:
             return
         age = "" if state_age_s is None else state_age_s * 1e6
@@ -72,6 +87,33 @@ class Records:
                    *st.body_rate_rad_s, *ref.pos_m, *ref.vel_m_s, ref.yaw_rad, "", thrust_norm,
                    *([""] * 9), *([""] * 24), "level_hover", *tail)
         self.csv.writerow(row)
+
+    def _cpu_mark(self) -> None:
+        """The process's CPU time now (all threads), after this tick's setpoint left."""
+        now = (time.monotonic(), resource.getrusage(resource.RUSAGE_SELF))
+        self.cpu_ticks += 1
+        if self._cpu_first is None:
+            self._cpu_first = now + (resource.getrusage(resource.RUSAGE_CHILDREN), _threads())
+        self._cpu_last = now
+
+    def cpu_per_tick(self) -> dict | None:
+        """CPU and wall time per tick over the recorded ticks (µs): from the first tick's reading to
+        the last one's, divided by the ticks between them; None before two ticks."""
+        first, last = self._cpu_first, self._cpu_last
+        n = self.cpu_ticks - 1
+        if first is None or last is None or n < 1:
+            return None
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        user = last[1].ru_utime - first[1].ru_utime
+        system = last[1].ru_stime - first[1].ru_stime
+        kids = (children.ru_utime - first[2].ru_utime) + (children.ru_stime - first[2].ru_stime)
+        wall = last[0] - first[0]
+        per = lambda x: x / n * 1e6  # noqa: E731
+        return {"total": per(user + system + kids), "user": per(user), "system": per(system),
+                "children": per(kids), "wall_per_tick_us": per(wall), "ticks": n,
+                "cpu_s": user + system + kids, "wall_s": wall,
+                "cpu_fraction": (user + system + kids) / wall if wall > 0 else None,
+                "threads": max(first[3], _threads())}
 
     def flush(self) -> None:
         if self._csv_file is not None:
@@ -114,4 +156,13 @@ class Records:
                 "compute_us": indices.timing_stats(self.compute_us),
                 "processing_us": indices.timing_stats(self.compute_us),
                 "state_age_at_send_us": indices.timing_stats(self.state_age_us),
-                "state_to_setpoint_us": indices.timing_stats(self.state_age_us)}
+                "state_to_setpoint_us": indices.timing_stats(self.state_age_us),
+                "cpu_per_tick_us": self.cpu_per_tick()}
+
+
+def _threads() -> int:
+    """The process's threads, native ones included (Linux: /proc/self/task), else Python's."""
+    try:
+        return len(os.listdir("/proc/self/task"))
+    except OSError:
+        return threading.active_count()
