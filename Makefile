@@ -8,13 +8,13 @@ OUT    ?= out
 # pyproject.toml keeps the ranges for users; `make lock` refreshes the pins, `make check-lock`
 # (and tests/test_lock.py) checks that the venv is exactly the lock.
 LOCK   := constraints.txt
-EXTRAS := test,ray,mavproxy
+EXTRAS := test,ray,mavproxy,bench
 # MAVProxy, the router of the tests behind a router: installed without its declared dependencies
 # (they pull its GUI: wxPython, opencv, vtk); what it needs to route is the mavproxy extra. Pinned
 # here and in the lock.
 MAVPROXY := MAVProxy==1.8.75
 
-.PHONY: venv test test-fast test-sitl demo bench repro lint clean lock check-lock
+.PHONY: venv test test-fast test-sitl demo bench bench-compare repro lint clean lock check-lock
 
 venv: $(STAMP)
 
@@ -67,8 +67,21 @@ repro: $(STAMP)
 bench: $(STAMP)
 	MAVLINK20=1 $(BIN)/fc-companion bench --json $(OUT)/bench.json
 
+# fc-companion bench's figures of two commits side by side, on this machine, in one command (asv:
+# asv.conf.json, benchmarks/, docs/benchmarks.md). Each commit is installed into asv's own virtualenv
+# (.asv/env, with this checkout's pins) and its own `fc-companion bench --json` is run RUNS times;
+# the table marks a figure FACTOR times worse with "+", and the command exits 1 when any is.
+BASE   ?=
+HEAD   ?= HEAD
+FACTOR ?= 1.1
+RUNS   ?= 1
+bench-compare: $(STAMP)
+	@test -n "$(BASE)" || { echo "usage: make bench-compare BASE=<rev> [HEAD=<rev>] [FACTOR=1.1] [RUNS=1]" >&2; exit 2; }
+	$(BIN)/asv machine --yes > /dev/null
+	FC_ASV_RUNS=$(RUNS) $(BIN)/asv continuous --factor $(FACTOR) --no-only-changed --sort name $(BASE) $(HEAD)
+
 lint: $(STAMP)
 	$(BIN)/hadolint Dockerfile
 
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache .lock-venv
+	rm -rf $(VENV) $(OUT) .pytest_cache .lock-venv .asv

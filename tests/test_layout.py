@@ -19,7 +19,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PRODUCT = ("fc_common", "fc_companion", "fc_sim", "fc_linkem", "fc_testbed")
-TEST_CODE = ("tests", "mavlink_tests", "tools", "conftest")
+# test code and scripts: the product never imports them (benchmarks: the asv suite, docs/benchmarks.md)
+TEST_CODE = ("tests", "mavlink_tests", "tools", "benchmarks", "conftest")
 
 # package -> the top-level packages of this repository it must never import
 FORBIDDEN = {
