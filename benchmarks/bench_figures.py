@@ -3,7 +3,8 @@
 asv builds a virtualenv (Python 3.11, the pins of this checkout's ``constraints.txt``), installs the
 commit into it and imports this suite there. :func:`setup_cache` runs *that commit's*
 ``python -m fc_companion.cli bench --json`` in a subprocess (once per commit and asv run; ``FC_ASV_RUNS``
-times when set, each figure then the median of the runs) and the ``track_*`` functions read figures
+times when set, each figure then the median of the runs; ``FC_ASV_BENCH_ARGS`` appended to its
+arguments, e.g. ``--no-udp --repeats 1`` for a quick check of the set-up) and the ``track_*`` functions read figures
 out of its JSON: nothing here imports the project, whose modules move between commits, only the
 bench's JSON is read, through :data:`FIGURES`.
 
@@ -27,6 +28,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shlex
 import shutil
 import statistics
 import subprocess
@@ -125,12 +127,13 @@ def figures(res: dict) -> dict[str, float]:
 
 
 def median_figures(runs: list[dict]) -> dict[str, float]:
-    """Each figure the median of the runs that have it (NaN when none has)."""
+    """Each figure the median of the runs that have it (NaN when none has), to 4 significant digits
+    (asv prints what it is given; the machine's noise is percents)."""
     per = [figures(r) for r in runs]
     out = {}
     for name in FIGURES:
         vals = [p[name] for p in per if math.isfinite(p[name])]
-        out[name] = statistics.median(vals) if vals else math.nan
+        out[name] = float(f"{statistics.median(vals):.4g}") if vals else math.nan
     return out
 
 
@@ -151,7 +154,8 @@ def run_bench(keep_dir: Path | None = None, tag: str = "bench") -> dict:
     for attempt in range(2):
         with tempfile.TemporaryDirectory(prefix="fc-asv-") as tmp:
             out = Path(tmp) / "bench.json"
-            cmd = [sys.executable, "-m", "fc_companion.cli", "--log-level", "warning", "bench", "--json", str(out)]
+            cmd = [sys.executable, "-m", "fc_companion.cli", "--log-level", "warning", "bench", "--json", str(out),
+                   *shlex.split(os.environ.get("FC_ASV_BENCH_ARGS", ""))]
             p = subprocess.run(cmd, cwd=tmp, env=_bench_env(), capture_output=True, text=True, timeout=BENCH_TIMEOUT_S)
             if keep_dir is not None:
                 keep_dir.mkdir(parents=True, exist_ok=True)
