@@ -69,8 +69,10 @@ bench: $(STAMP)
 
 # fc-companion bench's figures of two commits side by side, on this machine, in one command (asv:
 # asv.conf.json, benchmarks/, docs/benchmarks.md). Each commit is installed into asv's own virtualenv
-# (.asv/env, with this checkout's pins) and its own `fc-companion bench --json` is run RUNS times;
-# the table marks a figure FACTOR times worse with "+", and the command exits 1 when any is.
+# (.asv/env, with this checkout's pins) and its own `fc-companion bench --json` is run RUNS times,
+# interleaved between the commits (each figure the median of its RUNS runs; logs and JSON in
+# .asv/bench/<session>/<commit>/); the table marks a figure FACTOR times worse with "+", and the
+# command exits 1 when any is.
 BASE   ?=
 HEAD   ?= HEAD
 FACTOR ?= 1.1
@@ -78,7 +80,8 @@ RUNS   ?= 1
 bench-compare: $(STAMP)
 	@test -n "$(BASE)" || { echo "usage: make bench-compare BASE=<rev> [HEAD=<rev>] [FACTOR=1.1] [RUNS=1]" >&2; exit 2; }
 	$(BIN)/asv machine --yes > /dev/null
-	FC_ASV_RUNS=$(RUNS) $(BIN)/asv continuous --factor $(FACTOR) --no-only-changed --sort name $(BASE) $(HEAD)
+	FC_ASV_SESSION=$$(date +%Y%m%d-%H%M%S) $(BIN)/asv continuous --factor $(FACTOR) --no-only-changed \
+	  -a rounds=$(RUNS) --interleave-rounds $(BASE) $(HEAD)
 
 lint: $(STAMP)
 	$(BIN)/hadolint Dockerfile

@@ -2,9 +2,10 @@
 
 asv builds a virtualenv (Python 3.11, the pins of this checkout's ``constraints.txt``), installs the
 commit into it and imports this suite there. :func:`setup_cache` runs *that commit's*
-``python -m fc_companion.cli bench --json`` in a subprocess (once per commit and asv run; ``FC_ASV_RUNS``
-times when set, each figure then the median of the runs; ``FC_ASV_BENCH_ARGS`` appended to its
-arguments, e.g. ``--no-udp --repeats 1`` for a quick check of the set-up) and the ``track_*`` functions read figures
+``python -m fc_companion.cli bench --json`` in a subprocess (once per commit and round; each figure
+the median of the session's runs of the commit, :func:`setup_cache`; ``FC_ASV_BENCH_ARGS`` appended
+to its arguments, e.g. ``--no-udp --repeats 1`` for a quick check of the set-up) and the ``track_*``
+functions read figures
 out of its JSON: nothing here imports the project, whose modules move between commits, only the
 bench's JSON is read, through :data:`FIGURES`.
 
@@ -170,17 +171,28 @@ def run_bench(keep_dir: Path | None = None, tag: str = "bench") -> dict:
 
 
 def setup_cache():
-    """The commit's bench, run ``FC_ASV_RUNS`` times (default 1): the median of each figure. The
-    bench's logs and JSON are kept in ``.asv/bench/<commit>/`` of the asv checkout."""
-    runs = max(1, int(os.environ.get("FC_ASV_RUNS", "1")))
+    """The commit's bench: its figures, the median over this session's runs of the commit.
+
+    asv runs ``setup_cache`` once per commit and round, and keeps a track benchmark's value of the
+    last round only: so each run's JSON is kept in ``.asv/bench/<FC_ASV_SESSION>/<commit>/`` and the
+    figures returned are the median over every run of the commit kept there. ``make bench-compare
+    RUNS=3`` (``asv continuous -a rounds=3 --interleave-rounds``) thus gives the median of 3 bench
+    runs per commit, interleaved A B B A A B. Without a session (a bare ``asv run``) each call
+    stands alone, ``FC_ASV_RUNS`` runs (default 1) in a row."""
     commit = os.environ.get("ASV_COMMIT", "unknown")[:8]
     conf = Path(os.environ.get("ASV_CONF_DIR") or Path(__file__).resolve().parents[1])
-    keep = conf / ".asv" / "bench" / commit
-    results = [run_bench(keep, f"run{i + 1}") for i in range(runs)]
-    return median_figures(results)
+    session = os.environ.get("FC_ASV_SESSION")
+    if session:
+        keep = conf / ".asv" / "bench" / session / commit
+        n = len(list(keep.glob("run*.json"))) if keep.is_dir() else 0
+        run_bench(keep, f"run{n + 1}")
+        return median_figures([json.loads(p.read_text()) for p in sorted(keep.glob("run*.json"))])
+    keep = conf / ".asv" / "bench" / "unsessioned" / commit
+    runs = max(1, int(os.environ.get("FC_ASV_RUNS", "1")))
+    return median_figures([run_bench(keep, f"run{i + 1}") for i in range(runs)])
 
 
-setup_cache.timeout = BENCH_TIMEOUT_S * 4
+setup_cache.timeout = BENCH_TIMEOUT_S * 2   # a crashed bench is run once more
 
 
 def _track(name: str):

@@ -135,3 +135,26 @@ def test_asv_conf_installs_each_commit_with_this_checkouts_pins_and_keeps_its_fi
     assert ".asv/" in (ROOT / ".gitignore").read_text().splitlines()
     make = (ROOT / "Makefile").read_text()
     assert re.search(r"^bench-compare:", make, re.M) and "asv continuous" in make
+
+
+def test_setup_cache_keeps_each_run_of_a_session_and_returns_the_median_of_the_commits_runs(monkeypatch, tmp_path):
+    """asv keeps a track benchmark's last round only: each round's setup_cache adds its run to the
+    session's folder of the commit and returns the median over them (interleaved rounds → medians)."""
+    values = iter([30.0, 20.0, 26.0])
+
+    def run_bench(keep, tag):
+        res = head_result()
+        res["controller_update_us"] = _stats(next(values))
+        keep.mkdir(parents=True, exist_ok=True)
+        (keep / f"{tag}.json").write_text(json.dumps(res))
+        return res
+
+    monkeypatch.setattr(bf, "run_bench", run_bench)
+    monkeypatch.setenv("ASV_CONF_DIR", str(tmp_path))
+    monkeypatch.setenv("FC_ASV_SESSION", "s1")
+    monkeypatch.setenv("ASV_COMMIT", "abcdef0123456789")
+    assert bf.setup_cache()["controller_update_us"] == 30.0
+    assert bf.setup_cache()["controller_update_us"] == 25.0
+    monkeypatch.setenv("ASV_COMMIT", "0123456789abcdef")            # another commit: its own runs
+    assert bf.setup_cache()["controller_update_us"] == 26.0
+    assert sorted(p.name for p in (tmp_path / ".asv/bench/s1/abcdef01").iterdir()) == ["run1.json", "run2.json"]
