@@ -10,11 +10,12 @@ tests/test_autopilot_wire.py and tests/test_fastmav.py).
 """
 from __future__ import annotations
 
+import operator
 import struct
 
 from fc_common.mav import mavlink2 as M  # noqa: F401  (sets MAVLINK20 before pymavlink)
 
-__all__ = ["FastPacker", "FastPrefixPacker", "FastDecoder", "single_frame_msgid", "available"]
+__all__ = ["FastPacker", "FastPrefixPacker", "FastDecoder", "single_frame_msgid", "pack_message", "available"]
 
 try:
     import fastcrc
@@ -94,6 +95,53 @@ class FastPrefixPacker:
         return b"".join((hdr, h, self.tail, struct.pack("<H", crc)))
 
 
+class _MessagePacker:
+    """:class:`FastPacker` for a pymavlink message *object*: its fields read in wire order (arrays
+    flattened, char arrays as one bytes value), packed without pymavlink's ``_pack`` (its header
+    object, bytearray copies and CRC object). Does not bump ``mav.seq`` (as ``msg.pack``)."""
+
+    __slots__ = ("fp", "getter", "flatten")
+
+    def __init__(self, msgcls):
+        self.fp = FastPacker(msgcls)
+        types = dict(zip(msgcls.fieldnames, msgcls.fieldtypes))
+        names = msgcls.ordered_fieldnames
+        self.flatten = tuple(bool(n) and types.get(name) != "char" for name, n in zip(names, msgcls.array_lengths))
+        self.getter = operator.attrgetter(*names) if len(names) > 1 else (lambda m, _n=names[0]: (getattr(m, _n),))
+
+    def pack(self, mav, msg) -> bytes:
+        vals = self.getter(msg)
+        if True in self.flatten:
+            flat = []
+            for v, f in zip(vals, self.flatten):
+                if f:
+                    flat.extend(v)
+                else:
+                    flat.append(v)
+            vals = flat
+        seq = mav.seq
+        frame = self.fp.pack(mav, *vals)
+        mav.seq = seq
+        return frame
+
+
+_MSG_PACKERS: dict = {}
+
+
+def pack_message(mav, msg) -> bytes:
+    """``msg.pack(mav)`` byte for byte on an unsigned link (the caller checks ``available`` and that
+    ``mav`` does not sign), ~3x cheaper; ``mav.seq`` untouched, as pymavlink's ``pack``. A message
+    whose values the struct refuses (a char field given as ``str``) goes to pymavlink."""
+    cls = type(msg)
+    p = _MSG_PACKERS.get(cls)
+    if p is None:
+        p = _MSG_PACKERS[cls] = _MessagePacker(cls)
+    try:
+        return p.pack(mav, msg)
+    except struct.error:
+        return msg.pack(mav)
+
+
 def _format_prefix_len(fmt: str, n_values: int) -> int:
     """Length of the struct format prefix that covers the first ``n_values`` values."""
     import re
@@ -112,9 +160,22 @@ def _format_prefix_len(fmt: str, n_values: int) -> int:
 
 
 class _FastMsg:
-    """The few attributes the handlers read, for a frame decoded by :class:`FastDecoder`."""
+    """The few attributes the handlers read, for a frame decoded by :class:`FastDecoder`. The
+    scalar fields are set at decode; array fields (ODOMETRY's two 21-value covariances and its
+    quaternion) are unpacked from the payload only when read (nobody reads the covariances), then
+    kept: equal to pymavlink's on access."""
 
-    __slots__ = ("_id", "_type", "_src", "_comp", "_buf", "__dict__")
+    __slots__ = ("_id", "_type", "_src", "_comp", "_buf", "_p", "_arrays", "__dict__")
+
+    def __getattr__(self, name: str):
+        # only for attributes not set: the array fields, unpacked from the payload on first read
+        if name[:1] == "_":                     # an unset slot (a copy, pickling): no recursion
+            raise AttributeError(name)
+        a = self._arrays.get(name)
+        if a is None:
+            raise AttributeError(name)
+        v = self.__dict__[name] = list(a[0](self._p, a[1]))
+        return v
 
     def get_msgId(self) -> int:  # noqa: N802 - pymavlink's spelling
         return self._id
@@ -130,6 +191,28 @@ class _FastMsg:
 
     def get_msgbuf(self) -> bytes:
         return self._buf
+
+
+def _field_layout(msgcls) -> list[tuple[str, str, int, int]] | None:
+    """(name, struct code, count, byte offset) of each field in wire order, from the message's own
+    struct format (one token per field: ``f``, ``4f``, ``50s``); None if the format does not map."""
+    import re
+    fmt = msgcls.unpacker.format
+    fmt = fmt if isinstance(fmt, str) else fmt.decode()
+    if fmt[:1] != "<":
+        return None
+    toks = re.findall(r"(\d*)([a-zA-Z?])", fmt[1:])
+    names = msgcls.ordered_fieldnames
+    if len(toks) != len(names):
+        return None
+    out, off = [], 0
+    for name, (n, code), ln in zip(names, toks, msgcls.array_lengths):
+        count = int(n or 1)
+        if (ln or 1) != count and code != "s":
+            return None
+        out.append((name, code, count, off))
+        off += struct.calcsize("<" + (n or "") + code)
+    return out if off == msgcls.unpacker.size else None
 
 
 class FastDecoder:
@@ -151,6 +234,19 @@ class FastDecoder:
         for name, ln in zip(names, lens):
             self.layout.append((name, i, ln))
             i += ln if ln else 1
+        # the scalar fields unpacked at decode by one struct that skips the arrays (pad bytes), the
+        # arrays unpacked when read (_FastMsg.__getattr__); a format that does not map: everything
+        # unpacked, the arrays as lists at once
+        fields = _field_layout(msgcls)
+        self._eager = None
+        self._arrays = {}
+        if fields is not None:
+            fmt = "<" + "".join(f"{struct.calcsize('<' + c) * n}x" if (n > 1 and c != "s") else
+                                (f"{n}s" if c == "s" else c) for _name, c, n, _off in fields)
+            self._eager = struct.Struct(fmt)
+            self._scalar_names = tuple(name for name, c, n, _off in fields if n == 1 or c == "s")
+            self._arrays = {name: (struct.Struct(f"<{n}{c}").unpack_from, off) for name, c, n, off in fields
+                            if n > 1 and c != "s"}
 
     def decode(self, data: bytes):
         plen = data[1]
@@ -163,9 +259,14 @@ class FastDecoder:
         payload = data[10:end]
         if plen < self.size:
             payload = payload + bytes(self.size - plen)
-        t = self.st.unpack(payload)
         m = _FastMsg()
         m._id, m._type, m._src, m._comp, m._buf = self.msgid, self.type, data[5], data[6], data
+        eager = self._eager
+        if eager is not None:
+            m._p, m._arrays = payload, self._arrays
+            m.__dict__.update(zip(self._scalar_names, eager.unpack(payload)))
+            return m
+        t = self.st.unpack(payload)
         d = m.__dict__
         for name, i, n in self.layout:
             d[name] = list(t[i:i + n]) if n else t[i]

@@ -83,3 +83,33 @@ def test_signed_links_never_take_the_fast_path(tmp_path):
     kf.write_bytes(bytes(range(32)))
     link = MavLink("udpin:fake", 1, 191, str(kf), transport=FakeTransport(FakeAutopilot()))
     assert not link.fast and not link._fast_rx
+
+
+_INT_RANGES = {"uint8_t": (0, 255), "int8_t": (-128, 127), "uint16_t": (0, 65535), "int16_t": (-32768, 32767),
+               "uint32_t": (0, 2**32 - 1), "int32_t": (-2**31, 2**31 - 1), "uint64_t": (0, 2**64 - 1),
+               "int64_t": (-2**63, 2**63 - 1), "uint8_t_mavlink_version": (0, 255)}
+
+
+def _value(rng, ftype: str, n: int):
+    if ftype == "char":
+        return bytes(rng.randrange(32, 127) for _ in range(rng.randrange(0, (n or 1) + 1)))
+    one = (lambda: _rf(rng)) if ftype in ("float", "double") else (lambda: rng.choice(
+        [0, rng.randint(*_INT_RANGES[ftype])]))
+    return [one() for _ in range(n)] if n else one()
+
+
+def test_pack_message_byte_identical_for_every_message():
+    """fastmav.pack_message (the sim's Links.pack on unsigned links) against pymavlink's pack, every
+    message of the common dialect, random values (zeros among them: MAVLink 2 truncation)."""
+    from fc_common.fastmav import pack_message
+    rng = random.Random(3)
+    for cls in M.mavlink_map.values():
+        types = dict(zip(cls.fieldnames, cls.fieldtypes))
+        lens = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+        for seq in (0, 255, rng.randrange(256)):
+            args = [_value(rng, types[n], lens[n]) for n in cls.fieldnames]
+            msg = cls(*args)
+            a, b = new_mav(7, 42), new_mav(7, 42)
+            a.seq = b.seq = seq
+            assert pack_message(a, msg) == cls(*args).pack(b), cls.msgname
+            assert a.seq == seq

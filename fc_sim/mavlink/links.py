@@ -10,6 +10,8 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 
+from fc_common.fastmav import available as _fast_available
+from fc_common.fastmav import pack_message as _fast_pack
 from fc_common.mav import DatagramParser, mavlink2, new_mav, setup_signing
 from fc_sim.config import LinkConfig, SimConfig
 
@@ -120,7 +122,8 @@ class Links:
 
     @staticmethod
     def pack(ln: Link, msg) -> bytes:
-        buf = msg.pack(ln.mav)
+        # unsigned links: fc_common.fastmav (the message's own struct and fastcrc, byte-identical)
+        buf = msg.pack(ln.mav) if ln.signed or not _fast_available else _fast_pack(ln.mav, msg)
         ln.mav.seq = (ln.mav.seq + 1) & 0xFF
         return buf
 
