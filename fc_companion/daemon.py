@@ -278,10 +278,13 @@ class Daemon:
         if p is None or s is None:
             return
         dt = (s.stamp_ms - p.stamp_ms) / 1000.0
-        pred = tuple(p.state.pos_m[i] + p.state.vel_m_s[i] * dt for i in range(3))
-        jump = tuple(s.state.pos_m[i] - pred[i] for i in range(3))
+        (px, py, pz), (vx, vy, vz) = p.state.pos_m, p.state.vel_m_s
+        sx, sy, sz = s.state.pos_m
+        # (unrolled: the same floats as the element-wise sums, without three generators a state)
+        jump = (sx - (px + vx * dt), sy - (py + vy * dt), sz - (pz + vz * dt))
         self.last_jump = jump
-        if "estimator_reset" not in ev and math.sqrt(sum(j * j for j in jump)) > self.cfg.failsafe.position_jump_m:
+        jx, jy, jz = jump
+        if "estimator_reset" not in ev and math.sqrt(jx * jx + jy * jy + jz * jz) > self.cfg.failsafe.position_jump_m:
             ev.append("position_jump")
 
     def service(self, mono: float) -> list[str]:

@@ -244,16 +244,32 @@ class MavLink:
 
     def open_tlog(self, path) -> None:
         self.tlog = open(path, "wb", buffering=1 << 16)
+        self._tlog_pending: list[tuple[float, bytes]] = []
 
     def _tlog(self, frame: bytes) -> None:
-        self.tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + frame)
+        # stamped now, formatted and written at the next flush (after the tick's setpoint left: the
+        # file is the same, the kernel has it at the same moments), or every 256 frames
+        p = self._tlog_pending
+        p.append((time.time(), frame))
+        if len(p) >= 256:
+            self._tlog_write()
+
+    def _tlog_write(self) -> None:
+        p = self._tlog_pending
+        if p:
+            pack, write = _TLOG_STAMP.pack, self.tlog.write
+            for t, frame in p:
+                write(pack(int(t * 1e6)) + frame)
+            p.clear()
 
     def flush(self) -> None:
         if self.tlog is not None:
+            self._tlog_write()
             self.tlog.flush()
 
     def close(self) -> None:
         if self.tlog is not None:
+            self._tlog_write()
             self.tlog.close()
             self.tlog = None
         self.transport.close()
@@ -270,6 +286,20 @@ class MavLink:
             return False
         r, _, _ = select.select([fd], [], [], max(0.0, timeout_s))
         return bool(r)
+
+    def poll(self, spin_s: float) -> bool:
+        """Poll (no blocking) for up to ``spin_s`` until data is readable; True if it is."""
+        fd = self.transport.fileno()
+        if fd < 0:
+            return False
+        sel, mono = select.select, time.monotonic
+        fds = [fd]
+        t_end = mono() + spin_s
+        while True:
+            if sel(fds, (), (), 0.0)[0]:
+                return True
+            if mono() >= t_end:
+                return False
 
     def receive(self) -> list[tuple[object, float, object]]:
         """Every good message waiting, as (message, arrival time, source address)."""

@@ -145,10 +145,10 @@ class VehicleView:
         if src_sys != self.target_system or (src_comp != self.target_component and tp != "STATUSTEXT"):
             self.counters["foreign"] += 1
             return []
-        h = getattr(self, "_on_" + tp, None)
+        h = _HANDLERS.get(tp)
         if h is None:
             return []
-        return h(msg, rx_s, addr)
+        return h(self, msg, rx_s, addr)
 
     def _on_HEARTBEAT(self, m, rx, addr):
         self.hb_rx_s = rx
@@ -297,14 +297,15 @@ class VehicleView:
         if self.odometry_resets is not None and rc != self.odometry_resets:
             events.append("estimator_reset")
         self.odometry_resets = rc
-        q = quat_ned_to_paper((q0, q1, q2, q3))
+        # NED/FRD → paper (fc_common.frames.quat_ned_to_paper, ned_to_paper), inlined: (w, x, −y, −z)
+        q = (q0, q1, -q2, -q3)
         if n != 1.0:
-            q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+            q = (q0 / n, q1 / n, -q2 / n, -q3 / n)
         # velocity is in the child frame (body FRD) as PX4 sends it: rotate into the world (paper)
-        vb = ned_to_paper((m.vx, m.vy, m.vz))
+        vb = (m.vx, -m.vy, -m.vz)
         vel = vb if m.child_frame_id in _WORLD_FRAMES else _rotate(q, vb)
-        st = VehicleState(stamp_ms / 1000.0, ned_to_paper((m.x, m.y, m.z)), vel, quat_to_euler(q),
-                          ned_to_paper((m.rollspeed, m.pitchspeed, m.yawspeed)))
+        st = VehicleState(stamp_ms / 1000.0, (m.x, -m.y, -m.z), vel, quat_to_euler(q),
+                          (m.rollspeed, -m.pitchspeed, -m.yawspeed))
         self.sample = StateSample(st, stamp_ms, rx)
         if self.clock is not None:
             self.clock.observe(stamp_ms / 1000.0, rx)
@@ -365,6 +366,8 @@ class VehicleView:
 
 
 _WORLD_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_FRD)
+# message type -> its handler (VehicleView._on_<TYPE>), looked up once per message
+_HANDLERS = {name[4:]: getattr(VehicleView, name) for name in dir(VehicleView) if name.startswith("_on_")}
 
 
 def _rotate(q, v):
