@@ -160,12 +160,16 @@ class SecondOrderFilter:
 
     def predict(self, r: float, dt: float) -> tuple[float, float]:
         """State after dt with r held, without changing the filter."""
-        p00, p01, p10, p11 = self._transition(dt)
+        # _transition's check of the last dt inlined (the tick calls this four times)
+        p00, p01, p10, p11 = self._phi_last if abs(dt - self._dt_last) <= 1e-12 else self._transition(dt)
         ex = self.x - r
         return r + p00 * ex + p01 * self.v, p10 * ex + p11 * self.v
 
     def advance(self, r: float, dt: float) -> None:
-        self.x, self.v = self.predict(r, dt)
+        p00, p01, p10, p11 = self._phi_last if abs(dt - self._dt_last) <= 1e-12 else self._transition(dt)
+        x, v = self.x, self.v
+        ex = x - r
+        self.x, self.v = r + p00 * ex + p01 * v, p10 * ex + p11 * v
 
     def advance_ramp(self, r0: float, r1: float, dt: float) -> None:
         """Advance over dt with the input ramping linearly from r0 to r1 (first-order hold), exactly:
@@ -186,4 +190,6 @@ class SecondOrderFilter:
 
     def mean_accel(self, r: float, dt: float) -> float:
         """(ẋ(t+dt) − ẋ(t))/dt with r held."""
-        return (self.predict(r, dt)[1] - self.v) / dt
+        p00, p01, p10, p11 = self._phi_last if abs(dt - self._dt_last) <= 1e-12 else self._transition(dt)
+        v = self.v
+        return (p10 * (self.x - r) + p11 * v - v) / dt

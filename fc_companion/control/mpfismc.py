@@ -24,7 +24,7 @@ from ..config import ControllerConfig
 from ..datatypes import Command, ControlDiagnostics, Reference, VehicleState
 from .allocation import SecondOrderFilter, bodyz_to_attitude, invert_thrust, thrust_direction
 from .gains_mpc import estimate_disturbance
-from .sliding import integrate, sat
+from .sliding import integrate, sat  # noqa: F401 (inlined in the tick; kept for importers)
 
 _isfinite = math.isfinite
 _sin, _cos = math.sin, math.cos
@@ -167,11 +167,23 @@ class MPFISMC:
         sample time is when the state was true). A sample with the same ``t_s`` as the previous one
         is not new information: the previous command is held (no integration, no filter step, no
         MPC accumulation)."""
-        check_inputs(t, state, ref)
+        # the inputs unpacked once; check_inputs' one sum on them (the same additions in the same order)
+        px, py, pz = state.pos_m
+        vx, vy, vz = state.vel_m_s
+        phi, theta, psi = state.euler_rad
+        p, q, r = state.body_rate_rad_s
+        rx, ry, rz = ref.pos_m
+        wx, wy, wz = ref.vel_m_s
+        acc = ref.acc_m_s2
+        ts = state.t_s
+        if not _isfinite(t + ts + (px + py + pz) + (vx + vy + vz) + (phi + theta + psi) + (p + q + r)
+                         + (rx + ry + rz) + (wx + wy + wz) + (acc[0] + acc[1] + acc[2]) + ref.yaw_rad
+                         + ref.yaw_rate_rad_s + ref.yaw_acc_rad_s2):
+            raise ValueError("non-finite state or reference: command refused, controller unchanged")
         t_prev = self._t_prev
         if t_prev is not None and t < t_prev:
             raise ValueError(f"time went backwards ({t} < {t_prev}): reset() the controller first")
-        ts, ts_prev = state.t_s, self._ts_prev
+        ts_prev = self._ts_prev
         if ts_prev is not None:
             if ts < ts_prev:
                 raise ValueError(f"sample older than the previous one ({ts} < {ts_prev}): refused")
@@ -186,16 +198,19 @@ class MPFISMC:
         k = self._k
 
         # 1. translational channels (eq. 17–18, 22); integrals frozen while saturated (anti-windup)
-        px, py, pz = state.pos_m
-        vx, vy, vz = state.vel_m_s
-        rx, ry, rz = ref.pos_m
-        wx, wy, wz = ref.vel_m_s
         ex, ey, ez = px - rx, py - ry, pz - rz
         dex, dey, dez = vx - wx, vy - wy, vz - wz
         if dt > 0.0:
-            I[0] = integrate(I[0], ex, dt, fr[0], ilim[0])
-            I[1] = integrate(I[1], ey, dt, fr[1], ilim[1])
-            I[2] = integrate(I[2], ez, dt, fr[2], ilim[2])
+            # sliding.integrate, inlined (conditional integration, clamped)
+            if not fr[0]:
+                v, lim_ = I[0] + ex * dt, ilim[0]
+                I[0] = lim_ if v > lim_ else (-lim_ if v < -lim_ else v)
+            if not fr[1]:
+                v, lim_ = I[1] + ey * dt, ilim[1]
+                I[1] = lim_ if v > lim_ else (-lim_ if v < -lim_ else v)
+            if not fr[2]:
+                v, lim_ = I[2] + ez * dt, ilim[2]
+                I[2] = lim_ if v > lim_ else (-lim_ if v < -lim_ else v)
         elif first and self._surface_start:
             # deviation (mpfismc_bl_plus, paper fidelity: improved-variant): the integral starts where it puts the
             # vehicle on its surface, s(0) = 0 (Utkin and Shi's integral sliding mode), instead of
@@ -206,11 +221,11 @@ class MPFISMC:
         sx = dex + lam[0] * ex + ki[0] * I[0]
         sy = dey + lam[1] * ey + ki[1] * I[1]
         sz = dez + lam[2] * ez + ki[2] * I[2]
-        sig_t = (sat(sx / beta[0]), sat(sy / beta[1]), sat(sz / beta[2]))
+        a, b, c = sx / beta[0], sy / beta[1], sz / beta[2]        # sliding.sat, inlined
+        sig_t = (1.0 if a > 1.0 else (-1.0 if a < -1.0 else a), 1.0 if b > 1.0 else (-1.0 if b < -1.0 else b),
+                 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
 
         # Euler rates from body rates (eq. 6), trigonometry shared with the rate command below
-        phi, theta, psi = state.euler_rad
-        p, q, r = state.body_rate_rad_s
         sr, cr = _sin(phi), _cos(phi)
         sp, cp = _sin(theta), _cos(theta)
         tp = sp / cp
@@ -235,7 +250,6 @@ class MPFISMC:
                 k = self._k
 
         # 2. laws for x, y, z (eq. 23–25), then thrust / attitude inversion (eq. 9–13, corrected)
-        acc = ref.acc_m_s2
         dff = self._dff
         ux = acc[0] - lam[0] * dex - ki[0] * ex - k[0] * sig_t[0] - dff[0]
         uy = acc[1] - lam[1] * dey - ki[1] * ey - k[1] * sig_t[1] - dff[1]
@@ -330,7 +344,7 @@ class MPFISMC:
 
         diag = ControlDiagnostics(
             (ex, ey, ez, ephi, eth, epsi), (sx, sy, sz, sphi, sth, spsi), k, (lam[0], lam[1], lam[2], lphi, lth, lpsi),
-            (ux, uy, uz, uphi, uth, upsi), self._mpc_status, self.mpc_failures,
+            (ux, uy, uz, uphi, uth, upsi), self._mpc_status, 0 if self._mpc is None else self._mpc.failures,
             thrust_sat, tilt_sat, sat_phi or sat_th or sat_psi)
         cmd = Command(t, thrust_n, quat_to_euler(att_q), rates, torque, (uphi, uth, upsi), diag, att_q)
         self._last_cmd = cmd
@@ -350,9 +364,16 @@ class MPFISMC:
         else:
             lphi, lth = lam[3], lam[4]
         if dt > 0.0:
-            I[3] = integrate(I[3], ephi, dt, fr[3], ilim[3])
-            I[4] = integrate(I[4], eth, dt, fr[4], ilim[4])
-            I[5] = integrate(I[5], epsi, dt, fr[5], ilim[5])
+            # sliding.integrate, inlined (conditional integration, clamped)
+            if not fr[3]:
+                v, lim_ = I[3] + ephi * dt, ilim[3]
+                I[3] = lim_ if v > lim_ else (-lim_ if v < -lim_ else v)
+            if not fr[4]:
+                v, lim_ = I[4] + eth * dt, ilim[4]
+                I[4] = lim_ if v > lim_ else (-lim_ if v < -lim_ else v)
+            if not fr[5]:
+                v, lim_ = I[5] + epsi * dt, ilim[5]
+                I[5] = lim_ if v > lim_ else (-lim_ if v < -lim_ else v)
         elif self._surface_start_rot and self._ts_prev is None:
             I[3] = _start_integral(dephi, ephi, lphi, ki[3], ilim[3])
             I[4] = _start_integral(deth, eth, lth, ki[4], ilim[4])
@@ -360,7 +381,9 @@ class MPFISMC:
         sphi = dephi + lphi * ephi + ki[3] * I[3]
         sth = deth + lth * eth + ki[4] * I[4]
         spsi = depsi + lam[5] * epsi + ki[5] * I[5]
-        sig = (sat(sphi / beta[3]), sat(sth / beta[4]), sat(spsi / beta[5]))
+        a, b, c = sphi / beta[3], sth / beta[4], spsi / beta[5]     # sliding.sat, inlined
+        sig = (1.0 if a > 1.0 else (-1.0 if a < -1.0 else a), 1.0 if b > 1.0 else (-1.0 if b < -1.0 else b),
+               1.0 if c > 1.0 else (-1.0 if c < -1.0 else c))
         return (sphi, sth, spsi), sig, (ephi, eth, epsi), (dephi, deth, depsi), (lphi, lth)
 
     def _ramp_step(self, t: float) -> None:
