@@ -159,11 +159,13 @@ def _format_prefix_len(fmt: str, n_values: int) -> int:
     raise ValueError("format has fewer values")
 
 
+LAZY_ARRAY = 8          # arrays longer than this are unpacked only when read (ODOMETRY's covariances)
+
+
 class _FastMsg:
     """The few attributes the handlers read, for a frame decoded by :class:`FastDecoder`. The
-    scalar fields are set at decode; array fields (ODOMETRY's two 21-value covariances and its
-    quaternion) are unpacked from the payload only when read (nobody reads the covariances), then
-    kept: equal to pymavlink's on access."""
+    fields are set at decode but for long arrays (ODOMETRY's two 21-value covariances), unpacked
+    from the payload only when read (nobody reads them), then kept: equal to pymavlink's on access."""
 
     __slots__ = ("_id", "_type", "_src", "_comp", "_buf", "_p", "_arrays", "__dict__")
 
@@ -234,19 +236,28 @@ class FastDecoder:
         for name, ln in zip(names, lens):
             self.layout.append((name, i, ln))
             i += ln if ln else 1
-        # the scalar fields unpacked at decode by one struct that skips the arrays (pad bytes), the
-        # arrays unpacked when read (_FastMsg.__getattr__); a format that does not map: everything
-        # unpacked, the arrays as lists at once
+        # the fields unpacked at decode by one struct that skips the long arrays (pad bytes: ODOMETRY's
+        # covariances), those unpacked when read (_FastMsg.__getattr__); short arrays (a quaternion,
+        # the controls) are read by every handler and unpacked at once. A format that does not map:
+        # everything at once, as pymavlink.
         fields = _field_layout(msgcls)
         self._eager = None
         self._arrays = {}
-        if fields is not None:
-            fmt = "<" + "".join(f"{struct.calcsize('<' + c) * n}x" if (n > 1 and c != "s") else
-                                (f"{n}s" if c == "s" else c) for _name, c, n, _off in fields)
-            self._eager = struct.Struct(fmt)
-            self._scalar_names = tuple(name for name, c, n, _off in fields if n == 1 or c == "s")
+        if fields is not None and any(n > LAZY_ARRAY and c != "s" for _name, c, n, _off in fields):
+            lazy = {name for name, c, n, _off in fields if n > LAZY_ARRAY and c != "s"}
+            self._eager = struct.Struct("<" + "".join(
+                f"{struct.calcsize('<' + c) * n}x" if name in lazy else (f"{n}{c}" if n > 1 else c)
+                for name, c, n, _off in fields))
+            self._eager_layout = []
+            i = 0
+            for name, c, n, _off in fields:
+                if name in lazy:
+                    continue
+                k = n if (n > 1 and c != "s") else 0
+                self._eager_layout.append((name, i, k))
+                i += k or 1
             self._arrays = {name: (struct.Struct(f"<{n}{c}").unpack_from, off) for name, c, n, off in fields
-                            if n > 1 and c != "s"}
+                            if name in lazy}
 
     def decode(self, data: bytes):
         plen = data[1]
@@ -262,12 +273,14 @@ class FastDecoder:
         m = _FastMsg()
         m._id, m._type, m._src, m._comp, m._buf = self.msgid, self.type, data[5], data[6], data
         eager = self._eager
+        d = m.__dict__
         if eager is not None:
             m._p, m._arrays = payload, self._arrays
-            m.__dict__.update(zip(self._scalar_names, eager.unpack(payload)))
+            t = eager.unpack(payload)
+            for name, i, n in self._eager_layout:
+                d[name] = list(t[i:i + n]) if n else t[i]
             return m
         t = self.st.unpack(payload)
-        d = m.__dict__
         for name, i, n in self.layout:
             d[name] = list(t[i:i + n]) if n else t[i]
         return m
