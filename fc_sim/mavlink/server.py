@@ -258,7 +258,8 @@ class SimServer:
                 degraded = True
             self.advance(n)
             self.ls["periods"] += 1
-            streams.publish_due()       # first: the client computes while we log
+            streams.publish_lockstep_state()     # the state first: the client computes while we
+            streams.publish_due()                # send the rest and log
             self.truth_row()
             self._maybe_flush()
         if lockstep_wall0 is not None:

@@ -47,6 +47,7 @@ NAME_BY_MSG_ID = {v: k for k, v in STREAM_MESSAGES.items()}
 ONE_SHOT = {148: "AUTOPILOT_VERSION", 244: "MESSAGE_INTERVAL"}
 STATE_MSGS = (331, 31, 32)
 POSE_MSGS = (331, 31, 32, 30, 33, 105, 74, 141, 24, 29, 132)      # built from the NED state
+_POSE = frozenset(POSE_MSGS)
 EARTH_RADIUS_M = 6378137.0
 MAG_NED_GAUSS = (0.21, 0.014, 0.43)       # Zurich-like field (PX4 SITL home)
 FLOAT_NAN = float("nan")
@@ -139,7 +140,7 @@ class Streams:
         now_us = ap.now_us
         ms = (now_us // 1000) & 0xFFFFFFFF
         fast = not ln.signed and _fast_available
-        if msgid in POSE_MSGS:
+        if msgid in _POSE:
             if st is None:
                 st = self.state()
             pos, vel, q, eul, rates, vbody = st
@@ -358,7 +359,7 @@ class Streams:
                     if s.next_us < nxt_min:
                         nxt_min = s.next_us
                     continue
-                if st is None and s.msgid in POSE_MSGS:
+                if st is None and s.msgid in _POSE:
                     st = self.state()
                 buf = self.build(ln, s.msgid, st)
                 if buf is not None:
@@ -368,6 +369,30 @@ class Streams:
                 if nxt < nxt_min:
                     nxt_min = nxt
             ln.next_due_us = nxt_min
+
+    def publish_lockstep_state(self) -> None:
+        """Lockstep: the state the API client answers, first of the period's frames when it is due
+        (ODOMETRY; or LOCAL_POSITION_NED then ATTITUDE_QUATERNION, the pair the client combines), so
+        that the client computes while the rest is built and sent; ``publish_due`` sends the rest.
+        The same frames with the same stamps as before, only the state moved to the front."""
+        api = self.api
+        now = self.ap.now_us
+        if api is None or now < api.next_due_us:
+            return
+        sid = self.state_msgid()
+        st = None
+        for msgid in ((32, 31) if sid == 31 else (sid,)):
+            s = api.streams[msgid]
+            iv = s.interval_us
+            if iv <= 0 or now < s.next_us:
+                continue
+            if st is None:
+                st = self.state()
+            buf = self.build(api, msgid, st)
+            if buf is not None:
+                self._send(api, buf)
+            nxt = s.next_us + iv
+            s.next_us = nxt if nxt > now else now + iv
 
     def set_interval(self, ln: Link, msgid: int, interval_us: float) -> tuple[int, str]:
         """MAV_CMD_SET_MESSAGE_INTERVAL semantics: −1 off, 0 default, > 0 the interval in µs."""
