@@ -116,7 +116,7 @@ def _hover(tmp: Path, seconds: float) -> str:
 
 
 def run_pair(out: Path, lockstep: bool, target: str, profiler: str, py_spy: str, rate_hz: float, seconds: float,
-             sample_rate: int) -> dict:
+             sample_rate: int, daemon_sets: tuple[str, ...] = ()) -> dict:
     from fc_common.net import free_udp_ports
     from fc_common.paths import bundled_config
     from fc_testbed.harness import sim_command, warm_sim_kernels
@@ -125,6 +125,8 @@ def run_pair(out: Path, lockstep: bool, target: str, profiler: str, py_spy: str,
     out.mkdir(parents=True, exist_ok=True)
     api, gcs = free_udp_ports(2)
     extra = [] if lockstep else ["--trajectory", _hover(out, seconds), "--rate", str(rate_hz)]
+    for kv in daemon_sets:
+        extra += ["--set", kv]
     dcmd = daemon_command(api, out, mode="torque", lockstep=lockstep, config=bundled_config("companion.yaml"),
                           extra=extra, log_level="warning", json_path=out / "summary.json")
     scmd = sim_command(api, gcs, config=bundled_config("sim_paper.yaml"), lockstep=lockstep, log_dir=out / "sim",
@@ -210,6 +212,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--sample-rate", type=int, default=1000, help="py-spy samples per second")
     ap.add_argument("--loop", default="_run_real_time", help="summary: the loop function")
+    ap.add_argument("--set", action="append", default=[], help="the daemon's --set KEY=VALUE (repeatable)")
     a = ap.parse_args(argv)
     if a.what == "summary":
         parts = SIM_PARTS if "sim" in a.loop or a.loop == "_run_realtime" else DAEMON_PARTS
@@ -219,7 +222,8 @@ def main(argv=None) -> int:
     if a.what == "sim":
         res = run_sim_alone(out, a.profiler, a.py_spy, a.seconds, a.sample_rate)
     else:
-        res = run_pair(out, a.what == "lockstep", a.target, a.profiler, a.py_spy, a.rate, a.seconds, a.sample_rate)
+        res = run_pair(out, a.what == "lockstep", a.target, a.profiler, a.py_spy, a.rate, a.seconds, a.sample_rate,
+                       tuple(a.set))
     prof = res.pop("profile", None)
     print(json.dumps(res, indent=1, default=float))
     if prof:
