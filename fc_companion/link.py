@@ -287,20 +287,6 @@ class MavLink:
         r, _, _ = select.select([fd], [], [], max(0.0, timeout_s))
         return bool(r)
 
-    def poll(self, spin_s: float) -> bool:
-        """Poll (no blocking) for up to ``spin_s`` until data is readable; True if it is."""
-        fd = self.transport.fileno()
-        if fd < 0:
-            return False
-        sel, mono = select.select, time.monotonic
-        fds = [fd]
-        t_end = mono() + spin_s
-        while True:
-            if sel(fds, (), (), 0.0)[0]:
-                return True
-            if mono() >= t_end:
-                return False
-
     def receive(self) -> list[tuple[object, float, object]]:
         """Every good message waiting, as (message, arrival time, source address)."""
         out = []
