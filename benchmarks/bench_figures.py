@@ -18,7 +18,7 @@ the value is NaN, which asv shows as missing ("n/a"), never as zero:
   kernel receive stamp → setpoint sent) exist since 759280f; a95adad's ``compute_us`` timed its
   whole tick and its ``state_to_setpoint_us`` started at the drain, not at the kernel's stamp:
   other figures, not mapped;
-* ``cpu_per_tick_*`` exist since the daemon's summary reports ``cpu_per_tick_us`` (issue 21).
+* ``cpu_per_tick_*`` exist since the daemon's summary reports ``cpu_per_tick_us``.
 
 asv marks a figure that went *up* as worse, so every figure here is "lower is better": the
 real-time factors are tracked as their inverse (wall time per second flown, per period) and the

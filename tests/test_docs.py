@@ -25,7 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PROGRAMS = ("fc-companion", "fc-sim", "fc-linkem")
 README_MAX_LINES = 250
 README_MAX_WIDTH = 100
-SKIP_DIRS = {".venv", ".git", "build", "dist", "out", "node_modules", "__pycache__", ".lock-venv"}
+SKIP_DIRS = {".venv", ".git", "build", "dist", "out", "node_modules", "__pycache__", ".lock-venv", ".asv",
+             ".pytest_cache"}
 
 
 # ---------------------------------------------------------------------------------------- markdown
