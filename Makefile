@@ -41,9 +41,11 @@ check-lock: $(STAMP)
 	  && echo "$(VENV) matches $(LOCK)"
 
 # The whole suite: unit tests, protocol tests and end-to-end flights over UDP, on TEST_WORKERS
-# pytest-xdist workers (most of the suite waits on real-time flights and SITL boots; the docker tests
-# stay together on one worker). pytest exit code 5 (no tests collected) is a failure, not a pass.
-TEST_WORKERS ?= 2
+# pytest-xdist workers (most of the suite waits on real-time flights and SITL boots: on two workers the
+# 2-core machine's CPU was busy 53 % of the suite's 15 min, so a third worker uses what the flights leave
+# idle; the docker tests stay together on one worker). pytest exit code 5 (no tests collected) is a
+# failure, not a pass.
+TEST_WORKERS ?= 3
 test: $(STAMP)
 	MAVLINK20=1 $(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadgroup; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
