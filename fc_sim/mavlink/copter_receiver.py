@@ -126,10 +126,7 @@ class CopterReceiver(Receiver):
             self.counters["command.not_for_us"] += 1
             return
         cmd = m.command
-        if m.get_msgId() == 76:
-            p = [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7]
-        else:
-            p = [m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z]
+        p = self._command_params(m)
         ap = self.ap
         R = M
         if cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:

@@ -245,15 +245,19 @@ class Receiver:
         if not res.ok:
             self.counters[f"refused.{key}"] += 1
 
+    @staticmethod
+    def _command_params(m) -> list[float]:
+        """COMMAND_LONG's seven parameters, or COMMAND_INT's with x, y as floats."""
+        if m.get_msgId() == 76:
+            return [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7]
+        return [m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z]
+
     def _command(self, ln: Link, m, addr) -> None:
         if not self._for_us(m.target_system, m.target_component):
             self.counters["command.not_for_us"] += 1
             return
         cmd = m.command
-        if m.get_msgId() == 76:
-            p = [m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7]
-        else:
-            p = [m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z]
+        p = self._command_params(m)
         ap = self.ap
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
             if p[0] not in (0.0, 1.0):
