@@ -512,6 +512,9 @@ class Daemon:
         fw = m.fly_wall
         flight = self.records.flight_summary((fw[1] - fw[0]) if fw and fw[1] else None)
         if flight is not None:
+            # the flight's span on this computer's monotonic clock (CLOCK_MONOTONIC, shared by every
+            # process here): what another process measured meanwhile can be matched to it
+            flight["monotonic_s"] = list(fw) if fw and fw[1] else None
             out["flight"] = flight
         rtt = self.timesync.rtt_s
         out["loop"] = {"ticks": self.stats.ticks, "overruns": self.stats.overruns,

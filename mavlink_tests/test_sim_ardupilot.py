@@ -369,11 +369,33 @@ def _commands(c: Client, kinds, table: Table) -> None:
 
 def _gcs_failsafe(c: Client, table: Table) -> None:
     """As the daemon: GUID_OPTIONS 8, MAV_GCS_SYSID 245, FS_GCS_ENABLE 5 (set above), GUIDED_NOGPS, arm,
-    climb to 2 m and hover on thrust, then heartbeats stop while the setpoints keep flowing."""
+    climb to 2 m and hover on thrust, then heartbeats stop while the setpoints keep flowing.
+
+    At ×10 the failsafe's 5 s are 0.5 s of wall time: a stall that long of this process or of the
+    sim (seen on a CI machine with every core busy) leaves the sim without a heartbeat for 5 s of
+    its clock while they still flow, and it fails safe as ArduPilot would ("GCS Failsafe" before the
+    kill, "Cleared" after). Such an attempt is void, not a result: the vehicle lands, and the
+    attempt is flown again, at most twice more; three void attempts fail the test."""
     g = REF["gcs_failsafe"]
+    for attempt in range(3):
+        events, texts, hover_level = _gcs_failsafe_attempt(c)
+        if "premature" not in events:
+            break
+        print(f"\nGCS failsafe attempt {attempt + 1} void: the sim failed safe at {events['premature']:.0f} ms "
+              f"with heartbeats flowing (a stall of 0.5 s wall): flown again")
+    assert "premature" not in events, "three GCS failsafe attempts void: the machine stalled for 0.5 s each time"
+    _gcs_failsafe_table(g, table, events, texts, hover_level)
+
+
+def _gcs_failsafe_attempt(c: Client) -> tuple[dict, list, float | None]:
+    """One attempt: (events on the sim's clock, STATUSTEXTs, hover altitude at the kill). Void
+    (``events["premature"]``) when the sim failed safe before the heartbeats stopped; it is flown
+    on until the vehicle disarmed, so the next attempt starts on the ground."""
+    c.heartbeats = True
     state = {"z": 0.0, "vz": 0.0, "mode": None, "armed": False}
     events: dict[str, float] = {}
     texts: list[tuple[float, str]] = []
+    kill_at = None
 
     def on(t, m):
         ty = m.get_type()
@@ -387,6 +409,8 @@ def _gcs_failsafe(c: Client, table: Table) -> None:
                 events["disarmed"] = t
         elif ty == "STATUSTEXT":
             texts.append((t, m.text))
+            if m.text.startswith("GCS Failsafe") and kill_at is None and "premature" not in events:
+                events["premature"] = t
 
     c.command(176, 1, 20)
     c.pump(0.02, on)
@@ -394,7 +418,6 @@ def _gcs_failsafe(c: Client, table: Table) -> None:
     c.pump(0.02, on)
     last_sp = 0.0
     t_arm = c.now_ms()
-    kill_at = None
     hover_level = None
     while True:
         now = time.monotonic()
@@ -405,7 +428,7 @@ def _gcs_failsafe(c: Client, table: Table) -> None:
                                                            0, 0, 0, thrust))
             last_sp = now
         c.pump(0.002, on)
-        if kill_at is None and t > t_arm + 14000:
+        if kill_at is None and "premature" not in events and t > t_arm + 14000:
             kill_at = t
             c.heartbeats = False                                             # the companion's heartbeats stop
             events["last_hb"] = c.last_hb_ms
@@ -415,6 +438,12 @@ def _gcs_failsafe(c: Client, table: Table) -> None:
             events["descent"] = t
         if "disarmed" in events or t > t_arm + 45000:
             break
+    if "premature" in events:
+        c.pump(1.0 / SPEEDUP, on)                                            # its "Cleared" said
+    return events, texts, hover_level
+
+
+def _gcs_failsafe_table(g: dict, table: Table, events: dict, texts: list, hover_level: float | None) -> None:
     table.near("hover altitude before the kill, m", g["hover_altitude_m"], hover_level, 0.2)
     land_after = (events["land"] - events["last_hb"]) / 1000.0 if "land" in events else None
     table.near("GCS failsafe: LAND after the last heartbeat, s", 4.9, land_after, 1.0)
