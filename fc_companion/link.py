@@ -37,6 +37,22 @@ _TIMESPEC = struct.Struct("@qq")
 _U32 = struct.Struct("@I")
 # Linux SO_TIMESTAMPNS (== SCM_TIMESTAMPNS); Python's socket module does not export it
 SO_TIMESTAMPNS = 35
+
+
+def _realtime_minus_monotonic() -> float:
+    """The realtime clock − the monotonic one, from the tightest of three monotonic brackets around
+    a realtime read: a process preempted between two reads (milliseconds on a loaded machine) would
+    otherwise shift every kernel stamp converted with it by that much."""
+    best_width, best = None, 0.0
+    for _ in range(3):
+        m1 = time.monotonic()
+        t = time.time()
+        m2 = time.monotonic()
+        if best_width is None or m2 - m1 < best_width:
+            best_width, best = m2 - m1, t - 0.5 * (m1 + m2)
+            if best_width < 5e-6:
+                break
+    return best
 # Linux SO_RXQ_OVFL: each datagram carries the socket's count of datagrams the kernel dropped because
 # the receive buffer was full (the daemon did not read in time); not exported by Python either
 SO_RXQ_OVFL = 40
@@ -127,7 +143,7 @@ class UdpTransport:
                     continue
                 if kind == SO_TIMESTAMPNS and len(payload) >= 16:
                     if offset is None:           # realtime − monotonic, once per drain
-                        offset = time.time() - time.monotonic()
+                        offset = _realtime_minus_monotonic()
                     sec, nsec = _TIMESPEC.unpack_from(payload)
                     t_rx = sec + nsec * 1e-9 - offset
                 elif kind == SO_RXQ_OVFL and len(payload) >= 4:

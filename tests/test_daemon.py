@@ -104,6 +104,50 @@ def test_airborne_lifecycle_engages_offboard_flies_and_lands():
     assert s["flight"]["ticks"] >= 95 and s["counters"]["setpoints_sent"] > 100
 
 
+def _engaged_without_a_heartbeat_since():
+    """Fly to the engage; from the mode switch on no heartbeat: the flight started on the ACK."""
+    d, ap, clock = make()
+    ap.heartbeat()
+    while d.phase != Phase.ENGAGE and d.exit_code is None:
+        fly(d, ap, clock, 0.01)
+    while d.phase != Phase.FLY and d.exit_code is None:
+        fly(d, ap, clock, 0.01, heartbeat=False)
+    assert d.phase == Phase.FLY and ap.custom_mode == OFFBOARD
+    return d, ap, clock
+
+
+def _old_mode_heartbeat(ap):
+    ap.custom_mode = HOLD                      # sent before the switch, delivered after its ACK
+    ap.heartbeat()
+    ap.custom_mode = OFFBOARD
+
+
+def test_a_heartbeat_older_than_the_engage_ack_does_not_end_the_flight():
+    """A link that reorders brings a heartbeat sent before the mode switch after its ACK: the flight
+    goes on, and once a heartbeat shows OFFBOARD, leaving it is leaving it."""
+    d, ap, clock = _engaged_without_a_heartbeat_since()
+    _old_mode_heartbeat(ap)
+    fly(d, ap, clock, 0.2, heartbeat=False)
+    assert d.phase == Phase.FLY and d.exit_code is None
+    ap.heartbeat()                             # OFFBOARD shown
+    fly(d, ap, clock, 0.2, heartbeat=False)
+    assert d.phase == Phase.FLY and d.exit_code is None
+    ap.custom_mode = HOLD                      # now a pilot's (or a ground station's) switch
+    ap.heartbeat()
+    fly(d, ap, clock, 0.3, heartbeat=False)
+    assert d.exit_code is not None and "taken out of control mode" in d.exit_reason, d.exit_reason
+
+
+def test_a_mode_switch_that_did_not_take_ends_the_flight_at_the_second_heartbeat():
+    d, ap, clock = _engaged_without_a_heartbeat_since()
+    _old_mode_heartbeat(ap)
+    fly(d, ap, clock, 0.2, heartbeat=False)
+    assert d.exit_code is None
+    _old_mode_heartbeat(ap)
+    fly(d, ap, clock, 0.3, heartbeat=False)
+    assert d.exit_code is not None and "taken out of control mode" in d.exit_reason, d.exit_reason
+
+
 def test_summary_reports_cpu_time_per_tick_of_the_flight():
     """The loop summary's CPU time per tick: the process's CPU (all threads) from the flight's first
     recorded tick to its last, over the ticks between; present, positive, user + system (+ children),
@@ -156,7 +200,7 @@ def test_thrust_normalisation(hover, thrust_n, expected):
 
 def test_rates_and_torque_modes_encode_frd():
     ap = FakeAutopilot()
-    ap.params.update({"MC_ROLLRATE_P": 100.0, "MC_PITCHRATE_P": 100.0, "MC_YAWRATE_P": 40.0})
+    ap.params.update({"SIM_RATE_BW_R": 100.0, "SIM_RATE_BW_P": 100.0, "SIM_RATE_BW_Y": 40.0})
     d, ap, clock = make({"output": {"mode": "rates"}}, autopilot=ap)
     ap.heartbeat()
     fly(d, ap, clock, 1.5)

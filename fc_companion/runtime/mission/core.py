@@ -83,6 +83,7 @@ class MissionCore:
         self.timeline: list[tuple[float, str, bool, str]] = []   # (autopilot s, mode, armed, phase)
         self.phases: list[tuple[float, str, str]] = []             # (autopilot s, phase entered, why)
         self.engage_ack_hb: int | None = None
+        self.engage_shown = False               # a heartbeat after the engage ACK showed the control mode
         self.expect_mode_change = False
         # what the daemon's control step last flew and saw (given with each step)
         self.last_ref = None
@@ -138,11 +139,20 @@ class MissionCore:
 
     def in_control_mode(self) -> bool:
         """In OFFBOARD / GUIDED(_NOGPS) per the newest heartbeat; after an accepted mode switch, also
-        until the first heartbeat that follows the ACK (lockstep sims beat at 1 Hz of sim time)."""
+        until the first heartbeat that follows the ACK (lockstep sims beat at 1 Hz of sim time), and
+        through one more showing the old mode until one shows the new: a link that reorders (a
+        router, jitter) can bring a heartbeat sent before the switch after its ACK (seen: 50 ± 20 ms
+        of delay, the ACK ahead of a heartbeat 5 ms older, the flight yielded 19 ms after it began).
+        A switch that did not take shows the old mode in the next heartbeat too."""
         v = self.view
-        if self.engage_ack_hb is not None and v.hb_count == self.engage_ack_hb:
+        ack_hb = self.engage_ack_hb
+        if ack_hb is not None and v.hb_count == ack_hb:
             return True
-        return self.dialect.in_control_mode(v.custom_mode, self.cfg.output.mode)
+        if self.dialect.in_control_mode(v.custom_mode, self.cfg.output.mode):
+            if ack_hb is not None:
+                self.engage_shown = True
+            return True
+        return ack_hb is not None and not self.engage_shown and v.hb_count == ack_hb + 1
 
     def mode_settled(self, now: float) -> bool:
         """Act on the mode of the newest heartbeat only once a state received with or after it is

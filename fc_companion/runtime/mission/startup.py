@@ -473,6 +473,7 @@ class StartUp:
         if self.mission_time(now) - self.phase_mt >= self.cfg.mission.pre_stream_s:
             self.mode_cmd("offboard")
             self.engage_ack_hb = None
+            self.engage_shown = False
             s = self.view.sample
             self.engage_cmd_stamp_ms = s.stamp_ms if s else None
             self._engage_asked_wall = self.clock.wall
