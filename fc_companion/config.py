@@ -464,7 +464,7 @@ class ControllerConfig:
     rate_loop_bandwidth_rad_s: tuple[float, ...] = param(
         (25.0, 25.0, 10.0), lo=1.0, hi=1000.0, length=3, unit="rad/s",
         doc="bandwidth ω_r of the autopilot's roll, pitch, yaw rate loops, for the rate-level command "
-            "ω + u/ω_r (the daemon reads it from the bundled sim's MC_*RATE_P)")
+            "ω + u/ω_r (the daemon reads it from the bundled sim's SIM_RATE_BW_*)")
     sliding: SlidingConfig = param(default_factory=SlidingConfig)
     limits: LimitsConfig = param(default_factory=LimitsConfig)
     command_filter: CommandFilterConfig = param(default_factory=CommandFilterConfig)
@@ -582,9 +582,9 @@ class OutputConfig:
     torque_max_params: tuple[str, ...] = param(("SIM_TQ_MAX_R", "SIM_TQ_MAX_P", "SIM_TQ_MAX_Y"), length=3,
                                                doc="parameters holding torque_max_nm on the bundled sim")
     rate_bandwidth_params: tuple[str, ...] = param(
-        ("MC_ROLLRATE_P", "MC_PITCHRATE_P", "MC_YAWRATE_P"), length=(0, 3),
-        doc="rates mode: parameters giving the rate-loop bandwidth in rad/s (the bundled sim's SI gains; "
-            "empty for PX4, whose rate gains are normalised)")
+        ("SIM_RATE_BW_R", "SIM_RATE_BW_P", "SIM_RATE_BW_Y"), length=(0, 3),
+        doc="rates mode: parameters giving the rate-loop bandwidth in rad/s (the bundled sim's; a PX4 "
+            "has none: its MC_*RATE_P are normalised gains, not bandwidths)")
 
 
 @dataclass(frozen=True)

@@ -140,10 +140,11 @@ def test_ardupilot_profile_flies_on_the_autopilots_own_parameters(procs, tmp_pat
 
 
 # ---------------------------------------------------------------- PX4: the px4 profile on the PX4 personality
-# fc-sim's PX4 personality with PX4 SIH's quadrotor and PX4's default gains (configs/sim_px4.yaml). Its
-# rate gains are SI (MC_ROLLRATE_P 16.97 rad/s² per rad/s, not PX4's normalised 0.15): the px4 dialect's
-# cascade does not settle on them and the profile flies identify's conservative guess, saying why —
-# the model from PX4's own parameters is checked in tests/test_autopilot_inner_loop.py, not flown here.
+# fc-sim's PX4 personality with PX4 SIH's quadrotor and PX4's default gains (configs/sim_px4.yaml): it
+# serves its rate gains in PX4's units (MC_ROLLRATE_P 0.15, normalised torque per rad/s), and the px4
+# dialect derives the model from them on its assumed torque authority (100 rad/s² a unit; the sim's
+# quadrotor has 113 in roll and pitch). The changed sets go in through the sim's configuration (its
+# SI gains: rate P 16.97 rad/s² per rad/s is PX4's 0.15), and come out as PX4's parameters.
 PX4_STOCK_HOVER_M, PX4_STOCK_SQUARE_M, PX4_STOCK_RP_RAD = 0.30, 0.70, 0.03
 PX4_ROWS = [
     ("px4_stock", (), PX4_STOCK_RP_RAD, (PX4_STOCK_HOVER_M, PX4_STOCK_SQUARE_M)),
@@ -170,8 +171,8 @@ def test_px4_profile_flies_with_the_model_it_could_get(procs, tmp_path, row, rec
     log = m.daemon_log()
     assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), log[-3000:])
     before = log[:log.index("armed after")]
-    assert "identify's conservative guess" in log and "does not settle" in log, log[-3000:]
-    assert "design: x, y: crossover" in log and "design: z: crossover" in log
+    assert "inner loop from the autopilot's parameters" in before and "does not settle" not in log, log[-3000:]
+    assert "design: x, y: crossover" in before and "design: z: crossover" in before
     rows = read_rows(m.daemon_dir / "flight.csv")
     fig = mission_figures(rows, PX4_DWELL_S, settle_s=SETTLE_S, hover_window_s=PX4_DWELL_S - SETTLE_S, tilt_max_rad=0.5)
     fl = attitude_error(rows)
@@ -181,7 +182,6 @@ def test_px4_profile_flies_with_the_model_it_could_get(procs, tmp_path, row, rec
             "flight": fl, "targets": {"hover_m": hover_target, "square_m": square_target, "rp_rms_rad": rp_target}}
     record_property("figures", json.dumps(figs))
     print(f"\n{name}:", json.dumps(figs))
-    del before
     assert h["roll_error_rms_rad"] <= rp_target and h["pitch_error_rms_rad"] <= rp_target, figs
     assert fl["tilt_saturated_fraction"] < 0.05, figs
     # the issue's targets (quiet machine: 0.62-0.68 m); a loaded machine's real-time flight is held to 1.5× them

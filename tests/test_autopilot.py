@@ -11,6 +11,7 @@ import pytest
 from fc_sim import firmware as A
 from fc_sim.firmware import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_RTL, Autopilot, Commander,
                            EngageStateConfig, ScenarioConfig, StartConfig)
+from fc_sim import plant as sp
 from fc_sim.plant import PlantConfig
 from fc_sim.wind import DisturbanceConfig, StepConfig
 
@@ -214,8 +215,13 @@ def test_parameters_have_effect_and_are_validated():
     assert ap.set_param("COM_OBL_RC_ACT", 9.0)[0] is False              # out of range
     assert ap.set_param("COM_OBL_RC_ACT", 4.5)[0] is False              # integer
     assert ap.set_param("COM_OF_LOSS_T", math.nan)[0] is False
-    assert ap.set_param("MC_ROLLRATE_P", 12.0) == (True, "")
-    assert ap.C[A.C_RATE_P] == 12.0
+    # PX4's normalised rate gain: the loop's angular-acceleration gain is it × SIM_TQ_MAX_R / Jx
+    auth = ap.params["SIM_TQ_MAX_R"] / ap.P[sp.P_JX]
+    assert ap.params["MC_ROLLRATE_P"] * auth == pytest.approx(ap.C[A.C_RATE_P])
+    assert ap.params["SIM_RATE_BW_R"] == pytest.approx(ap.C[A.C_RATE_P])
+    assert ap.set_param("MC_ROLLRATE_P", 0.12) == (True, "")
+    assert ap.C[A.C_RATE_P] == pytest.approx(0.12 * auth) and ap.params["SIM_RATE_BW_R"] == pytest.approx(0.12 * auth)
+    assert ap.set_param("SIM_RATE_BW_R", 5.0)[0] is False               # read-only, derived
     assert ap.set_param("SIM_WIND_E", 3.0) == (True, "")
     assert tuple(ap.wind) == (0.0, -3.0, -0.0)                          # NED east = paper −y
     assert ap.set_param("SIM_TQ_MAX_R", 0.5) == (True, "")

@@ -187,6 +187,18 @@ def _identify_on_the_ardupilot_law(params: dict) -> dict:
     attitude law (fc_sim.firmware.copter_attitude on the SITL "+" frame, ``params`` loaded as the
     personality loads them): its doublets on identify's conservatively designed holding controller at
     50 Hz (the ardupilot profile's rate), the records fitted as identify fits them. Returns the fits."""
+    from fc_sim import firmware as fw
+    from fc_sim.firmware import copter_attitude as ca
+    pc = ca.plus_frame_plant_config(ground=False)
+    ap = fw.Autopilot(pc, start=fw.StartConfig(airborne=True, armed=True, mode="hold", pos_m=(0.0, 0.0, 2.0)))
+    ap.use_attitude_law("ardupilot", params)
+    hover = 0.368                                   # ArduPilot's hover thrust on the frame (the records: 0.3665)
+    return _identify_in_process(ap, pc, hover, 0.02)
+
+
+def _identify_in_process(ap, pc, hover: float, period: float) -> dict:
+    """identify's doublets at ``period`` on its conservatively designed holding controller, flown on
+    the in-process autopilot ``ap`` in OFFBOARD attitude, fitted as identify fits them."""
     import dataclasses
 
     import numpy as np
@@ -198,19 +210,13 @@ def _identify_on_the_ardupilot_law(params: dict) -> dict:
     from fc_companion.datatypes import Reference, VehicleState
     from fc_companion.identify import CONSERVATIVE, fit_axes
     from fc_sim import firmware as fw
-    from fc_sim.firmware import copter_attitude as ca
     exc = ExcitationConfig(amplitude_rad=0.06, step_s=0.8, pause_s=1.5, repeats=2, settle_s=3.0)
-    pc = ca.plus_frame_plant_config(ground=False)
-    ap = fw.Autopilot(pc, start=fw.StartConfig(airborne=True, armed=True, mode="hold", pos_m=(0.0, 0.0, 2.0)))
-    ap.use_attitude_law("ardupilot", params)
-    hover = 0.368                                   # ArduPilot's hover thrust on the frame (the records: 0.3665)
     ap.setpoint_attitude((1.0, 0.0, 0.0, 0.0), hover, 7)
-    ap.request_mode(1, fw.MAIN_OFFBOARD, 0)         # the in-process stand-in for GUIDED_NOGPS
+    ap.request_mode(1, fw.MAIN_OFFBOARD, 0)         # OFFBOARD (for ArduPilot's law: GUIDED_NOGPS's stand-in)
     m, g = pc.vehicle.mass_kg, pc.vehicle.gravity_m_s2
     ccfg = dataclasses.replace(ControllerConfig(), mass_kg=m, gravity_m_s2=g, inner_loop=CONSERVATIVE,
                                design=dataclasses.replace(ControllerConfig().design, rule="separation"),
                                excitation=exc)
-    period = 0.02
     ctrl = make_controller(apply_design(ccfg, "attitude", period), "excitation", period)
     ref = Reference(0.0, (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     n_sub = int(round(period * pc.rate_hz))
@@ -279,10 +285,90 @@ def test_px4_model_against_the_identified_sih_profile():
 
 
 def test_px4_gains_outside_any_vehicle_give_no_model():
-    """Rate gains in other units (the bundled sim's PX4 personality holds SI gains: MC_ROLLRATE_P 16.97
-    rad/s² per rad/s, not PX4's normalised 0.15): the cascade does not settle on the assumed
-    authority, and the dialect says so (the start-up falls back to identify's conservative guess)."""
+    """Rate gains in other units (SI ones, MC_ROLLRATE_P 16.97 rad/s² per rad/s, not PX4's normalised
+    0.15: what the bundled sim's PX4 personality once served): the cascade does not settle on the
+    assumed authority, and the dialect says so (the start-up falls back to identify's conservative
+    guess)."""
     from fc_companion.autopilots.px4 import Px4
     with pytest.raises(ValueError, match="does not settle"):
         Px4(None).inner_loop_from_params({"MC_ROLLRATE_P": 16.97, "MC_PITCHRATE_P": 16.97, "MC_ROLLRATE_I": 22.6,
                                           "MC_PITCHRATE_I": 22.6, "MC_ROLLRATE_D": 0.34, "MC_PITCHRATE_D": 0.34})
+
+
+# the PX4 personality's re-tuned sets (its configuration's SI gains: rate P 16.97 rad/s² per rad/s is
+# PX4's 0.15 on its quadrotor's authority), as mavlink_tests/test_inner_loop_params_e2e.py flies them
+PX4_SIM_SETS = {"stock": {}, "att_p_half": {"attitude": {"p_1_s": (2.0, 2.0, 2.8)}},
+                "rate_p_half": {"rate": {"p_1_s": (8.4853, 8.4853, 2.6667)}},
+                "rate_p_double": {"rate": {"p_1_s": (33.9411, 33.9411, 2.6667)}}}
+
+
+def _px4_personality(changed: dict):
+    """The bundled sim's PX4 personality (configs/sim_px4.yaml) in-process, airborne, with a set."""
+    import dataclasses
+
+    from fc_sim import firmware as fw
+    from fc_sim.config import load_config
+    sc = load_config(bundled_config("sim_px4.yaml"))
+    f = sc.firmware
+    for block, values in changed.items():
+        f = dataclasses.replace(f, **{block: dataclasses.replace(getattr(f, block), **values)})
+    pc = dataclasses.replace(sc.plant, ground=dataclasses.replace(sc.plant.ground, enabled=False))
+    ap = fw.Autopilot(pc, fw=f, start=fw.StartConfig(airborne=True, armed=True, mode="hold", pos_m=(0.0, 0.0, 2.0)))
+    return ap, pc
+
+
+@pytest.mark.slow
+def test_px4_model_against_identify_on_the_sims_px4_personality():
+    """Each set on the bundled sim's PX4 personality: the px4 dialect's model from the parameters the
+    sim serves (PX4's units) against identify's fit on the same vehicle at 50 Hz: the total lag τ + d
+    within 10 %, τ within 20 %, the delay not more than 5 ms short of identify's nor more than 30 ms
+    long (measured: totals within 2 %, the model's τ 3-13 % shorter and its delay 7-19 ms longer —
+    the assumed authority, 100 rad/s² a unit against the quadrotor's 113, and 50 ms motor lag trade
+    lag for delay). The rate-P-halved loop rings, a first order fits it to r² 0.95. Rows printed."""
+    from fc_companion.autopilots.px4 import INNER_LOOP_DEFAULTS as PX4_DEFAULTS, Px4
+    rows = []
+    for name, changed in PX4_SIM_SETS.items():
+        ap, pc = _px4_personality(changed)
+        served = {k: v for k, v in ap.params.items() if k.startswith(("MC_", "MPC_"))}
+        model = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, **served}).config
+        fits = _identify_in_process(ap, pc, ap.hover_thrust, 0.02)
+        for i, axis in enumerate(("roll", "pitch")):
+            f = fits[axis]
+            rows.append((name, axis, model.tau_s[i], model.delay_s[i], f.tau_s, f.delay_s, f.r2))
+    for r in rows:
+        print(f"{r[0]:14s} {r[1]:5s} model tau {r[2] * 1e3:6.1f} delay {r[3] * 1e3:5.1f} ms | identify tau "
+              f"{r[4] * 1e3:6.1f} delay {r[5] * 1e3:5.1f} ms (r2 {r[6]:.4f})")
+    for name, axis, tau, delay, tau_i, d_i, r2 in rows:
+        assert r2 > (0.93 if name == "rate_p_half" else 0.99), (name, axis, r2)
+        assert tau + delay == pytest.approx(tau_i + d_i, rel=0.10), (name, axis, tau, delay, tau_i, d_i)
+        assert tau == pytest.approx(tau_i, rel=0.20), (name, axis, tau, tau_i)
+        assert d_i - 0.005 <= delay <= d_i + 0.030, (name, axis, delay, d_i)
+
+
+def test_px4_model_against_the_recorded_px4_responses():
+    """PX4's model from its parameters (the dump's defaults, each record's changed set) against the
+    first order + delay fitted to each recorded PX4 SIH flight (tests/data/px4_sih_reference.json,
+    tools/px4_records.py): the total lag τ + d not shorter than the record's and at most 15 % longer
+    (measured 3-11 % longer: the assumed authority and motor lag are the safe side); where a first
+    order fits the record (r² > 0.99) the delay not shorter than the record's and at most 45 ms longer
+    (measured 23-38 ms) and τ within 15 % (the rate-P-halved loop rings, r² 0.96: its fit trades τ
+    for delay, 49-57 / 200-202 ms against the model's 96 / 176); the model's delays ordered as
+    recorded (rate P halved > stock > rate P doubled). Rows printed."""
+    from fc_companion.autopilots.px4 import INNER_LOOP_DEFAULTS as PX4_DEFAULTS, Px4
+    ref = json.loads((DATA.parent / "px4_sih_reference.json").read_text())["inner_loop"]["records"]
+    rows, delays = [], {}
+    for name, rec in ref.items():
+        m = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, **rec["changed_params"]}).config
+        delays[name] = m.delay_s[0]
+        for i, axis in enumerate(("roll", "pitch")):
+            f = rec["fit"][axis]["scan_1ms"]
+            rows.append((name, axis, m.tau_s[i], m.delay_s[i], f["tau_ms"] / 1e3, f["delay_ms"] / 1e3, f["r2"]))
+    for r in rows:
+        print(f"{r[0]:14s} {r[1]:5s} model tau {r[2] * 1e3:6.1f} delay {r[3] * 1e3:5.1f} ms | record tau "
+              f"{r[4] * 1e3:6.1f} delay {r[5] * 1e3:5.1f} ms (r2 {r[6]:.4f})")
+    for name, axis, tau, delay, tau_r, d_r, r2 in rows:
+        assert tau_r + d_r <= tau + delay <= 1.15 * (tau_r + d_r), (name, axis, tau, delay, tau_r, d_r)
+        if r2 > 0.99:
+            assert d_r <= delay <= d_r + 0.045, (name, axis, delay, d_r)
+            assert tau == pytest.approx(tau_r, rel=0.15), (name, axis, tau, tau_r)
+    assert delays["rate_p_half"] > delays["stock"] > delays["rate_p_double"]

@@ -138,7 +138,7 @@ class MPFISMC:
 
     def set_rate_loop_bandwidth(self, omega_rad_s: tuple[float, float, float]) -> bool:
         """The autopilot's rate-loop bandwidth per axis, for the rate-level command (rates mode), as
-        read from its parameters (the bundled sim's MC_*RATE_P are SI). Returns False and keeps the
+        read from its parameters (the bundled sim's SIM_RATE_BW_*). Returns False and keeps the
         configured one when the outer loop was designed for rates mode from a rate-loop model
         (``controller.inner_loop.rate_tau_s``, identified or derived: it takes precedence — PX4's
         MC_*RATE_P are normalised gains, 0.15, not rad/s, and read as a bandwidth they flip the

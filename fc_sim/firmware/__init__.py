@@ -21,12 +21,14 @@ call costs more than a controller's arithmetic); the commander and the mode targ
 once per chunk of plant steps.
 
 Frames: everything here lives in the paper frame (world NWU z up, body FLU, ``fc_sim.plant``); MAVLink's
-NED/FRD conversion happens in ``fc_sim.mavlink`` only. Units SI; the PX4-named gains have SI units:
+NED/FRD conversion happens in ``fc_sim.mavlink`` only. Units SI; the PX4-named gains:
     MC_ROLL_P, MC_PITCH_P, MC_YAW_P        1/s     rate setpoint (rad/s) per attitude error (rad)
-    MC_*RATE_P                             1/s     angular acceleration (rad/s²) per rate error (rad/s)
-    MC_*RATE_I                             1/s²    angular acceleration per integrated rate error (rad)
-    MC_*RATE_D                             1       angular acceleration per rate derivative (rad/s²)
-    (PX4's rate gains are normalised torque per rad/s; ours are J-independent, τ = J·α.)
+    MC_*RATE_P, _I, _D                     PX4's   normalised torque per rate error (rad/s), per its
+                                                   integral (rad), per its derivative (rad/s²), as PX4
+    The rate loop runs in angular acceleration, α = A·(P e + I ∫e − D ω̇_filt) with the authority
+    A = SIM_TQ_MAX_* / J and τ = J·α; the configuration's ``firmware.rate`` gains are those of α
+    (J-independent) and boot as P = p_1_s / A …; SIM_RATE_BW_* (read-only) is A·P, the rate loop's
+    bandwidth in rad/s.
     MPC_XY_P, MPC_Z_P                      1/s     velocity setpoint per position error
     MPC_*_VEL_P_ACC / _I_ACC / _D_ACC      1/s, 1/s², 1  acceleration per velocity error (as PX4)
 Simplifications against PX4 (documented, deliberate): the attitude error is the full quaternion

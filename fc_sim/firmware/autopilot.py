@@ -109,7 +109,8 @@ class Autopilot:
 
     # -- set-up (the personalities' hooks: fc_sim.firmware.copter_autopilot)
     def _initial_params(self, t_max: float) -> dict:
-        return params.initial_params(self.fw, self.system_id, self.hover_thrust, t_max, self.mass_kg)
+        return params.initial_params(self.fw, self.system_id, self.hover_thrust, t_max, self.mass_kg,
+                                     self.plant_cfg.vehicle.inertia_kg_m2)
 
     def _make_commander(self, mode, airborne: bool):
         c = Commander(self.params, mode=mode, armed=airborne and self.start.armed, airborne=airborne)
@@ -142,7 +143,8 @@ class Autopilot:
 
     def _apply_params(self) -> None:
         """Parameters → the loop's constant array ``C`` and the steady wind."""
-        params.load_constants(self.params, self.fw, self.dt_s, self.max_thrust_n, self.C, self.wind)
+        params.load_constants(self.params, self.fw, self.dt_s, self.max_thrust_n, self.C, self.wind,
+                              self.plant_cfg.vehicle.inertia_kg_m2)
         if self._att_law == "ardupilot":
             copter_attitude.load_copter_constants(self._ap_params, self.P, self.plant_cfg.rate_hz, self.C)
             p = self._ap_params

@@ -14,7 +14,8 @@ from fc_sim.firmware.layout import (C_ATT_P, C_CRASH_TILT, C_CRASH_TILT_T, C_CRA
                                     C_TQMAX, C_VEL_ILIM, C_VXY_MAX, C_VZ_DN, C_VZ_UP, C_XY_P, C_XY_VD, C_XY_VI,
                                     C_XY_VP, C_Z_P, C_Z_VD, C_Z_VI, C_Z_VP)
 
-__all__ = ["PARAM_SPECS", "OBL_NAMES", "initial_params", "refusal", "is_integer", "persistent", "load_constants"]
+__all__ = ["PARAM_SPECS", "OBL_NAMES", "initial_params", "refusal", "is_integer", "persistent", "load_constants",
+           "authority_rad_s2"]
 
 # COM_OBL_RC_ACT (PX4 enum): what to do on offboard loss
 OBL_POSITION, OBL_ALTITUDE, OBL_MANUAL, OBL_RETURN, OBL_LAND, OBL_HOLD, OBL_TERMINATE, OBL_DISARM = range(8)
@@ -35,15 +36,16 @@ PARAM_SPECS: dict[str, tuple[str, bool, bool, str]] = {
     "MC_ROLL_P": ("1/s", False, False, "attitude P, roll"),
     "MC_PITCH_P": ("1/s", False, False, "attitude P, pitch"),
     "MC_YAW_P": ("1/s", False, False, "attitude P, yaw"),
-    "MC_ROLLRATE_P": ("1/s", False, False, "rate P, roll (rad/s² per rad/s)"),
-    "MC_ROLLRATE_I": ("1/s²", False, False, "rate I, roll"),
-    "MC_ROLLRATE_D": ("1", False, False, "rate D, roll"),
-    "MC_PITCHRATE_P": ("1/s", False, False, "rate P, pitch"),
-    "MC_PITCHRATE_I": ("1/s²", False, False, "rate I, pitch"),
-    "MC_PITCHRATE_D": ("1", False, False, "rate D, pitch"),
-    "MC_YAWRATE_P": ("1/s", False, False, "rate P, yaw"),
-    "MC_YAWRATE_I": ("1/s²", False, False, "rate I, yaw"),
-    "MC_YAWRATE_D": ("1", False, False, "rate D, yaw"),
+    "MC_ROLLRATE_P": ("s", False, False, "rate P, roll: PX4's normalised torque per rad/s (× SIM_TQ_MAX_R / Jx: "
+                                         "the angular acceleration per rad/s the loop applies)"),
+    "MC_ROLLRATE_I": ("1", False, False, "rate I, roll (normalised torque per rad of integrated rate error)"),
+    "MC_ROLLRATE_D": ("s²", False, False, "rate D, roll (normalised torque per rad/s²)"),
+    "MC_PITCHRATE_P": ("s", False, False, "rate P, pitch (normalised, × SIM_TQ_MAX_P / Jy)"),
+    "MC_PITCHRATE_I": ("1", False, False, "rate I, pitch"),
+    "MC_PITCHRATE_D": ("s²", False, False, "rate D, pitch"),
+    "MC_YAWRATE_P": ("s", False, False, "rate P, yaw (normalised, × SIM_TQ_MAX_Y / Jz)"),
+    "MC_YAWRATE_I": ("1", False, False, "rate I, yaw"),
+    "MC_YAWRATE_D": ("s²", False, False, "rate D, yaw"),
     "MPC_XY_P": ("1/s", False, False, "position P, horizontal"),
     "MPC_Z_P": ("1/s", False, False, "position P, vertical"),
     "MPC_XY_VEL_P_ACC": ("1/s", False, False, "velocity P, horizontal"),
@@ -60,7 +62,14 @@ PARAM_SPECS: dict[str, tuple[str, bool, bool, str]] = {
     "SIM_WIND_N": ("m/s", False, False, "steady wind north (added to the configured disturbances)"),
     "SIM_WIND_E": ("m/s", False, False, "steady wind east"),
     "SIM_WIND_D": ("m/s", False, False, "steady wind down"),
+    "SIM_RATE_BW_R": ("rad/s", True, False, "roll rate loop's bandwidth: MC_ROLLRATE_P × SIM_TQ_MAX_R / Jx "
+                                            "(read-only, derived; a rates-mode companion reads it)"),
+    "SIM_RATE_BW_P": ("rad/s", True, False, "pitch rate loop's bandwidth (read-only, derived)"),
+    "SIM_RATE_BW_Y": ("rad/s", True, False, "yaw rate loop's bandwidth (read-only, derived)"),
 }
+RATE_AXES = ("ROLL", "PITCH", "YAW")
+_TQ_NAMES = ("SIM_TQ_MAX_R", "SIM_TQ_MAX_P", "SIM_TQ_MAX_Y")
+_BW_NAMES = ("SIM_RATE_BW_R", "SIM_RATE_BW_P", "SIM_RATE_BW_Y")
 # allowed ranges of the writable parameters
 _PARAM_RANGES = {
     "COM_OF_LOSS_T": (0.01, 60.0), "COM_OBL_RC_ACT": (0, 7), "COM_DISARM_LAND": (-1.0, 60.0),
@@ -72,8 +81,16 @@ _PARAM_RANGES = {
 _GAIN_RANGE = (0.0, 10000.0)
 
 
-def initial_params(fw, system_id: int, hover_thrust: float, max_thrust_n: float, mass_kg: float) -> dict:
-    """The values at boot, from a ``FirmwareConfig`` and the vehicle's derived figures."""
+def authority_rad_s2(params: dict, inertia_kg_m2) -> tuple[float, float, float]:
+    """Angular acceleration per unit of normalised torque, per axis: SIM_TQ_MAX_* / J."""
+    return tuple(params[n] / j for n, j in zip(_TQ_NAMES, inertia_kg_m2))
+
+
+def initial_params(fw, system_id: int, hover_thrust: float, max_thrust_n: float, mass_kg: float,
+                   inertia_kg_m2) -> dict:
+    """The values at boot, from a ``FirmwareConfig`` and the vehicle's derived figures. The rate
+    gains go on the wire in PX4's units (normalised torque per rad/s, as a PX4 reports them): the
+    configuration's angular-acceleration gains × J / SIM_TQ_MAX_*."""
     a, r, p = fw.attitude, fw.rate, fw.position
     params = {
         "MAV_SYS_ID": float(system_id),
@@ -91,10 +108,12 @@ def initial_params(fw, system_id: int, hover_thrust: float, max_thrust_n: float,
         "SIM_WIND_N": 0.0, "SIM_WIND_E": 0.0, "SIM_WIND_D": 0.0,
         "_LAND_DETECT_T": fw.land.detect_time_s,
     }
-    for i, ax in enumerate(("ROLL", "PITCH", "YAW")):
-        params[f"MC_{ax}RATE_P"] = r.p_1_s[i]
-        params[f"MC_{ax}RATE_I"] = r.i_1_s2[i]
-        params[f"MC_{ax}RATE_D"] = r.d[i]
+    auth = authority_rad_s2(params, inertia_kg_m2)
+    for i, ax in enumerate(RATE_AXES):
+        params[f"MC_{ax}RATE_P"] = r.p_1_s[i] / auth[i]
+        params[f"MC_{ax}RATE_I"] = r.i_1_s2[i] / auth[i]
+        params[f"MC_{ax}RATE_D"] = r.d[i] / auth[i]
+        params[_BW_NAMES[i]] = r.p_1_s[i]
     return params
 
 
@@ -126,17 +145,22 @@ def persistent(params: dict) -> dict:
     return {n: v for n, v in params.items() if not PARAM_SPECS.get(n, ("", True))[1]}
 
 
-def load_constants(params: dict, fw, dt_s: float, max_thrust_n: float, C, wind) -> None:
-    """The parameter values → the loop's constant array ``C`` (``C_*``) and the steady wind (paper frame)."""
+def load_constants(params: dict, fw, dt_s: float, max_thrust_n: float, C, wind, inertia_kg_m2) -> None:
+    """The parameter values → the loop's constant array ``C`` (``C_*``) and the steady wind (paper
+    frame); the derived read-only SIM_RATE_BW_* updated in ``params``. The rate gains: PX4's
+    normalised ones × SIM_TQ_MAX_* / J, the loop's angular-acceleration gains (a changed torque
+    authority changes the loop's gain, as on a PX4)."""
     p = params
     C[C_TMAX] = max_thrust_n
     C[C_TQMAX:C_TQMAX + 3] = (p["SIM_TQ_MAX_R"], p["SIM_TQ_MAX_P"], p["SIM_TQ_MAX_Y"])
     C[C_ATT_P:C_ATT_P + 3] = (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"])
     C[C_RATE_MAX:C_RATE_MAX + 3] = fw.attitude.rate_max_rad_s
-    for i, ax in enumerate(("ROLL", "PITCH", "YAW")):
-        C[C_RATE_P + i] = p[f"MC_{ax}RATE_P"]
-        C[C_RATE_I + i] = p[f"MC_{ax}RATE_I"]
-        C[C_RATE_D + i] = p[f"MC_{ax}RATE_D"]
+    auth = authority_rad_s2(p, inertia_kg_m2)
+    for i, ax in enumerate(RATE_AXES):
+        C[C_RATE_P + i] = p[f"MC_{ax}RATE_P"] * auth[i]
+        C[C_RATE_I + i] = p[f"MC_{ax}RATE_I"] * auth[i]
+        C[C_RATE_D + i] = p[f"MC_{ax}RATE_D"] * auth[i]
+        p[_BW_NAMES[i]] = float(C[C_RATE_P + i])
     C[C_RATE_ILIM:C_RATE_ILIM + 3] = fw.rate.integrator_limit_rad_s2
     wc = 2.0 * math.pi * fw.rate.d_cutoff_hz * dt_s
     C[C_DALPHA] = wc / (1.0 + wc)
