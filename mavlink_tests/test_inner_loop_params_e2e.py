@@ -156,6 +156,10 @@ PX4_ROWS = [
      (1.3 * PX4_STOCK_HOVER_M, 1.3 * PX4_STOCK_SQUARE_M)),
 ]
 PX4_DWELL_S = 12.0
+# the sets whose cascade rings on the dialect's assumed authority (MC_ROLLRATE_P halved: 22 % overshoot):
+# the dialect gives no model, identify's conservative guess flies (the model from the fit flew the
+# square past the envelope's 3 m once)
+PX4_RINGING = ("px4_rate_p_half",)
 
 
 @pytest.mark.timeout(200)
@@ -171,7 +175,12 @@ def test_px4_profile_flies_with_the_model_it_could_get(procs, tmp_path, row, rec
     log = m.daemon_log()
     assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), log[-3000:])
     before = log[:log.index("armed after")]
-    assert "inner loop from the autopilot's parameters" in before and "does not settle" not in log, log[-3000:]
+    if name in PX4_RINGING:
+        # its cascade rings on the assumed authority: no model from it, identify's guess, said so
+        assert "rings on the assumed torque authority" in before and "identify's conservative guess" in before, \
+            log[-3000:]
+    else:
+        assert "inner loop from the autopilot's parameters" in before and "does not settle" not in log, log[-3000:]
     assert "design: x, y: crossover" in before and "design: z: crossover" in before
     rows = read_rows(m.daemon_dir / "flight.csv")
     fig = mission_figures(rows, PX4_DWELL_S, settle_s=SETTLE_S, hover_window_s=PX4_DWELL_S - SETTLE_S, tilt_max_rad=0.5)

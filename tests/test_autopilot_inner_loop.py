@@ -278,10 +278,12 @@ def test_px4_model_against_the_identified_sih_profile():
         assert 0.0 <= m.delay_s[i] - ident.delay_s[i] <= 0.025
     assert m.tilt_max_rad == pytest.approx(ident.tilt_max_rad, abs=1e-3)
     att = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, "MC_ROLL_P": 2.0, "MC_PITCH_P": 2.0}).config
-    half = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, "MC_ROLLRATE_P": 0.075, "MC_PITCHRATE_P": 0.075}).config
     dbl = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, "MC_ROLLRATE_P": 0.3, "MC_PITCHRATE_P": 0.3}).config
     assert att.tau_s[0] + att.delay_s[0] > m.tau_s[0] + m.delay_s[0]
-    assert half.delay_s[0] > m.delay_s[0] > dbl.delay_s[0]
+    assert m.delay_s[0] > dbl.delay_s[0]
+    # rate P halved rings on the assumed authority (22 % overshoot): no first order + delay of it
+    with pytest.raises(ValueError, match="rings"):
+        Px4(None).inner_loop_from_params({**PX4_DEFAULTS, "MC_ROLLRATE_P": 0.075, "MC_PITCHRATE_P": 0.075})
 
 
 def test_px4_gains_outside_any_vehicle_give_no_model():
@@ -324,12 +326,17 @@ def test_px4_model_against_identify_on_the_sims_px4_personality():
     within 10 %, τ within 20 %, the delay not more than 5 ms short of identify's nor more than 30 ms
     long (measured: totals within 2 %, the model's τ 3-13 % shorter and its delay 7-19 ms longer —
     the assumed authority, 100 rad/s² a unit against the quadrotor's 113, and 50 ms motor lag trade
-    lag for delay). The rate-P-halved loop rings, a first order fits it to r² 0.95. Rows printed."""
+    lag for delay). The rate-P-halved loop rings (identify's first order fits it to r² 0.95, the
+    dialect's cascade overshoots 22 %): the dialect gives no model of it. Rows printed."""
     from fc_companion.autopilots.px4 import INNER_LOOP_DEFAULTS as PX4_DEFAULTS, Px4
     rows = []
     for name, changed in PX4_SIM_SETS.items():
         ap, pc = _px4_personality(changed)
         served = {k: v for k, v in ap.params.items() if k.startswith(("MC_", "MPC_"))}
+        if name == "rate_p_half":                 # rings on the assumed authority: no model (identify's guess)
+            with pytest.raises(ValueError, match="rings"):
+                Px4(None).inner_loop_from_params({**PX4_DEFAULTS, **served})
+            continue
         model = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, **served}).config
         fits = _identify_in_process(ap, pc, ap.hover_thrust, 0.02)
         for i, axis in enumerate(("roll", "pitch")):
@@ -339,7 +346,7 @@ def test_px4_model_against_identify_on_the_sims_px4_personality():
         print(f"{r[0]:14s} {r[1]:5s} model tau {r[2] * 1e3:6.1f} delay {r[3] * 1e3:5.1f} ms | identify tau "
               f"{r[4] * 1e3:6.1f} delay {r[5] * 1e3:5.1f} ms (r2 {r[6]:.4f})")
     for name, axis, tau, delay, tau_i, d_i, r2 in rows:
-        assert r2 > (0.93 if name == "rate_p_half" else 0.99), (name, axis, r2)
+        assert r2 > 0.99, (name, axis, r2)
         assert tau + delay == pytest.approx(tau_i + d_i, rel=0.10), (name, axis, tau, delay, tau_i, d_i)
         assert tau == pytest.approx(tau_i, rel=0.20), (name, axis, tau, tau_i)
         assert d_i - 0.005 <= delay <= d_i + 0.030, (name, axis, delay, d_i)
@@ -351,13 +358,18 @@ def test_px4_model_against_the_recorded_px4_responses():
     tools/px4_records.py): the total lag τ + d not shorter than the record's and at most 15 % longer
     (measured 3-11 % longer: the assumed authority and motor lag are the safe side); where a first
     order fits the record (r² > 0.99) the delay not shorter than the record's and at most 45 ms longer
-    (measured 23-38 ms) and τ within 15 % (the rate-P-halved loop rings, r² 0.96: its fit trades τ
-    for delay, 49-57 / 200-202 ms against the model's 96 / 176); the model's delays ordered as
-    recorded (rate P halved > stock > rate P doubled). Rows printed."""
+    (measured 23-38 ms) and τ within 15 %; the model's delays ordered as recorded (stock > rate P
+    doubled). The rate-P-halved loop rings (the record's first order fits it to r² 0.96, trading τ
+    for delay: 49-57 / 200-202 ms): the dialect gives no model of it (its cascade overshoots 22 %).
+    Rows printed."""
     from fc_companion.autopilots.px4 import INNER_LOOP_DEFAULTS as PX4_DEFAULTS, Px4
     ref = json.loads((DATA.parent / "px4_sih_reference.json").read_text())["inner_loop"]["records"]
     rows, delays = [], {}
     for name, rec in ref.items():
+        if name == "rate_p_half":                 # rings on the assumed authority: no model (identify's guess)
+            with pytest.raises(ValueError, match="rings"):
+                Px4(None).inner_loop_from_params({**PX4_DEFAULTS, **rec["changed_params"]})
+            continue
         m = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, **rec["changed_params"]}).config
         delays[name] = m.delay_s[0]
         for i, axis in enumerate(("roll", "pitch")):
@@ -371,4 +383,4 @@ def test_px4_model_against_the_recorded_px4_responses():
         if r2 > 0.99:
             assert d_r <= delay <= d_r + 0.045, (name, axis, delay, d_r)
             assert tau == pytest.approx(tau_r, rel=0.15), (name, axis, tau, tau_r)
-    assert delays["rate_p_half"] > delays["stock"] > delays["rate_p_double"]
+    assert delays["stock"] > delays["rate_p_double"]

@@ -36,6 +36,10 @@ INNER_LOOP_ASSUMPTIONS: dict[str, tuple[float, str, str]] = {
     "pipeline_delay_s": (0.01, "s", "estimate and output path delay (EKF2 output predictor, scheduling, the link in)"),
 }
 
+# the step overshoot above which PX4's cascade is no first order + delay (stock and the re-tuned sets
+# of the records: < 1 %; MC_ROLLRATE_P halved: 22 %)
+MAX_OVERSHOOT = 0.10
+
 
 class _AssumedAuthority:
     """The airframe ``px4_cascades`` reads: the assumed authority, motor lag, no damping."""
@@ -143,6 +147,14 @@ class Px4(Dialect):
                 raise ValueError(f"PX4's {name} cascade does not settle on the assumed torque authority "
                                  f"({A['authority_rp_rad_s2'][0]:g} rad/s^2 per unit): parameters outside a PX4 "
                                  f"vehicle's range (MC_ROLL_P {p['MC_ROLL_P']:g}, MC_ROLLRATE_P {p['MC_ROLLRATE_P']:g})")
+            # a loop that rings is no first order + delay: the fit understates its resonance, and an
+            # outer loop designed on it left the envelope (MC_ROLLRATE_P halved: 22 % overshoot, the
+            # fit's r² 0.93, the square's error past 3 m on the sim's PX4 personality): no model
+            overshoot = max(y) / 0.05 - 1.0
+            if overshoot > MAX_OVERSHOOT:
+                raise ValueError(f"PX4's {name} cascade rings on the assumed torque authority (step overshoot "
+                                 f"{overshoot * 100:.0f} % > {MAX_OVERSHOOT * 100:.0f} %: MC_ROLL_P {p['MC_ROLL_P']:g}, "
+                                 f"MC_ROLLRATE_P {p['MC_ROLLRATE_P']:g}): a first order + delay would understate it")
         m = model_from_cascades(*cas, control_period_s=0.01)
         pipe = A["pipeline_delay_s"][0]
         tilt = math.radians(min(max(p["MPC_TILTMAX_AIR"], 20.0), 89.0))
