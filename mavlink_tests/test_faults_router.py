@@ -85,10 +85,15 @@ def _figures(m, s) -> dict:
             "square_max_m": f["square"]["max_m"], "rates": rates}
 
 
+# --streamrate -1 changes MAVProxy's stream request, which only an autopilot with stream groups obeys:
+# not flown on the PX4 personality, which ignores the request (its row behind the defaults shows it)
+ROUTER_ROWS = [(row, router) for row in PERSONALITIES for router in ("direct", "mavproxy", "mavproxy_streamrate_-1")
+               if router != "mavproxy_streamrate_-1" or row[0] in GROUPS]
+
+
 @pytest.mark.mavproxy
 @pytest.mark.timeout(200)
-@pytest.mark.parametrize("router", ["direct", "mavproxy", "mavproxy_streamrate_-1"])
-@pytest.mark.parametrize("row", PERSONALITIES, ids=[r[0] for r in PERSONALITIES])
+@pytest.mark.parametrize("row,router", ROUTER_ROWS, ids=[f"{r[0]}-{k}" for r, k in ROUTER_ROWS])
 def test_mission_behind_mavproxy_flies_as_direct(procs, tmp_path, row, router, record_property):
     if router != "direct" and MAVPROXY is None:
         pytest.skip("MAVProxy is not installed (make venv installs it: the Makefile's MAVPROXY pin)")
