@@ -107,7 +107,8 @@ class Daemon:
         self.stats = FlightStats()
         self.controllers = ControllerHost(cfg, self.period, self.timesync, self.apclock, self.use_apclock,
                                           lambda: self.clock_rate, instance=controller,
-                                          sample_rate=self.readiness.design_rate_hz)
+                                          sample_rate=self.readiness.design_rate_hz,
+                                          sample_rate_known=self.readiness.design_rate_known)
         self.mission = Mission(MissionParts(cfg, self.dialect, self.view, self.commands, self.params,
                                             self.readiness, self.envelope, self.output, self.mission_clock,
                                             self.controllers, self.send_due_commands,

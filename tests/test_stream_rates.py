@@ -51,6 +51,27 @@ def test_a_message_that_stops_while_others_flow_is_bounded_by_the_gap():
     assert r.rate("ATTITUDE_QUATERNION") is None
 
 
+def test_the_design_rate_counts_from_the_second_window():
+    """The outer loop's design takes the state's delivered rate once it is measured past the stream
+    request: the first window still holds the autopilot's default rate (a delayed link: 32.9 Hz read
+    where 62 came after, the torque layers designed 10x too wide and the flight 28x the ISE)."""
+    from fc_companion.runtime.readiness import Readiness
+    r = StreamRates(window_s=0.5)
+    rd = Readiness(None, "odometry", 100.0, lambda *_: None, rates=r, min_rate_fraction=0.4)
+    t = 0.0
+    while t < 0.55:                            # the default rate, before the request takes effect
+        r.observe("ODOMETRY", t)
+        t += 1 / 30.0
+    assert r.windows("ODOMETRY") == 1 and r.rate("ODOMETRY") == pytest.approx(30.0, rel=0.1)
+    assert not rd.design_rate_known() and rd.design_rate_hz() == 100.0
+    while t < 1.2:                             # then what was asked for, less the reordered samples
+        r.observe("ODOMETRY", t)
+        t += 1 / 62.0
+    assert rd.design_rate_known() and rd.design_rate_hz() == pytest.approx(62.0, rel=0.05)
+    assert Readiness(None, "odometry", 100.0, lambda *_: None, rates=StreamRates(),
+                     min_rate_fraction=0.0).design_rate_known()
+
+
 def test_rate_settings_are_validated():
     for key, bad in (("stream_rate_min_fraction", 1.5), ("stream_rate_timeout_s", 0.0), ("stream_rate_window_s", -1)):
         with pytest.raises(ConfigError, match=key):

@@ -29,7 +29,7 @@ def _r(v) -> list[float]:
 
 class ControllerHost:
     def __init__(self, cfg, period_s: float, timesync, apclock, use_apclock: bool, rate, instance=None,
-                 sample_rate=None):
+                 sample_rate=None, sample_rate_known=None):
         self.cfg = cfg
         self.period_s = period_s
         self.timesync = timesync                # its round trip: the link's delay in the design
@@ -38,6 +38,7 @@ class ControllerHost:
         self.rate = rate                        # () -> the autopilot clock's rate (mission s per wall s)
         self.instance = instance
         self.sample_rate = sample_rate          # () -> the rate the state is delivered at (Hz), or None
+        self.sample_rate_known = sample_rate_known   # () -> that rate measured past the stream request
         self.design_rate_hz: float | None = None   # the sample rate the outer loop was designed for
         self.designed = None                    # the settings the design rule chose (or the configured)
         self.error: Exception | None = None
@@ -160,6 +161,12 @@ class ControllerHost:
                 if self.cfg.controller.design.rule != "none" or self.cfg.controller.design.predict:
                     t_end = time.monotonic() + 3.0
                     while ((self.timesync.rtt_s is None or (self.use_apclock and not self.apclock.rate_measured))
+                           and time.monotonic() < t_end):
+                        time.sleep(0.05)
+                    # and the state's delivered rate, measured past the stream request (the design's
+                    # sample period: its first window still has the autopilot's default rate in it)
+                    t_end = time.monotonic() + 2.0
+                    while (self.sample_rate_known is not None and not self.sample_rate_known()
                            and time.monotonic() < t_end):
                         time.sleep(0.05)
                 self.build()

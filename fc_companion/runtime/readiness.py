@@ -139,12 +139,23 @@ class Readiness:
         the outer-loop design's hold and crossover bounds assume)."""
         return self.min_rate_fraction * self.rate_hz
 
+    # full windows of a state message before its rate counts for the design: the first one straddles
+    # the autopilot's default rate and the one asked for (a delayed link: ODOMETRY's first window read
+    # 32.9 Hz where 66 came after, and the torque layers designed on it came out 10x too wide)
+    DESIGN_WINDOWS = 2
+
     def design_rate_hz(self) -> float:
         """The rate the controller's samples come at: the control rate, or the slowest state
-        message's delivered rate when that is below it."""
-        got = [self.rates.rate(n) for n in self.state_messages()]
+        message's delivered rate when that is below it (a message's rate counted from its second
+        full window: ``design_rate_known``)."""
+        got = [self.rates.rate(n) for n in self.state_messages() if self.rates.windows(n) >= self.DESIGN_WINDOWS]
         got = [g for g in got if g is not None]
         return min([self.rate_hz, *got])
+
+    def design_rate_known(self) -> bool:
+        """Every state message's rate measured past the stream request (or no rate check)."""
+        return self.min_rate_fraction <= 0 or all(self.rates.windows(n) >= self.DESIGN_WINDOWS
+                                                  for n in self.state_messages())
 
     def rates_unmeasured(self) -> list[str]:
         """State messages without a full window of their rate yet (start-up waits for one)."""

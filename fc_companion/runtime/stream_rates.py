@@ -90,6 +90,11 @@ class StreamRates:
     def names(self) -> list[str]:
         return list(self._w)
 
+    def windows(self, name: str) -> int:
+        """Full windows of ``name`` measured so far (0 before the first)."""
+        w = self._w.get(name)
+        return 0 if w is None else w.windows
+
     def reset(self) -> None:
         """The autopilot rebooted (its time went back): measure afresh."""
         self._w.clear()
