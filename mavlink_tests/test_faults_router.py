@@ -28,6 +28,7 @@ import pytest
 from fc_common.paths import bundled_config
 from fc_companion.analysis.mission_figures import mission_figures, read_rows
 from fc_testbed.faults import FAST_LAND, MAVPROXY, daemon_frames, sim_tlog, start_mission
+from fc_testbed.harness import AUTOPILOT_NICE, DAEMON_NICE
 
 pytestmark = [pytest.mark.e2e]
 
@@ -58,6 +59,15 @@ def _trajectory(path: Path) -> Path:
     return path
 
 
+# real-time flights through a router: the vehicle, the router (MAVProxy is a busy Python process) and
+# the companion each have hardware of their own on a vehicle; here they share two cores with the
+# suite's other workers (the ArduPilot rows at 2x). Unprioritised, in a loaded run of the whole suite a
+# starved MAVProxy delivered the state late (33-59 ms at the daemon, the position 0.1-0.2 m behind the
+# truth as the vehicle sank): the daemon held less than hover thrust, then overcorrected, and the
+# square's start left the envelope (3.69 m).
+FLIGHT_NICE = {"sim": AUTOPILOT_NICE, "linkem": DAEMON_NICE, "daemon": DAEMON_NICE}
+
+
 def _fly(procs, tmp_path, row, name, mavproxy_args=None, linkem_args=None, daemon=None):
     pname, sim_cfg, profile = row
     extra = EXTRA.get(pname, {})
@@ -68,7 +78,8 @@ def _fly(procs, tmp_path, row, name, mavproxy_args=None, linkem_args=None, daemo
     m = start_mission(procs, tmp_path, sim_config=bundled_config(f"{sim_cfg}.yaml"),
                       sim_sets=FAST_LAND + tuple(extra.get("sim_sets", ())), trajectory=_trajectory(tmp_path / "t.yaml"),
                       daemon_base=bundled_config(f"{profile}.yaml"), daemon_overrides=over, name=name,
-                      mavproxy_args=mavproxy_args, linkem_args=linkem_args, sim_speedup=extra.get("sim_speedup"))
+                      mavproxy_args=mavproxy_args, linkem_args=linkem_args, sim_speedup=extra.get("sim_speedup"),
+                      nice=FLIGHT_NICE)
     rc = m.wait_daemon(150)
     m.stop_sim()
     if m.router is not None:
