@@ -237,6 +237,18 @@ def _identify_in_process(ap, pc, hover: float, period: float) -> dict:
     return fit_axes({k: np.asarray(v) for k, v in rec.items()}, axis_windows(exc), grid_s=period)
 
 
+def _fit_rows(name: str, model, fits) -> list[tuple]:
+    """(set, axis, model τ, model delay, fit τ, fit delay, fit r²) for roll and pitch."""
+    return [(name, axis, model.tau_s[i], model.delay_s[i], fits[axis].tau_s, fits[axis].delay_s, fits[axis].r2)
+            for i, axis in enumerate(("roll", "pitch"))]
+
+
+def _print_rows(rows: list[tuple], against: str) -> None:
+    for r in rows:
+        print(f"{r[0]:22s} {r[1]:5s} model tau {r[2] * 1e3:6.1f} delay {r[3] * 1e3:5.1f} ms | {against} tau "
+              f"{r[4] * 1e3:6.1f} delay {r[5] * 1e3:5.1f} ms (r2 {r[6]:.4f})")
+
+
 @pytest.mark.slow
 def test_model_against_identify_on_the_sims_ardupilot_personality(models):
     """Each set on the bundled sim's ArduPilot law, identified as ``fc-companion identify`` does: the
@@ -248,14 +260,8 @@ def test_model_against_identify_on_the_sims_ardupilot_personality(models):
     from fc_sim.firmware.copter_attitude import AP_DEFAULTS
     rows = []
     for name, changed in SETS.items():
-        fits = _identify_on_the_ardupilot_law({**AP_DEFAULTS, **changed})
-        il = models[name].config
-        for i, axis in enumerate(("roll", "pitch")):
-            f = fits[axis]
-            rows.append((name, axis, il.tau_s[i], il.delay_s[i], f.tau_s, f.delay_s, f.r2))
-    for r in rows:
-        print(f"{r[0]:22s} {r[1]:5s} model tau {r[2] * 1e3:6.1f} delay {r[3] * 1e3:5.1f} ms | identify tau "
-              f"{r[4] * 1e3:6.1f} delay {r[5] * 1e3:5.1f} ms (r2 {r[6]:.4f})")
+        rows += _fit_rows(name, models[name].config, _identify_on_the_ardupilot_law({**AP_DEFAULTS, **changed}))
+    _print_rows(rows, "identify")
     for name, axis, tau, delay, tau_i, d_i, r2 in rows:
         assert r2 > 0.98, (name, axis, r2)
         assert tau == pytest.approx(tau_i, rel=0.25), (name, axis, tau, tau_i)
@@ -338,13 +344,8 @@ def test_px4_model_against_identify_on_the_sims_px4_personality():
                 Px4(None).inner_loop_from_params({**PX4_DEFAULTS, **served})
             continue
         model = Px4(None).inner_loop_from_params({**PX4_DEFAULTS, **served}).config
-        fits = _identify_in_process(ap, pc, ap.hover_thrust, 0.02)
-        for i, axis in enumerate(("roll", "pitch")):
-            f = fits[axis]
-            rows.append((name, axis, model.tau_s[i], model.delay_s[i], f.tau_s, f.delay_s, f.r2))
-    for r in rows:
-        print(f"{r[0]:14s} {r[1]:5s} model tau {r[2] * 1e3:6.1f} delay {r[3] * 1e3:5.1f} ms | identify tau "
-              f"{r[4] * 1e3:6.1f} delay {r[5] * 1e3:5.1f} ms (r2 {r[6]:.4f})")
+        rows += _fit_rows(name, model, _identify_in_process(ap, pc, ap.hover_thrust, 0.02))
+    _print_rows(rows, "identify")
     for name, axis, tau, delay, tau_i, d_i, r2 in rows:
         assert r2 > 0.99, (name, axis, r2)
         assert tau + delay == pytest.approx(tau_i + d_i, rel=0.10), (name, axis, tau, delay, tau_i, d_i)
@@ -375,9 +376,7 @@ def test_px4_model_against_the_recorded_px4_responses():
         for i, axis in enumerate(("roll", "pitch")):
             f = rec["fit"][axis]["scan_1ms"]
             rows.append((name, axis, m.tau_s[i], m.delay_s[i], f["tau_ms"] / 1e3, f["delay_ms"] / 1e3, f["r2"]))
-    for r in rows:
-        print(f"{r[0]:14s} {r[1]:5s} model tau {r[2] * 1e3:6.1f} delay {r[3] * 1e3:5.1f} ms | record tau "
-              f"{r[4] * 1e3:6.1f} delay {r[5] * 1e3:5.1f} ms (r2 {r[6]:.4f})")
+    _print_rows(rows, "record")
     for name, axis, tau, delay, tau_r, d_r, r2 in rows:
         assert tau_r + d_r <= tau + delay <= 1.15 * (tau_r + d_r), (name, axis, tau, delay, tau_r, d_r)
         if r2 > 0.99:

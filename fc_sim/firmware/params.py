@@ -113,8 +113,7 @@ def initial_params(fw, system_id: int, hover_thrust: float, max_thrust_n: float,
         params[f"MC_{ax}RATE_P"] = r.p_1_s[i] / auth[i]
         params[f"MC_{ax}RATE_I"] = r.i_1_s2[i] / auth[i]
         params[f"MC_{ax}RATE_D"] = r.d[i] / auth[i]
-        params[_BW_NAMES[i]] = r.p_1_s[i]
-    return params
+    return params                               # SIM_RATE_BW_*: derived by load_constants
 
 
 def is_integer(name: str) -> bool:
