@@ -97,6 +97,9 @@ def test_worker_count_does_not_change_a_bit(local_twenty, tmp_path):
 @pytest.mark.ray
 @pytest.mark.xdist_group("ray")   # one Ray instance at a time (make test: --dist loadgroup)
 @pytest.mark.slow                # long: not in make test-fast
+# Ray's start-up and the 20 runs: 20 s on a quiet machine, 74 s beside one busy loop, over 120 s with
+# both cores held by busy loops (as the other Ray tests, a bound for a starved machine)
+@pytest.mark.timeout(400)
 def test_ray_engine_gives_the_local_tables(local_twenty, tmp_path):
     pytest.importorskip("ray", reason="the [ray] extra is not installed (pip install 'fc-companion[ray]')")
     spec, out_local = local_twenty
