@@ -259,6 +259,11 @@ class DesignConfig:
                                                       "forward (a disturbance observer; the improved variant's own "
                                                       "predictor always does)")
     predict_bias_tau_s: float = param(1.0, lo=0.005, hi=10.0, unit="s", doc="low-pass of the predictor's residual")
+    reference_ahead: str = param("extrapolated", choices=("extrapolated", "trajectory"),
+                                 doc="on the predicted state, the reference the prediction's horizon ahead: "
+                                     "extrapolated from the reference's velocity and acceleration, or read from "
+                                     "the trajectory itself (where the velocity steps, at a waypoint path's "
+                                     "corners, the vehicle then turns when the turn is due, not a horizon late)")
 
 
 @dataclass(frozen=True)

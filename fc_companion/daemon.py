@@ -105,6 +105,7 @@ class Daemon:
         self.envelope = Envelope(cfg.envelope)
         self.records = Records()
         self.stats = FlightStats()
+        self._reference_ahead = c.design.reference_ahead == "trajectory"
         self.controllers = ControllerHost(cfg, self.period, self.timesync, self.apclock, self.use_apclock,
                                           lambda: self.clock_rate, instance=controller,
                                           sample_rate=self.readiness.design_rate_hz,
@@ -391,17 +392,15 @@ class Daemon:
         t = None
         if ph == Phase.FLY and self.state_age() <= self.cfg.failsafe.stale_state_s and not m.spooling(now):
             t = m.flight_time(now)
-            ref = m.traj(t)
-            a = m.anchor
-            if a != (0.0, 0.0, 0.0):
-                p = ref.pos_m
-                ref = Reference(ref.t_s, (p[0] + a[0], p[1] + a[1], p[2] + a[2]), ref.vel_m_s, ref.acc_m_s2,
-                                ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
+            ref = self._reference(t)
             self.last_ref = ref
             if not position_mode:
-                setter = getattr(self.controller, "set_link_delay", None)
+                c = self.controller
+                setter = getattr(c, "set_link_delay", None)
                 if setter is not None:
                     setter(self._link_delay(now, state))
+                    if self._reference_ahead and getattr(c, "reference_at", 0) is None:
+                        c.set_reference_source(self._reference)     # the prediction's reference ahead
                 cmd = self._run_controller(t, state, ref, now)
         if cmd is not None:
             thrust, clipped = self.output.thrust_norm(cmd.thrust_n)
@@ -426,6 +425,18 @@ class Daemon:
                               t_send - mono, t_send - sample.rx_s, now, m.segment(tr), new_state)
         if self.progress:
             self._progress(now, t_send)
+
+    def _reference(self, t: float) -> Reference:
+        """The mission's trajectory at flight time ``t``, moved by its anchor (a re-anchoring after an
+        estimator reset)."""
+        m = self.mission
+        ref = m.traj(t)
+        a = m.anchor
+        if a != (0.0, 0.0, 0.0):
+            p = ref.pos_m
+            ref = Reference(ref.t_s, (p[0] + a[0], p[1] + a[1], p[2] + a[2]), ref.vel_m_s, ref.acc_m_s2,
+                            ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
+        return ref
 
     def _link_delay(self, now: float, state) -> float:
         """From a sample's stamp to its setpoint taking effect at the autopilot (autopilot seconds):

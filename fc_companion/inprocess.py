@@ -144,6 +144,8 @@ def fly(sc: ScenarioConfig, controller_name: str, effects: LoopEffects | None = 
     n_ticks = int(round(duration / dt_ctrl))
     ctrl = make_controller(sc.controller, controller_name, dt_ctrl, fuzzy=fuzzy, mpc=mpc)
     traj = make_trajectory(sc.trajectory, tuple(initial.pos_m), initial.euler_rad[2])
+    if sc.controller.design.reference_ahead == "trajectory":
+        _give_trajectory(ctrl, traj)
     rows = DisturbanceGenerator.for_plant(sc.disturbances, sc.plant).rows_at(0, n_ticks * sub)
     x = plant.initial_state(initial.pos_m, initial.vel_m_s, initial.euler_rad, initial.body_rate_rad_s)
     # state delay d = q·sub + r plant steps: the state of tick i is observed in chunk i − q − 1 at
@@ -340,6 +342,15 @@ def firmware_inner_loop_truth(sim_config, amplitude_rad: float = 0.05, control_p
         t, u, y = firmware_step_response(sim_config, axis, amplitude_rad, control_period_s=control_period_s)
         out.append(fit_first_order_delay(t, u, y, fit_offset=False))
     return out
+
+
+def _give_trajectory(controller, traj) -> None:
+    """``design.reference_ahead: trajectory``: a controller flown on the predicted state reads its
+    reference ahead from the trajectory (as the daemon gives it the mission's: control/prediction.py
+    ``set_reference_source``)."""
+    setter = getattr(controller, "set_reference_source", None)
+    if setter is not None:
+        setter(traj)
 
 
 def fly_firmware(sim_config, controller, traj, duration_s: float, *, control_period_s: float = 0.01,

@@ -51,13 +51,19 @@ waypoints:
 PAPER = "kind: paper\nduration_s: 30.0\n"
 
 # the bundled sim's PX4 preset as the daemon sees it: SIH's airframe, the inner loop from the preset's
-# own parameters (tools/inner_loop_figures.py sim configs/sim_px4.yaml; identify recovers it)
+# own parameters (tools/inner_loop_figures.py sim configs/sim_px4.yaml; identify recovers it). The
+# model being the preset's own, the design counts 10 % of the predicted delay as the prediction's
+# error (the default 0.25 is for a model identified on someone else's autopilot), and the reference a
+# horizon ahead is read from the square itself, whose velocity steps at the corners (extrapolated,
+# the vehicle turned a horizon late). Three pairs of flights each way (2026-12-24): prediction_error
+# 0.25 and extrapolated, total ISE direct 1.55, delayed 2.39-2.74x; 0.25 and the trajectory, direct
+# 1.08, 2.21-2.69x; 0.1 and the trajectory, direct 0.89, 1.69-1.81x.
 RIGID = {"controller": {
     "mass_kg": 1.0, "inertia_kg_m2": [0.025, 0.025, 0.030], "limits": {"thrust_max_n": 20.0, "tilt_max_rad": 0.5},
     "inner_loop": {"enabled": True, "source": "configs/sim_px4.yaml parameters (linear cascade fit)",
                    "tau_s": [0.1546, 0.1546, 0.2152], "delay_s": [0.0951, 0.0951, 0.3017],
                    "rate_tau_s": [0.0589, 0.0589, 0.375], "thrust_tau_s": 0.05, "tilt_max_rad": 0.785},
-    "design": {"rule": "separation", "predict": True}}}
+    "design": {"rule": "separation", "predict": True, "prediction_error": 0.1, "reference_ahead": "trajectory"}}}
 # the paper's controller as configured; flown on the predicted state, the layers widened for the
 # link's stated jitter and 10 % of its delay (control/inner_loop.py design_torque_layers): the same
 # configuration in both flights. (torque_prediction_error 0, the default: 3 of 4 flights bounded beside

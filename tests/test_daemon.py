@@ -881,3 +881,34 @@ def test_a_starved_autopilot_has_not_lost_its_link():
         ap.t_ms += 10
         d.tick(clock())
     assert d.phase == Phase.LINK_LOST or d.exit_code is not None
+
+
+def test_a_predicting_controller_reads_the_reference_ahead_from_the_mission_trajectory():
+    """A controller flown on the predicted state is given the mission's trajectory (anchored), and the
+    reference it flies is the trajectory's a horizon ahead, not an extrapolation."""
+    from fc_companion.config import InnerLoopConfig
+    from fc_companion.control.prediction import PredictedController
+
+    class Recording(StubController):
+        def update(self, t, state, ref):
+            self.last = (t, ref)
+            return super().update(t, state, ref)
+
+    model = InnerLoopConfig(enabled=True, tau_s=(0.15, 0.15, 0.3), delay_s=(0.09, 0.09, 0.1), thrust_tau_s=0.05)
+    inner = Recording()
+    traj = {"kind": "waypoints", "duration_s": 3.0,
+            "waypoints": {"timing": "constant_speed", "speed_m_s": 1.0,
+                          "points": [{"pos_m": [0, 0, 1]}, {"pos_m": [0.4, 0, 1]}, {"pos_m": [0.4, -2, 1]}]}}
+    d, ap, clock = make({"trajectory": traj, "controller": {"design": {"reference_ahead": "trajectory"}}},
+                        controller=PredictedController(inner, model, 0.74, 9.81))
+    ap.heartbeat()
+    while d.phase != Phase.FLY and d.exit_code is None:
+        fly(d, ap, clock, 0.01)
+    fly(d, ap, clock, 0.3)
+    assert d.phase == Phase.FLY
+    assert d.controller.reference_at == d._reference
+    t, ref = inner.last
+    h = d.controller.horizon_s()
+    assert h >= 0.09 and ref.t_s == pytest.approx(t + h)
+    want = d._reference(t + h)
+    assert ref.pos_m == pytest.approx(want.pos_m) and ref.vel_m_s == pytest.approx(want.vel_m_s)

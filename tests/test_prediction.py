@@ -193,3 +193,52 @@ def test_torque_mode_prediction_matches_the_rigid_body(L):
         assert p.pos_m == pytest.approx(truth.pos_m, abs=1e-3)
     with pytest.raises(ValueError, match="inertia"):
         StatePredictor(InnerLoopConfig(enabled=False), M, G, output="torque")
+
+
+class _Recorder:
+    """The controller interface, recording the state and reference it was given (a level hover)."""
+    name = "recorder"
+
+    def __init__(self):
+        self.refs = []
+
+    def reset(self):
+        self.refs.clear()
+
+    def update(self, t, state, ref):
+        self.refs.append(ref)
+        return cmd((0.0, 0.0, 0.0), M * G)
+
+
+def _corner(t):
+    """A waypoint path at 1 m/s turning at t = 1 s from +x to -y (the velocity steps there)."""
+    from fc_companion.datatypes import Reference
+    if t < 1.0:
+        return Reference(t, (t, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+    return Reference(t, (1.0, -(t - 1.0), 1.0), (0.0, -1.0, 0.0), (0.0, 0.0, 0.0), 0.0, 0.0, 0.0)
+
+
+def test_the_reference_ahead_is_read_from_the_trajectory_when_it_is_given():
+    """The reference a horizon ahead: extrapolated from the reference's velocity without a source
+    (past a corner it runs on along the old leg), read from the trajectory with one (the turn
+    commanded a horizon early, so that it takes effect at the corner)."""
+    from fc_companion.control.prediction import PredictedController
+    inner = _Recorder()
+    p = PredictedController(inner, MODEL, M, G, link_delay_s=0.11, bias_feedforward=False)
+    h = p.horizon_s()
+    assert h == pytest.approx(0.2)
+    state = VehicleState(0.9, (0.9, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    p.update(0.9, state, _corner(0.9))
+    taylor = inner.refs[-1]
+    assert taylor.pos_m == pytest.approx((1.1, 0.0, 1.0)) and taylor.vel_m_s == pytest.approx((1.0, 0.0, 0.0))
+    p.set_reference_source(_corner)
+    p.update(0.91, state, _corner(0.91))
+    ahead = inner.refs[-1]
+    assert ahead.t_s == pytest.approx(1.11)
+    assert ahead.pos_m == pytest.approx((1.0, -0.11, 1.0)) and ahead.vel_m_s == pytest.approx((0.0, -1.0, 0.0))
+    # on a straight leg both agree
+    p.update(0.2, state, _corner(0.2))
+    p.set_reference_source(None)
+    p.update(0.2, state, _corner(0.2))
+    assert inner.refs[-1].pos_m == pytest.approx(inner.refs[-2].pos_m)
+    assert inner.refs[-1].vel_m_s == pytest.approx(inner.refs[-2].vel_m_s)

@@ -1,7 +1,8 @@
 """``fc-companion run`` with the parts of its tick timed (perf_counter_ns around each), for
-tools/profile_tick.py ``--profiler timer``: the median and p90 wall µs of each part per call, written
-to ``$FC_TICK_TIMES`` (JSON) at exit. Wraps methods of the daemon's classes, so each part costs
-its own time plus ~0.3 µs of the wrapper."""
+tools/profile_tick.py ``--profiler timer``: the median and p90 wall µs of each part per call, and
+beside each (``PART (thread CPU)``) the thread's CPU time in it: a part whose wall time is far above
+its CPU time waited or was preempted. Written to ``$FC_TICK_TIMES`` (JSON) at exit. Wraps methods of
+the daemon's classes, so each part costs its own time plus ~1 µs of the wrapper."""
 from __future__ import annotations
 
 import atexit
@@ -27,15 +28,18 @@ TIMES: dict[str, list[int]] = {}
 
 def _wrap(name, fn):
     ns = TIMES.setdefault(name, [])
-    perf = time.perf_counter_ns
+    cpu_ns = TIMES.setdefault(name + " (thread CPU)", [])
+    perf, cpu = time.perf_counter_ns, time.thread_time_ns
 
     @functools.wraps(fn)
     def w(*a, **kw):
+        c0 = cpu()
         t0 = perf()
         try:
             return fn(*a, **kw)
         finally:
             ns.append(perf() - t0)
+            cpu_ns.append(cpu() - c0)
     return w
 
 

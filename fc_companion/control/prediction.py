@@ -182,9 +182,10 @@ class PredictedController:
     """Any controller flown on the predicted state (latency compensation): each tick
     the state is predicted over ``horizon`` = link delay + the inner loop's delay (max of roll and
     pitch) with the commands in flight, the reference is taken ``horizon`` ahead (Taylor from the
-    reference's velocity and acceleration), the predictor's learnt acceleration bias b is fed
-    forward (the reference acceleration minus b: a disturbance observer on the model's residual),
-    and the command is recorded as in flight. Controller interface; pure."""
+    reference's velocity and acceleration, or from the trajectory: ``set_reference_source``), the
+    predictor's learnt acceleration bias b is fed forward (the reference acceleration minus b: a
+    disturbance observer on the model's residual), and the command is recorded as in flight.
+    Controller interface; pure."""
 
     def __init__(self, inner, model: InnerLoopConfig, mass_kg: float, gravity_m_s2: float = 9.81, *,
                  link_delay_s: float = 0.0, bias_feedforward: bool = True, bias_tau_s: float = 1.0,
@@ -196,6 +197,7 @@ class PredictedController:
                                         inertia_kg_m2=inertia_kg_m2)
         self.link_delay_s = link_delay_s
         self.bias_feedforward = bias_feedforward
+        self.reference_at = None
         self.name = f"predicted({getattr(inner, 'name', 'controller')})"
 
     @property
@@ -208,6 +210,15 @@ class PredictedController:
         if not (math.isfinite(link_delay_s) and 0.0 <= link_delay_s <= 2.0):
             raise ValueError(f"link delay must be in [0, 2] s, got {link_delay_s!r}")
         self.link_delay_s = link_delay_s
+
+    def set_reference_source(self, reference_at) -> None:
+        """The trajectory itself, ``reference_at(t) -> Reference`` (the flier's time base, as the
+        ``ref`` given to :meth:`update`), or None: the reference ``horizon`` ahead is then read from it
+        instead of extrapolated from the reference's velocity and acceleration. Where the velocity
+        steps (the corners of a waypoint path flown at constant speed) the extrapolation runs on past
+        the corner for a whole horizon and the vehicle turns a horizon late; read from the
+        trajectory the turn is commanded when it takes effect."""
+        self.reference_at = reference_at
 
     def reset(self) -> None:
         self.inner.reset()
@@ -230,11 +241,17 @@ class PredictedController:
         pred = self.predictor.predict(state, h, self.link_delay_s)
         if h > 0.0:
             pred = VehicleState(state.t_s, pred.pos_m, pred.vel_m_s, pred.euler_rad, pred.body_rate_rad_s)
-        p, v, a = ref.pos_m, ref.vel_m_s, ref.acc_m_s2
         b = self.predictor.bias_m_s2 if self.bias_feedforward else (0.0, 0.0, 0.0)
-        ahead = Reference(ref.t_s + h, tuple(p[i] + v[i] * h + 0.5 * a[i] * h * h for i in range(3)),
-                          tuple(v[i] + a[i] * h for i in range(3)), tuple(a[i] - b[i] for i in range(3)),
-                          ref.yaw_rad + ref.yaw_rate_rad_s * h, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
+        r = self.reference_at(ref.t_s + h) if (self.reference_at is not None and h > 0.0) else None
+        if r is not None:
+            a = r.acc_m_s2
+            ahead = Reference(ref.t_s + h, r.pos_m, r.vel_m_s, tuple(a[i] - b[i] for i in range(3)),
+                              r.yaw_rad, r.yaw_rate_rad_s, r.yaw_acc_rad_s2)
+        else:
+            p, v, a = ref.pos_m, ref.vel_m_s, ref.acc_m_s2
+            ahead = Reference(ref.t_s + h, tuple(p[i] + v[i] * h + 0.5 * a[i] * h * h for i in range(3)),
+                              tuple(v[i] + a[i] * h for i in range(3)), tuple(a[i] - b[i] for i in range(3)),
+                              ref.yaw_rad + ref.yaw_rate_rad_s * h, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
         cmd = self.inner.update(t, pred, ahead)
         self.predictor.record(state.t_s, cmd)
         return cmd
