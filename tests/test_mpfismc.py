@@ -297,6 +297,21 @@ def test_plus_variant_structure(cfg):
     assert math.isfinite(cmd.thrust_n)
 
 
+def test_the_variant_with_its_mpc_off_holds_k_max_and_keeps_the_rest(cfg):
+    """ismc_bl_plus_kmax: the variant's surfaces, layers, fuzzy slopes and prediction, no MPC, k = k_max
+    on every tick."""
+    plus = make_controller(cfg, "mpfismc_bl_plus", 0.01)
+    off = make_controller(cfg, "ismc_bl_plus_kmax", 0.01)
+    assert type(off) is type(plus) and off.name == "ismc_bl_plus_kmax"
+    p, o = getattr(plus, "inner", plus), getattr(off, "inner", off)
+    assert o._mpc is None and p._mpc is not None
+    assert o.cfg.sliding.lam == p.cfg.sliding.lam and o.cfg.sliding.k_i == p.cfg.sliding.k_i
+    assert o.cfg.sliding.beta == p.cfg.sliding.beta and o.cfg.fuzzy == p.cfg.fuzzy
+    for i in range(30):
+        cmd = off.update(i * 0.01, hover_state(i * 0.01, z=0.7, roll=0.1), REF)
+        assert cmd.diag.k == pytest.approx(cfg.mpc.k_max.as_tuple()) and cmd.diag.mpc_status == "off"
+
+
 def test_gain_ramp_reaches_the_plan_linearly_over_one_sample(cfg, fuzzy):
     ramp = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, gain_hold="ramp"))
     c = MPFISMC(ramp, 0.01, fuzzy=fuzzy)

@@ -9,6 +9,8 @@ Per campaign and comparator (mpfismc_bl, ismc_bl_kmax, pid_cascade, se3_geometri
   (percentile, 2000 resamples, seed 0);
 * runs not ok (diverged, nan, fly-away, crashed, timeout) per controller.
 Targets (printed ✓/✗): win rate ≥ 0.8 against each, the variant's median IADU(U) ≤ each's, none diverged.
+Beside them, where the campaign flew it, ismc_bl_plus_kmax (the variant with its MPC off, k = k_max):
+the variant against it, paired, on position ISE_paper and on IADU(U), over all draws and per link delay.
 
     .venv/bin/python tools/eval_variant.py DIR [DIR ...] [--figures docs/figures] [--json tools/data/eval_variant.json]
 """
@@ -30,6 +32,9 @@ from fc_companion.campaign.store import Store  # noqa: E402
 
 VARIANT = "mpfismc_bl_plus"
 COMPARATORS = ("mpfismc_bl", "ismc_bl_kmax", "pid_cascade", "se3_geometric")
+# the variant with its MPC off at fixed k_max: not a comparator of the targets, the measure of what
+# the variant's online gains are worth (the mpc_vs_fixed tables)
+MPC_OFF = "ismc_bl_plus_kmax"
 METRIC = "ise_paper_pos"
 
 
@@ -77,8 +82,9 @@ def analyse_store(directory: Path) -> dict:
     for r in rows:
         draws.setdefault((r["scenario"], r["seed"]), {})[r["controller"]] = r
     ctrls = [VARIANT] + [c for c in COMPARATORS if any(c in d for d in draws.values())]
+    extra = [MPC_OFF] if any(MPC_OFF in d for d in draws.values()) else []
     out = {"campaign": spec.get("name", directory.name), "draws": len(draws), "controllers": {}, "paired": {}}
-    for c in ctrls:
+    for c in ctrls + extra:
         rs = [d[c] for d in draws.values() if c in d]
         iadu = np.array([r["metrics"]["iadu_thrust_n"] for r in rs if _ok(r)], float)
         ise = np.array([r["metrics"][METRIC] for r in rs if _ok(r)], float)
@@ -115,8 +121,8 @@ def analyse_store(directory: Path) -> dict:
     # the faithful MPC's online gains against the same laws at fixed k_max (and the variant against
     # both), on position ISE and on IADU(U), over all draws and per drawn link delay
     out["mpc_vs_fixed"] = {}
-    for a, b in (("mpfismc_bl", "ismc_bl_kmax"), (VARIANT, "ismc_bl_kmax")):
-        if a not in ctrls or b not in ctrls:
+    for a, b in (("mpfismc_bl", "ismc_bl_kmax"), (VARIANT, "ismc_bl_kmax"), (VARIANT, MPC_OFF)):
+        if a not in ctrls + extra or b not in ctrls + extra:
             continue
         groups: dict = {"all": list(draws.values())}
         for d in draws.values():

@@ -195,7 +195,8 @@ def _predicted(cfg: ControllerConfig, c):
 
 def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 0.01, fuzzy=None, mpc=None):
     """Controllers by name: mpfismc_bl, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade,
-    pid_px4_defaults; the comparators (docs/comparators.md) se3_geometric (and se3_geometric_lee_gains:
+    pid_px4_defaults; mpfismc_bl_plus (the improved variant) and ismc_bl_plus_kmax (it with the MPC
+    off, k = k_max); the comparators (docs/comparators.md) se3_geometric (and se3_geometric_lee_gains:
     Lee et al.'s example gains, normalised), indi, backstepping, mpc_hinf; ``excitation``:
     ``cfg.excitation.inner`` with the identify steps on top."""
     if name == "excitation":
@@ -209,8 +210,14 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
     if name == "mpfismc_bl_effort":
         eff = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, variant="effort"))
         return _predicted(cfg, MPFISMC(eff, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name))
-    if name == "mpfismc_bl_plus":
-        c = MPFISMC(plus_config(cfg), control_period_s, fuzzy=None, mpc=mpc, name=name)
+    if name in ("mpfismc_bl_plus", "ismc_bl_plus_kmax"):
+        pc = plus_config(cfg)
+        if name == "ismc_bl_plus_kmax":
+            # the variant with its MPC off and k held at k_max (Table 2), everything else its own: what
+            # the variant's online gains are worth (docs/findings.md)
+            pc = dataclasses.replace(pc, sliding=dataclasses.replace(pc.sliding, k_fixed=pc.mpc.k_max),
+                                     mpc=dataclasses.replace(pc.mpc, enabled=False))
+        c = MPFISMC(pc, control_period_s, fuzzy=None, mpc=mpc if name == "mpfismc_bl_plus" else None, name=name)
         if cfg.design.applied_for == "attitude" and cfg.inner_loop.enabled and cfg.plus.predict:
             # on an autopilot's inner loop: fly on the state predicted over the commands in flight,
             # the model's residual fed forward (control/prediction.py; paper fidelity: improved-variant)
@@ -262,5 +269,5 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
 
 
 CONTROLLER_NAMES = ("mpfismc_bl", "mpfismc_bl_effort", "ismc_bl_kmin", "ismc_bl_kmax", "pid_cascade",
-                    "pid_px4_defaults", "mpfismc_bl_plus", "se3_geometric", "se3_geometric_lee_gains", "indi",
-                    "backstepping", "mpc_hinf")
+                    "pid_px4_defaults", "mpfismc_bl_plus", "ismc_bl_plus_kmax", "se3_geometric",
+                    "se3_geometric_lee_gains", "indi", "backstepping", "mpc_hinf")

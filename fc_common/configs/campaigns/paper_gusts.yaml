@@ -8,7 +8,7 @@
 # (configs/campaigns/tuning_variant.yaml).
 name: paper_gusts
 scenarios: [paper]
-controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade, se3_geometric]   # the first: reference of the paired comparisons
+controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade, se3_geometric, ismc_bl_plus_kmax]   # the first: reference of the paired comparisons
 seeds: 100
 seed: 11
 diverged_error_m: 1.0          # a flight ending with > 1 m position error over its last 5 s is "diverged"

@@ -8,7 +8,7 @@
 # than paper_gusts' and than the tuning campaign's (configs/campaigns/tuning_variant.yaml).
 name: paper_model_errors
 scenarios: [paper]
-controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade, se3_geometric]   # the first: reference
+controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade, se3_geometric, ismc_bl_plus_kmax]   # the first: reference
 seeds: 50
 seed: 31
 diverged_error_m: 1.0

@@ -5,7 +5,7 @@
 # mpfismc_bl_plus (its search never sees these draws: configs/campaigns/tuning_variant.yaml).
 name: rigid_body_envelope
 scenarios: [rigid_body_dryden]
-controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade, se3_geometric]
+controllers: [mpfismc_bl, mpfismc_bl_plus, ismc_bl_kmax, pid_cascade, se3_geometric, ismc_bl_plus_kmax]
 seeds: 50
 perturbations:
   mass_error_frac: {dist: truncnormal, mean: 0.0, std: 0.1, lo: -0.25, hi: 0.25}
