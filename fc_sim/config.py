@@ -92,7 +92,7 @@ class LinkConfig:
     bind_host: str = param("127.0.0.1")
     bind_port: int = param(0, lo=0, hi=65535, doc="0: an ephemeral port")
     max_rate_hz: float = param(0.0, lo=0.0, hi=1000.0, unit="Hz",
-                               doc="fastest stream allowed (0: 250 Hz on api, 50 Hz on gcs)")
+                               doc="fastest stream allowed (0: 1000 Hz on api, as PX4's mavlink loop; 50 Hz on gcs)")
 
     def __post_init__(self) -> None:
         if self.remote_port == 0 and self.bind_port == 0:

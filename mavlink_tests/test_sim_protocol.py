@@ -148,7 +148,7 @@ def test_stream_rates_on_the_sims_clock(procs, tmp_path):
     want = {331: 200.0, 30: 50.0, 105: 100.0, 32: 25.0, 31: 250.0}
     for msgid, hz in want.items():
         assert c.set_message_interval(msgid, 1e6 / hz).result == M.MAV_RESULT_ACCEPTED
-    assert c.set_message_interval(331, 1e6 / 500).result == M.MAV_RESULT_DENIED      # > 250 Hz
+    assert c.set_message_interval(331, 1e6 / 2000).result == M.MAV_RESULT_DENIED     # > 1000 Hz
     time.sleep(0.5)
     c.drain()
     seconds = 3.0

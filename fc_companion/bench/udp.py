@@ -132,14 +132,8 @@ def run_udp_bench(out: Path | None = None, sim_bench: bool = True) -> dict:
                                   "daemon_rss_peak_mb": f.get("daemon_rss_peak_mb")}
     for rate in (250, 500):
         log.info("real time: 5 s at %d Hz", rate)
-        # fc-sim's API link streams at most 250 Hz: asked for ODOMETRY at 500 Hz it refuses and the
-        # state stays at its default rate, below the daemon's stream-rate floor (0.4 of the control
-        # rate), which would refuse the flight. These flights measure the loop's ticks, not its
-        # tracking: the floor is lowered so that the 500 Hz loop is flown on the state the sim gives.
-        extra = ("--set", "link.stream_rate_min_fraction=0.05") if rate > 250 else ()
         f = flight(f"real_time_{rate}hz", "attitude", tmp, False, 60.0,
-                   ("--trajectory", _hover(tmp, 5.0), "--rate", str(rate), *extra), name=f"realtime_{rate}hz",
-                   plots=False)
+                   ("--trajectory", _hover(tmp, 5.0), "--rate", str(rate)), name=f"realtime_{rate}hz", plots=False)
         if f:
             lp = f.get("loop", {})
             res[f"real_time_{rate}hz"] = {"daemon_exit": f.get("daemon_exit"),
@@ -197,7 +191,7 @@ def udp_figures(res: dict) -> list[Figure]:
                     f"{rt.get('overruns')} overruns"),
     ]
     figs.append(cpu_figure("cpu_per_tick_us", "CPU time per tick (the daemon process, all threads), 100 Hz", rt))
-    for rate, target in ((250, 0.99), (500, None)):
+    for rate, target in ((250, 0.99), (500, 0.99)):
         r = res.get(f"real_time_{rate}hz") or {}
         frac = _ratio(r.get("control_ticks"), r.get("expected_ticks"))
         figs.append(Figure(f"real_time_{rate}hz.ticks_fraction", f"real time {rate} Hz, 5 s: control ticks / expected",

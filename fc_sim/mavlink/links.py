@@ -41,7 +41,7 @@ class Link:
     defaults: dict = field(default_factory=dict)    # msgid → default interval, µs
     next_due_us: int = 0
     active: list = field(default_factory=list)
-    max_rate_hz: float = 250.0
+    max_rate_hz: float = 1000.0
     signed: bool = False
 
     @property
@@ -65,7 +65,9 @@ def open_link(index: int, lc: LinkConfig, cfg: SimConfig, signing_key: bytes | N
     if signing_key is not None:
         setup_signing(mav, signing_key, link_id=index, allow_unsigned=frozenset(cfg.signing.allow_unsigned))
         signed = True
-    max_rate = lc.max_rate_hz or (250.0 if lc.role == "api" else 50.0)
+    # the API link as PX4's onboard instance: its mavlink loop is hard-limited to 1000 Hz
+    # (mavlink_main.cpp, MAVLINK_MIN_INTERVAL), so a stream can be asked up to 1 kHz
+    max_rate = lc.max_rate_hz or (1000.0 if lc.role == "api" else 50.0)
     ln = Link(cfg=lc, index=index, sock=s, mav=mav, parser=DatagramParser(mav), max_rate_hz=max_rate,
               signed=signed)
     if lc.remote_port > 0:
