@@ -4,6 +4,7 @@
     python tools/profile_tick.py lockstep --out DIR [--target daemon|sim]     # the 50 s paper scenario over UDP
     python tools/profile_tick.py sim --out DIR [--seconds 30]                 # the sim alone vs a minimal responder
     python tools/profile_tick.py summary FILE.txt                             # a py-spy raw profile summarised
+    python tools/profile_tick.py realtime --profiler none --daemon-prefix 'taskset -c 0' --sim-prefix 'taskset -c 1'
 
 ``realtime``: fc-sim (configs/sim_paper.yaml in real time, its API link streaming PX4's onboard set)
 and ``fc-companion run`` (torque mode, a hover, ``--rate``) as processes, the daemon under the
@@ -21,6 +22,7 @@ import argparse
 import collections
 import json
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -116,7 +118,8 @@ def _hover(tmp: Path, seconds: float) -> str:
 
 
 def run_pair(out: Path, lockstep: bool, target: str, profiler: str, py_spy: str, rate_hz: float, seconds: float,
-             sample_rate: int, daemon_sets: tuple[str, ...] = ()) -> dict:
+             sample_rate: int, daemon_sets: tuple[str, ...] = (), daemon_prefix: tuple[str, ...] = (),
+             sim_prefix: tuple[str, ...] = ()) -> dict:
     from fc_common.net import free_udp_ports
     from fc_common.paths import bundled_config
     from fc_testbed.harness import sim_command, warm_sim_kernels
@@ -136,6 +139,7 @@ def run_pair(out: Path, lockstep: bool, target: str, profiler: str, py_spy: str,
         dcmd = _profiled(dcmd, out, tag, profiler, py_spy, sample_rate)
     else:
         scmd = _profiled(scmd, out, tag, profiler, py_spy, sample_rate)
+    dcmd, scmd = [*daemon_prefix, *dcmd], [*sim_prefix, *scmd]      # e.g. taskset -c 0, chrt -b 0
     env = dict(os.environ, MAVLINK20="1")
     t0 = time.monotonic()
     with open(out / "daemon.log", "w") as dlog, open(out / "sim.log", "w") as slog:
@@ -213,6 +217,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sample-rate", type=int, default=1000, help="py-spy samples per second")
     ap.add_argument("--loop", default="_run_real_time", help="summary: the loop function")
     ap.add_argument("--set", action="append", default=[], help="the daemon's --set KEY=VALUE (repeatable)")
+    ap.add_argument("--daemon-prefix", default="", help="a command line the daemon runs under, e.g. 'taskset -c 0'")
+    ap.add_argument("--sim-prefix", default="", help="a command line the sim runs under, e.g. 'taskset -c 1'")
     a = ap.parse_args(argv)
     if a.what == "summary":
         parts = SIM_PARTS if "sim" in a.loop or a.loop == "_run_realtime" else DAEMON_PARTS
@@ -223,7 +229,7 @@ def main(argv=None) -> int:
         res = run_sim_alone(out, a.profiler, a.py_spy, a.seconds, a.sample_rate)
     else:
         res = run_pair(out, a.what == "lockstep", a.target, a.profiler, a.py_spy, a.rate, a.seconds, a.sample_rate,
-                       tuple(a.set))
+                       tuple(a.set), tuple(shlex.split(a.daemon_prefix)), tuple(shlex.split(a.sim_prefix)))
     prof = res.pop("profile", None)
     print(json.dumps(res, indent=1, default=float))
     if prof:
