@@ -235,7 +235,7 @@ def test_ardupilot_personality_against_the_records(procs, tmp_path):
     t_a1 = t_a0 + 5000
     sim_a = _rates(log, t_a0, t_a1)
     ref_a = _ref_rates(REF["streams"]["square_still"]["windows"]["flight"])
-    _compare_rates(table, "with the daemon's SET_MESSAGE_INTERVALs", ref_a, sim_a)
+    _compare_rates(table, "with the daemon's SET_MESSAGE_INTERVALs", ref_a, sim_a, (t_a1 - t_a0) / 1000.0)
     # ---------------------------------------------------------------- parameters: the daemon's reads and writes
     cmd_kinds = REF["commands"]["kinds"]
     answers = _ask_params(c, cmd_kinds)
@@ -251,9 +251,10 @@ def test_ardupilot_personality_against_the_records(procs, tmp_path):
     t_req = c.now_ms()
     c.send(APM.MAVLink_request_data_stream_message(1, 1, 0, 4, 1))
     c.pump(5.6 / SPEEDUP)
-    sim_b = _rates(c.log, t_req + 500, t_req + 5000)
+    t_b0, t_b1 = t_req + 500, t_req + 5000
+    sim_b = _rates(c.log, t_b0, t_b1)
     ref_b = _ref_rates(REF["streams"]["behind_mavproxy"]["windows"]["after_drop"])
-    _compare_rates(table, "after REQUEST_DATA_STREAM ALL 4 Hz", ref_b, sim_b)
+    _compare_rates(table, "after REQUEST_DATA_STREAM ALL 4 Hz", ref_b, sim_b, (t_b1 - t_b0) / 1000.0)
     # ---------------------------------------------------------------- the commands the daemon sends
     _commands(c, cmd_kinds, table)
     # ---------------------------------------------------------------- GCS failsafe while setpoints keep flowing
@@ -267,13 +268,17 @@ def test_ardupilot_personality_against_the_records(procs, tmp_path):
     assert not bad, "differences from the records:\n" + "\n".join(map(str, bad)) + "\n" + text
 
 
-def _compare_rates(table: Table, label: str, ref: dict, sim: dict) -> None:
+def _compare_rates(table: Table, label: str, ref: dict, sim: dict, window_s: float) -> None:
+    """Each stream's rate within 20 % of the record's plus one message over the window: a stream of
+    about 1 Hz reads n or n + 1 messages in a few seconds whatever its rate (TIMESYNC: the answers to
+    the client's 1 Hz requests, and ArduPilot's own request every 10 s inside the window or not)."""
     ids_ok = set(ref) == set(sim)
     table.add(f"stream ids {label}", " ".join(map(str, sorted(ref))), " ".join(map(str, sorted(sim))),
               "equal sets", ids_ok)
     for msgid in sorted(ref):
         name = APM.mavlink_map[msgid].msgname if msgid in APM.mavlink_map else str(msgid)
-        table.near(f"{name} rate {label}, Hz", float(ref[msgid]), sim.get(msgid), 0.0, 0.20)
+        rec = float(ref[msgid])
+        table.near(f"{name} rate {label}, Hz", rec, sim.get(msgid), 0.20 * rec + 1.0 / window_s)
 
 
 def _dump_names_types() -> dict[str, tuple[int, int]]:

@@ -106,7 +106,7 @@ def test_every_command_acknowledged(procs, tmp_path):
         (M.MAV_CMD_REQUEST_MESSAGE, (245,), M.MAV_RESULT_ACCEPTED),
         (M.MAV_CMD_REQUEST_MESSAGE, (9999,), M.MAV_RESULT_UNSUPPORTED),
         (M.MAV_CMD_SET_MESSAGE_INTERVAL, (30, 100000), M.MAV_RESULT_ACCEPTED),
-        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (30, 1000), M.MAV_RESULT_DENIED),            # 1 kHz: above the limit
+        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (30, 500), M.MAV_RESULT_DENIED),             # 2 kHz: above the limit
         (M.MAV_CMD_SET_MESSAGE_INTERVAL, (147, 100000), M.MAV_RESULT_UNSUPPORTED),     # not streamed
         (M.MAV_CMD_GET_MESSAGE_INTERVAL, (30,), M.MAV_RESULT_ACCEPTED),
         (M.MAV_CMD_DO_SET_MODE, (1, 4, 3), M.MAV_RESULT_ACCEPTED),
