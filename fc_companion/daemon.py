@@ -105,11 +105,11 @@ class Daemon:
         self.envelope = Envelope(cfg.envelope)
         self.records = Records()
         self.stats = FlightStats()
-        self._reference_ahead = c.design.reference_ahead == "trajectory"
         self.controllers = ControllerHost(cfg, self.period, self.timesync, self.apclock, self.use_apclock,
                                           lambda: self.clock_rate, instance=controller,
                                           sample_rate=self.readiness.design_rate_hz,
-                                          sample_rate_known=self.readiness.design_rate_known)
+                                          sample_rate_known=self.readiness.design_rate_known,
+                                          reference_at=self._reference)
         self.mission = Mission(MissionParts(cfg, self.dialect, self.view, self.commands, self.params,
                                             self.readiness, self.envelope, self.output, self.mission_clock,
                                             self.controllers, self.send_due_commands,
@@ -395,12 +395,9 @@ class Daemon:
             ref = self._reference(t)
             self.last_ref = ref
             if not position_mode:
-                c = self.controller
-                setter = getattr(c, "set_link_delay", None)
+                setter = getattr(self.controller, "set_link_delay", None)
                 if setter is not None:
                     setter(self._link_delay(now, state))
-                    if self._reference_ahead and getattr(c, "reference_at", 0) is None:
-                        c.set_reference_source(self._reference)     # the prediction's reference ahead
                 cmd = self._run_controller(t, state, ref, now)
         if cmd is not None:
             thrust, clipped = self.output.thrust_norm(cmd.thrust_n)

@@ -29,7 +29,7 @@ def _r(v) -> list[float]:
 
 class ControllerHost:
     def __init__(self, cfg, period_s: float, timesync, apclock, use_apclock: bool, rate, instance=None,
-                 sample_rate=None, sample_rate_known=None):
+                 sample_rate=None, sample_rate_known=None, reference_at=None):
         self.cfg = cfg
         self.period_s = period_s
         self.timesync = timesync                # its round trip: the link's delay in the design
@@ -39,6 +39,7 @@ class ControllerHost:
         self.instance = instance
         self.sample_rate = sample_rate          # () -> the rate the state is delivered at (Hz), or None
         self.sample_rate_known = sample_rate_known   # () -> that rate measured past the stream request
+        self.reference_at = reference_at        # (t) -> the mission's reference (design.reference_ahead)
         self.design_rate_hz: float | None = None   # the sample rate the outer loop was designed for
         self.designed = None                    # the settings the design rule chose (or the configured)
         self.error: Exception | None = None
@@ -48,6 +49,7 @@ class ControllerHost:
         self.model = None                       # the DerivedInnerLoop given, or None
         self.design_lines: list[str] = []       # the design, as logged before arming
         self._model_given = threading.Event()
+        self._give_reference()                  # a controller given ready-made
         if not self.needs_model():
             self._model_given.set()
 
@@ -99,6 +101,14 @@ class ControllerHost:
             from ..control.prediction import PredictedController
             c = self.cfg.controller
             self.instance = PredictedController(self.instance, c.inner_loop, c.mass_kg, c.gravity_m_s2)
+        self._give_reference()
+
+    def _give_reference(self) -> None:
+        """``design.reference_ahead: trajectory``: a controller flown on the predicted state reads its
+        reference ahead from the mission's trajectory."""
+        if self.cfg.controller.design.reference_ahead == "trajectory" and self.reference_at is not None \
+                and hasattr(self.instance, "set_reference_source"):
+            self.instance.set_reference_source(self.reference_at)
 
     def settings(self):
         """The controller's settings: the configured ones, or (``controller.design.rule``) the

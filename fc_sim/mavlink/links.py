@@ -29,6 +29,12 @@ class Stream:
     next_us: int = 0
 
 
+# the fastest stream a link takes when its configuration names none: the API link as PX4's onboard
+# instance, whose mavlink loop is hard-limited to 1000 Hz (mavlink_main.cpp, MAVLINK_MIN_INTERVAL)
+API_MAX_RATE_HZ = 1000.0
+GCS_MAX_RATE_HZ = 50.0
+
+
 @dataclass
 class Link:
     cfg: LinkConfig
@@ -41,7 +47,7 @@ class Link:
     defaults: dict = field(default_factory=dict)    # msgid → default interval, µs
     next_due_us: int = 0
     active: list = field(default_factory=list)
-    max_rate_hz: float = 1000.0
+    max_rate_hz: float = API_MAX_RATE_HZ
     signed: bool = False
 
     @property
@@ -65,9 +71,7 @@ def open_link(index: int, lc: LinkConfig, cfg: SimConfig, signing_key: bytes | N
     if signing_key is not None:
         setup_signing(mav, signing_key, link_id=index, allow_unsigned=frozenset(cfg.signing.allow_unsigned))
         signed = True
-    # the API link as PX4's onboard instance: its mavlink loop is hard-limited to 1000 Hz
-    # (mavlink_main.cpp, MAVLINK_MIN_INTERVAL), so a stream can be asked up to 1 kHz
-    max_rate = lc.max_rate_hz or (1000.0 if lc.role == "api" else 50.0)
+    max_rate = lc.max_rate_hz or (API_MAX_RATE_HZ if lc.role == "api" else GCS_MAX_RATE_HZ)
     ln = Link(cfg=lc, index=index, sock=s, mav=mav, parser=DatagramParser(mav), max_rate_hz=max_rate,
               signed=signed)
     if lc.remote_port > 0:
