@@ -296,8 +296,11 @@ class PlusConfig:
     and λ_ψ) × att_scale, k_I × att_scale²; every β × beta_scale."""
 
     # tools/tune_variant.py's choice (tools/data/tune_variant.txt: 40 draws of the tuning campaign; paired
-    # position-ISE_paper wins 100 % / 97 % / 97 % / 82 % against mpfismc_bl / ismc_bl_kmax / pid_cascade /
-    # se3_geometric, median IADU(U) 931 N below each's (981-1385), no run diverged; the defaults before it
+    # position-ISE_paper wins 100 % / 95 % / 95 % / 82 % against mpfismc_bl / ismc_bl_kmax / pid_cascade /
+    # se3_geometric, median IADU(U) 872 N below each's (981-1385), no run diverged, and on both tuning
+    # scenarios flown without perturbation IADU(U) below every comparator's (5.25 N vs the lowest, 5.35;
+    # 12.30 vs 12.90): the z integral × 0.7 that takes the overshoot out of the thrust's answer to a
+    # vertical force step; the defaults before it
     # (moving MPC, d-hat fed forward on the rotational channels, s(0) = 0, no prediction) won 95 / 88 / 93 / 75 %
     # with 4 runs diverged: the rotational d-hat feed-forward feeds a delayed or noisy estimate back)
     pos_scale: float = param(2.5, lo=0.1, hi=20.0)
@@ -307,13 +310,15 @@ class PlusConfig:
     mu_effort: float = param(0.0, lo=0.0, hi=1e6, doc="weight on Σk² of the MPC (effort and moving variants)")
     gain_hold: str = param("ramp", choices=("step", "ramp"), doc="how the MPC's new gains are applied")
     mu_k: float = param(0.1, lo=0.0, hi=1e6, lo_open=True, doc="the MPC's weight on Δk² (eq. 29)")
+    z_integral_scale: float = param(0.7, lo=0.0, hi=10.0, doc="the z channel's k_I × this on top of pos_scale² (eq. 17–18): "
+                                    "how hard the thrust's integral answers a vertical force step")
     integral_start: str = param("zero", choices=("zero", "surface", "surface_translational"),
                                 doc="sliding.integral_start of the variant")
     dhat_feedforward: Channels = param(default_factory=lambda: Channels.of(0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
                                        doc="per channel, the fraction of the MPC's disturbance estimate fed forward "
                                            "(0: eq. 26-28 as the paper has them; the search found the rotational "
                                            "feed-forward diverging under a 20 ms link delay)")
-    torque_link_delay_s: float = param(0.02, lo=0.0, hi=0.5, unit="s",
+    torque_link_delay_s: float = param(0.01, lo=0.0, hi=0.5, unit="s",
                                        doc="torque mode without a design (in-process flights, repro, campaigns): > 0 flies "
                                            "the variant on the state predicted over this assumed round trip with the "
                                            "torques in flight (control/prediction.py, eq. 8 integrated); 0: the state as "

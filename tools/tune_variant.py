@@ -9,14 +9,19 @@ Procedure:
   se3_geometric) and once per candidate of the variant (``controller.plus`` replaced in every run);
 * stages, each from the best candidate so far (the variant's defaults before this search, START, to
   begin with): ``structure``: integral_start × gain_hold × dhat_feedforward (none, rotational, all);
-  ``gains``: pos_scale × beta_scale; ``wide``: wider layers (the best β of ``gains`` was its
-  largest); ``att``: att_scale; ``mpc``: mpc_variant × mu_effort;
+  ``gains``: pos_scale × beta_scale × z_integral_scale; ``wide``: wider layers (the best β of
+  ``gains`` was its largest); ``att``: att_scale; ``mpc``: mpc_variant × mu_effort;
   ``predict``: the assumed round trip over which the variant predicts its state in torque mode
-  (PlusConfig.torque_link_delay_s; 0 = off);
+  (PlusConfig.torque_link_delay_s; 0 = off); ``thrust``: the z channel's integral gain
+  (PlusConfig.z_integral_scale) × beta_scale 4/6;
 * objective, per candidate: the paired position-ISE_paper win rate against each comparator on the
   same draws (a run not ok counts as lost; one the comparator did not fly to the end as won), and the
-  median IADU(U) of the variant against each comparator's. Feasible: median IADU(U) no higher than
-  every comparator's; ranked by (feasible, the smallest of the four win rates, their mean).
+  median IADU(U) of the variant against each comparator's; and each tuning scenario flown once
+  without any perturbation (``nominal``: no noise, no model error, the scenario's own steps). Feasible:
+  no run diverged, the median IADU(U) no higher than every comparator's, and on each nominal flight
+  the IADU(U) no higher than every comparator's (the draws' medians are their sensor noise's: a
+  thrust that overshoots after a force step shows only on the noiseless flights); ranked by
+  (feasible, no run diverged, the smallest of the four win rates, their mean).
 
 Every flight's metrics, each candidate's scores and the winner are written to tools/data/tune_variant.json
 and tools/data/tune_variant.txt (a partial file is resumed: flights already in it are not flown again).
@@ -43,7 +48,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from fc_companion.campaign.plan import plan  # noqa: E402
-from fc_companion.campaign.spec import load_spec  # noqa: E402
+from fc_companion.campaign.spec import Perturbations, load_spec  # noqa: E402
 from fc_companion.config import Channels  # noqa: E402
 
 SPEC = ROOT / "configs" / "campaigns" / "tuning_variant.yaml"
@@ -54,15 +59,17 @@ FF = {"none": (0.0,) * 6, "rot": (0.0, 0.0, 0.0, 1.0, 1.0, 1.0), "all": (1.0,) *
 # the variant's defaults before this search (config.PlusConfig as it was): the candidate to beat
 START = {"integral_start": "surface", "gain_hold": "ramp", "dhat_feedforward": "rot", "pos_scale": 2.5,
          "att_scale": 4.0, "beta_scale": 4.0, "mpc_variant": "moving", "mu_k": 0.1, "mu_effort": 0.0,
-         "torque_link_delay_s": 0.0}
+         "torque_link_delay_s": 0.0, "z_integral_scale": 1.0}
 STAGES = {
     "structure": {"integral_start": ("zero", "surface"), "gain_hold": ("step", "ramp"),
                   "dhat_feedforward": ("none", "rot", "all")},
-    "gains": {"pos_scale": (1.5, 2.5, 4.0), "beta_scale": (1.0, 2.0, 4.0)},
-    "wide": {"pos_scale": (2.5, 4.0), "beta_scale": (4.0, 6.0, 8.0)},   # gains' best β was the grid's edge
+    "gains": {"pos_scale": (1.5, 2.5, 4.0), "beta_scale": (1.0, 2.0, 4.0), "z_integral_scale": (1.0, 0.5)},
+    "wide": {"pos_scale": (2.5, 4.0), "beta_scale": (4.0, 6.0, 8.0),    # gains' best β was the grid's edge
+             "z_integral_scale": (1.0, 0.5)},
     "att": {"att_scale": (2.0, 4.0, 6.0)},
     "mpc": {"mpc_variant": ("faithful", "moving"), "mu_effort": (0.0, 0.002)},
     "predict": {"torque_link_delay_s": (0.0, 0.01, 0.02, 0.04)},
+    "thrust": {"z_integral_scale": (1.0, 0.7, 0.5, 0.35, 0.25), "beta_scale": (4.0, 6.0)},
 }
 QUICK_SEEDS = 2
 
@@ -75,7 +82,7 @@ def _grid(base: dict, axes: dict) -> list[dict]:
 
 # options added after the first stages had been flown: left out of a candidate's key at their
 # neutral value (the key names the flights in the results file)
-NEUTRAL = {"torque_link_delay_s": 0.0}
+NEUTRAL = {"torque_link_delay_s": 0.0, "z_integral_scale": 1.0}
 
 
 def point_key(p: dict) -> str:
@@ -140,9 +147,11 @@ def draw_id(t) -> str:
     return f"{t.scenario_name}|seed{t.seed}"
 
 
-def score(variant: dict[str, dict], comps: dict[str, dict[str, dict]]) -> dict:
-    """Paired win rates of the variant's position ISE_paper against each comparator; median IADU(U)."""
-    out = {"win_rate": {}, "median_iadu_u": {}, "diverged": 0}
+def score(variant: dict[str, dict], comps: dict[str, dict[str, dict]], nominal: dict[str, dict] | None = None,
+          nominal_comps: dict[str, dict[str, dict]] | None = None) -> dict:
+    """Paired win rates of the variant's position ISE_paper against each comparator; median IADU(U);
+    the nominal flights' IADU(U) (``nominal``: scenario → row, ``nominal_comps``: comparator → scenario → row)."""
+    out = {"win_rate": {}, "median_iadu_u": {}, "diverged": 0, "nominal_iadu_u": {}}
     flown = lambda r: r is not None and r["status"] in ("ok",)   # noqa: E731
     iv = [r["iadu_thrust_n"] for r in variant.values() if flown(r)]
     out["median_iadu_u"]["mpfismc_bl_plus"] = float(np.median(iv)) if iv else math.nan
@@ -162,20 +171,29 @@ def score(variant: dict[str, dict], comps: dict[str, dict[str, dict]]) -> dict:
         ic = [r["iadu_thrust_n"] for r in rows.values() if flown(r)]
         out["median_iadu_u"][c] = float(np.median(ic)) if ic else math.nan
     mv = out["median_iadu_u"]["mpfismc_bl_plus"]
-    out["feasible"] = bool(out["diverged"] == 0 and all(mv <= out["median_iadu_u"][c] for c in comps))
+    nominal_ok = True
+    for scn, rv in (nominal or {}).items():
+        row = {"mpfismc_bl_plus": rv["iadu_thrust_n"] if flown(rv) else math.nan}
+        for c, rows in (nominal_comps or {}).items():
+            row[c] = rows[scn]["iadu_thrust_n"] if flown(rows[scn]) else math.nan
+        out["nominal_iadu_u"][scn] = row
+        nominal_ok = nominal_ok and flown(rv) and all(
+            row["mpfismc_bl_plus"] <= row[c] for c in (nominal_comps or {}) if not math.isnan(row[c]))
+    out["feasible"] = bool(out["diverged"] == 0 and nominal_ok
+                           and all(mv <= out["median_iadu_u"][c] for c in comps))
     out["min_win"] = min(out["win_rate"].values())
     out["mean_win"] = float(np.mean(list(out["win_rate"].values())))
     return out
 
 
 def rank_key(s: dict):
-    return (s["feasible"], s["min_win"], s["mean_win"], -s["median_ise_pos"])
+    return (s["feasible"], s["diverged"] == 0, s["min_win"], s["mean_win"], -s["median_ise_pos"])
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=1, help="processes (the machine is shared: default 1)")
-    ap.add_argument("--stages", default="structure,gains,wide,att,mpc,predict", help="stages to run, in order")
+    ap.add_argument("--stages", default="structure,gains,wide,att,mpc,predict,thrust", help="stages to run, in order")
     ap.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds per scenario (a smoke run)")
     ap.add_argument("--out", default=str(OUT_JSON), help="results JSON (resumed if present)")
     args = ap.parse_args(argv)
@@ -187,6 +205,7 @@ def main(argv=None) -> int:
     out_path = Path(args.out)
     data = json.loads(out_path.read_text()) if out_path.is_file() else {}
     flights: dict[str, dict] = data.get("flights", {})
+    data["candidates"] = {}            # scored afresh (the flights are kept: a flown one is not flown again)
     base_plus = tasks[0].scenario.controller.plus
     pool = ProcessPoolExecutor(args.jobs) if args.jobs > 1 else None
 
@@ -212,13 +231,22 @@ def main(argv=None) -> int:
     run([(f"{t.controller}|{draw_id(t)}", t, None) for t in comp_tasks])
     comps = {c: {draw_id(t): flights[f"{c}|{draw_id(t)}"] for t in comp_tasks if t.controller == c} for c in COMPARATORS}
     var_tasks = [t for t in tasks if t.controller == "mpfismc_bl_plus"]
+    # each tuning scenario once without any perturbation (the nominal flights of the criterion)
+    nominal = plan(dataclasses.replace(spec, perturbations=Perturbations(), seeds=1), str(SPEC))
+    nom_comp = [t for t in nominal if t.controller in COMPARATORS]
+    run([(f"{t.controller}|nominal|{t.scenario_name}", t, None) for t in nom_comp])
+    nominal_comps = {c: {t.scenario_name: flights[f"{c}|nominal|{t.scenario_name}"] for t in nom_comp
+                         if t.controller == c} for c in COMPARATORS}
+    nom_var = [t for t in nominal if t.controller == "mpfismc_bl_plus"]
 
     def evaluate(points):
-        run([(f"plus[{point_key(p)}]|{draw_id(t)}", t, p) for p in points for t in var_tasks])
+        run([(f"plus[{point_key(p)}]|{draw_id(t)}", t, p) for p in points for t in var_tasks]
+            + [(f"plus[{point_key(p)}]|nominal|{t.scenario_name}", t, p) for p in points for t in nom_var])
         res = []
         for p in points:
             v = {draw_id(t): flights[f"plus[{point_key(p)}]|{draw_id(t)}"] for t in var_tasks}
-            s = score(v, comps)
+            nv = {t.scenario_name: flights[f"plus[{point_key(p)}]|nominal|{t.scenario_name}"] for t in nom_var}
+            s = score(v, comps, nv, nominal_comps)
             data.setdefault("candidates", {})[point_key(p)] = {"point": p, **s}
             res.append((p, s))
         save()
@@ -243,17 +271,24 @@ def main(argv=None) -> int:
 def write_text(data: dict, comps) -> None:
     lines = [f"tools/tune_variant.py on {data['spec']} ({len(next(iter(comps.values())))} draws); "
              "win rate = share of draws where mpfismc_bl_plus's position ISE_paper is lower; "
-             "feasible = no run diverged and median IADU(U) <= every comparator's", ""]
+             "feasible = no run diverged, median IADU(U) <= every comparator's and, on each tuning scenario "
+             "flown without perturbation (nominal), IADU(U) <= every comparator's", ""]
     any_c = next(iter(data["candidates"].values()))
     lines.append("median IADU(U) of the comparators: " + ", ".join(
         f"{c} {any_c['median_iadu_u'][c]:.3f}" for c in COMPARATORS))
+    scns = sorted(any_c["nominal_iadu_u"])
+    for scn in scns:
+        lines.append(f"nominal {scn}, IADU(U) of the comparators: " + ", ".join(
+            f"{c} {any_c['nominal_iadu_u'][scn][c]:.3f}" for c in COMPARATORS))
     lines.append("")
-    lines.append("| candidate | wins vs " + " | ".join(COMPARATORS) + " | median ISE_paper pos | median IADU(U) | diverged | feasible |")
-    lines.append("|---|" + "---|" * (len(COMPARATORS) + 4))
+    lines.append("| candidate | wins vs " + " | ".join(COMPARATORS) + " | median ISE_paper pos | median IADU(U) | "
+                 + " | ".join(f"nominal IADU(U) {scn}" for scn in scns) + " | diverged | feasible |")
+    lines.append("|---|" + "---|" * (len(COMPARATORS) + 4 + len(scns)))
     for k, c in data["candidates"].items():
         lines.append(f"| {k} | " + " | ".join(f"{c['win_rate'][x]:.2f}" for x in COMPARATORS)
-                     + f" | {c['median_ise_pos']:.3f} | {c['median_iadu_u']['mpfismc_bl_plus']:.3f} | {c['diverged']} | "
-                     + ("yes" if c["feasible"] else "no") + " |")
+                     + f" | {c['median_ise_pos']:.3f} | {c['median_iadu_u']['mpfismc_bl_plus']:.3f} | "
+                     + "".join(f"{c['nominal_iadu_u'][scn]['mpfismc_bl_plus']:.3f} | " for scn in scns)
+                     + f"{c['diverged']} | " + ("yes" if c["feasible"] else "no") + " |")
     ch = data["chosen"]
     lines += ["", f"chosen: {point_key(ch['point'])}",
               f"  min win rate {ch['score']['min_win']:.2f} (start {ch['start_score']['min_win']:.2f}), "

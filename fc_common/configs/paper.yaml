@@ -82,7 +82,8 @@ controller:
     gain_hold: ramp             # new gains reached over T_s
     integral_start: zero        # eq. 17-21's integrals from 0
     dhat_feedforward: {x: 0.0, y: 0.0, z: 0.0, phi: 0.0, theta: 0.0, psi: 0.0}   # no d-hat fed forward (eq. 26-28)
-    torque_link_delay_s: 0.02   # the state predicted over an assumed 20 ms round trip (eq. 8 integrated)
+    torque_link_delay_s: 0.01   # the state predicted over an assumed 10 ms round trip (eq. 8 integrated)
+    z_integral_scale: 0.7       # z's k_I x0.7 more (x4.375 of sec. 4's): the thrust's answer to a vertical step
   # The comparators (docs/comparators.md): tools/tune_comparators.py's grid on configs/tuning.yaml (the PID's
   # procedure, never this scenario; tools/data/tune_comparators.txt), the same values as the config defaults.
   mpc_hinf:                     # the paper's "MPC + NL H-inf [75]" structure, reconstructed (Raffo et al. 2010)
