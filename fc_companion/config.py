@@ -296,21 +296,24 @@ class PlusConfig:
     and λ_ψ) × att_scale, k_I × att_scale²; every β × beta_scale."""
 
     # tools/tune_variant.py's choice (tools/data/tune_variant.txt: 40 draws of the tuning campaign; paired
-    # position-ISE_paper wins 100 % / 95 % / 95 % / 82 % against mpfismc_bl / ismc_bl_kmax / pid_cascade /
-    # se3_geometric, median IADU(U) 872 N below each's (981-1385), no run diverged, and on both tuning
-    # scenarios flown without perturbation IADU(U) below every comparator's (5.25 N vs the lowest, 5.35;
-    # 12.30 vs 12.90): the z integral × 0.7 that takes the overshoot out of the thrust's answer to a
-    # vertical force step; the defaults before it
+    # position-ISE_paper wins 98 % / 95 % / 98 % / 82 % against mpfismc_bl / ismc_bl_kmax / pid_cascade /
+    # se3_geometric, median IADU(U) 691 N below each's (981-1385), no run diverged, and on both tuning
+    # scenarios flown without perturbation IADU(U) below every comparator's (5.24 N vs the lowest, 5.35;
+    # 10.98 vs 12.90): x and y's surfaces × 3.25, z's kept softer (× 3.25 × 0.625) with its integral
+    # × 0.35 more, which takes the overshoot out of the thrust's answer to a vertical force step; the
+    # defaults before it
     # (moving MPC, d-hat fed forward on the rotational channels, s(0) = 0, no prediction) won 95 / 88 / 93 / 75 %
     # with 4 runs diverged: the rotational d-hat feed-forward feeds a delayed or noisy estimate back)
-    pos_scale: float = param(2.5, lo=0.1, hi=20.0)
+    pos_scale: float = param(3.25, lo=0.1, hi=20.0)
     att_scale: float = param(4.0, lo=0.1, hi=20.0)
     beta_scale: float = param(4.0, lo=0.05, hi=20.0)
     mpc_variant: str = param("faithful", choices=("faithful", "effort", "moving"))
     mu_effort: float = param(0.0, lo=0.0, hi=1e6, doc="weight on Σk² of the MPC (effort and moving variants)")
     gain_hold: str = param("ramp", choices=("step", "ramp"), doc="how the MPC's new gains are applied")
     mu_k: float = param(0.1, lo=0.0, hi=1e6, lo_open=True, doc="the MPC's weight on Δk² (eq. 29)")
-    z_integral_scale: float = param(0.7, lo=0.0, hi=10.0, doc="the z channel's k_I × this on top of pos_scale² (eq. 17–18): "
+    z_slope_scale: float = param(0.625, lo=0.05, hi=10.0, doc="the z channel's λ × this and k_I × its square on top "
+                                 "of pos_scale (eq. 17–18): z's surface apart from x and y's")
+    z_integral_scale: float = param(0.35, lo=0.0, hi=10.0, doc="the z channel's k_I × this on top of pos_scale² (eq. 17–18): "
                                     "how hard the thrust's integral answers a vertical force step")
     integral_start: str = param("zero", choices=("zero", "surface", "surface_translational"),
                                 doc="sliding.integral_start of the variant")

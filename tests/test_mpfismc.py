@@ -290,7 +290,9 @@ def test_plus_variant_structure(cfg):
     assert c.cfg.sliding.integral_start == p.integral_start
     assert c.cfg.sliding.lam.x == pytest.approx(cfg.sliding.lam.x * p.pos_scale)
     assert c.cfg.sliding.k_i.x == pytest.approx(cfg.sliding.k_i.x * p.pos_scale ** 2)
-    assert c.cfg.sliding.k_i.z == pytest.approx(cfg.sliding.k_i.z * p.pos_scale ** 2 * p.z_integral_scale)
+    assert c.cfg.sliding.k_i.z == pytest.approx(cfg.sliding.k_i.z * (p.pos_scale * p.z_slope_scale) ** 2
+                                                * p.z_integral_scale)
+    assert c.cfg.sliding.lam.z == pytest.approx(cfg.sliding.lam.z * p.pos_scale * p.z_slope_scale)
     assert c.cfg.sliding.k_i.psi == pytest.approx(cfg.sliding.k_i.psi * p.att_scale ** 2)
     assert c.cfg.sliding.beta.y == pytest.approx(cfg.sliding.beta.y * p.beta_scale)
     assert c.cfg.fuzzy.lambda_large == pytest.approx(cfg.fuzzy.lambda_large * p.att_scale)
@@ -298,19 +300,25 @@ def test_plus_variant_structure(cfg):
     assert math.isfinite(cmd.thrust_n)
 
 
-def test_the_variants_z_integral_scale_acts_on_the_thrust_integral_only(cfg):
-    """plus.z_integral_scale multiplies k_I of z alone (on top of pos_scale²): x, y, the slopes, the
-    layers and the rotational channels are those of the variant without it."""
-    def inner(scale):
-        c2 = dataclasses.replace(cfg, plus=dataclasses.replace(cfg.plus, z_integral_scale=scale))
+def test_the_variants_z_options_act_on_the_z_surface_only(cfg):
+    """plus.z_integral_scale multiplies k_I of z alone, plus.z_slope_scale λ of z and k_I of z by its
+    square (on top of pos_scale): x, y, the layers and the rotational channels are those of the
+    variant without them."""
+    def inner(zi, zs):
+        c2 = dataclasses.replace(cfg, plus=dataclasses.replace(cfg.plus, z_integral_scale=zi, z_slope_scale=zs))
         c = make_controller(c2, "mpfismc_bl_plus", 0.01)
         return getattr(c, "inner", c).cfg.sliding
-    one, half = inner(1.0), inner(0.5)
-    assert half.k_i.z == pytest.approx(0.5 * one.k_i.z) and one.k_i.z == pytest.approx(
-        cfg.sliding.k_i.z * cfg.plus.pos_scale ** 2)
-    assert (half.k_i.x, half.k_i.y, half.k_i.phi, half.k_i.theta, half.k_i.psi) == (
-        one.k_i.x, one.k_i.y, one.k_i.phi, one.k_i.theta, one.k_i.psi)
-    assert half.lam == one.lam and half.beta == one.beta
+    one, half, soft = inner(1.0, 1.0), inner(0.5, 1.0), inner(1.0, 0.5)
+    assert one.k_i.z == pytest.approx(cfg.sliding.k_i.z * cfg.plus.pos_scale ** 2)
+    assert one.lam.z == pytest.approx(cfg.sliding.lam.z * cfg.plus.pos_scale)
+    assert half.k_i.z == pytest.approx(0.5 * one.k_i.z) and half.lam == one.lam
+    assert soft.lam.z == pytest.approx(0.5 * one.lam.z) and soft.k_i.z == pytest.approx(0.25 * one.k_i.z)
+    for s in (half, soft):
+        assert (s.k_i.x, s.k_i.y, s.k_i.phi, s.k_i.theta, s.k_i.psi) == (
+            one.k_i.x, one.k_i.y, one.k_i.phi, one.k_i.theta, one.k_i.psi)
+        assert (s.lam.x, s.lam.y, s.lam.phi, s.lam.theta, s.lam.psi) == (
+            one.lam.x, one.lam.y, one.lam.phi, one.lam.theta, one.lam.psi)
+        assert s.beta == one.beta
 
 
 def test_the_variant_with_its_mpc_off_holds_k_max_and_keeps_the_rest(cfg):

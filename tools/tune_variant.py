@@ -13,7 +13,8 @@ Procedure:
   ``gains`` was its largest); ``att``: att_scale; ``mpc``: mpc_variant × mu_effort;
   ``predict``: the assumed round trip over which the variant predicts its state in torque mode
   (PlusConfig.torque_link_delay_s; 0 = off); ``thrust``: the z channel's integral gain
-  (PlusConfig.z_integral_scale) × beta_scale 4/6;
+  (PlusConfig.z_integral_scale) × beta_scale 4/6; ``lateral``: x and y's surfaces stiffer with z's
+  kept (pos_scale × PlusConfig.z_slope_scale);
 * objective, per candidate: the paired position-ISE_paper win rate against each comparator on the
   same draws (a run not ok counts as lost; one the comparator did not fly to the end as won), and the
   median IADU(U) of the variant against each comparator's; and each tuning scenario flown once
@@ -59,7 +60,7 @@ FF = {"none": (0.0,) * 6, "rot": (0.0, 0.0, 0.0, 1.0, 1.0, 1.0), "all": (1.0,) *
 # the variant's defaults before this search (config.PlusConfig as it was): the candidate to beat
 START = {"integral_start": "surface", "gain_hold": "ramp", "dhat_feedforward": "rot", "pos_scale": 2.5,
          "att_scale": 4.0, "beta_scale": 4.0, "mpc_variant": "moving", "mu_k": 0.1, "mu_effort": 0.0,
-         "torque_link_delay_s": 0.0, "z_integral_scale": 1.0}
+         "torque_link_delay_s": 0.0, "z_integral_scale": 1.0, "z_slope_scale": 1.0}
 STAGES = {
     "structure": {"integral_start": ("zero", "surface"), "gain_hold": ("step", "ramp"),
                   "dhat_feedforward": ("none", "rot", "all")},
@@ -70,6 +71,10 @@ STAGES = {
     "mpc": {"mpc_variant": ("faithful", "moving"), "mu_effort": (0.0, 0.002)},
     "predict": {"torque_link_delay_s": (0.0, 0.01, 0.02, 0.04)},
     "thrust": {"z_integral_scale": (1.0, 0.7, 0.5, 0.35, 0.25), "beta_scale": (4.0, 6.0)},
+    # x and y stiffer with z kept where the thrust stage left it (z's scale pos_scale × z_slope_scale = 2.5)
+    # or softer, and its integral as soft as the thrust stage's grid
+    "lateral": {"pos_scale": (2.5, 3.25, 4.0), "z_slope_scale": (1.0, 0.769, 0.625),
+                "z_integral_scale": (0.7, 0.5, 0.35)},
 }
 QUICK_SEEDS = 2
 
@@ -82,7 +87,7 @@ def _grid(base: dict, axes: dict) -> list[dict]:
 
 # options added after the first stages had been flown: left out of a candidate's key at their
 # neutral value (the key names the flights in the results file)
-NEUTRAL = {"torque_link_delay_s": 0.0, "z_integral_scale": 1.0}
+NEUTRAL = {"torque_link_delay_s": 0.0, "z_integral_scale": 1.0, "z_slope_scale": 1.0}
 
 
 def point_key(p: dict) -> str:
@@ -193,7 +198,8 @@ def rank_key(s: dict):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=1, help="processes (the machine is shared: default 1)")
-    ap.add_argument("--stages", default="structure,gains,wide,att,mpc,predict,thrust", help="stages to run, in order")
+    ap.add_argument("--stages", default="structure,gains,wide,att,mpc,predict,thrust,lateral",
+                    help="stages to run, in order")
     ap.add_argument("--quick", action="store_true", help=f"{QUICK_SEEDS} seeds per scenario (a smoke run)")
     ap.add_argument("--out", default=str(OUT_JSON), help="results JSON (resumed if present)")
     args = ap.parse_args(argv)

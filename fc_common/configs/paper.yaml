@@ -73,7 +73,7 @@ controller:
     vel_d: [0.4, 0.4, 0.0]
     att_p: [13.0, 13.0, 5.6]
   plus:                         # the improved variant mpfismc_bl_plus (paper fidelity: improved-variant): tools/tune_variant.py's
-    pos_scale: 2.5              # search on configs/campaigns/tuning_variant.yaml (never this scenario): translational lambda x2.5, k_I x6.25
+    pos_scale: 3.25             # search on configs/campaigns/tuning_variant.yaml (never this scenario): translational lambda x3.25, k_I x10.6
     att_scale: 4.0              # rotational lambda (fuzzy outputs, lambda_psi) x4, k_I x16
     beta_scale: 4.0             # boundary layers x4
     mpc_variant: faithful       # eq. 29-35's prediction (sigma frozen over the horizon)
@@ -83,7 +83,8 @@ controller:
     integral_start: zero        # eq. 17-21's integrals from 0
     dhat_feedforward: {x: 0.0, y: 0.0, z: 0.0, phi: 0.0, theta: 0.0, psi: 0.0}   # no d-hat fed forward (eq. 26-28)
     torque_link_delay_s: 0.01   # the state predicted over an assumed 10 ms round trip (eq. 8 integrated)
-    z_integral_scale: 0.7       # z's k_I x0.7 more (x4.375 of sec. 4's): the thrust's answer to a vertical step
+    z_slope_scale: 0.625        # z's lambda x0.625 and k_I x0.39 more (z's surface x2.03, softer than x and y's)
+    z_integral_scale: 0.35      # z's k_I x0.35 more (x1.44 of sec. 4's in all): the thrust's answer to a vertical step
   # The comparators (docs/comparators.md): tools/tune_comparators.py's grid on configs/tuning.yaml (the PID's
   # procedure, never this scenario; tools/data/tune_comparators.txt), the same values as the config defaults.
   mpc_hinf:                     # the paper's "MPC + NL H-inf [75]" structure, reconstructed (Raffo et al. 2010)

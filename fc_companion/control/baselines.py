@@ -39,8 +39,8 @@ def plus_config(cfg: ControllerConfig) -> ControllerConfig:
       eq. 29 in the effort and moving variants, the new gains ramped over T_s (``plus.gain_hold``) and
       ``plus.dhat_feedforward`` of the estimate d̂ subtracted in eq. 26–28 (0: the paper's laws);
     * sliding surfaces eq. 17–21: λ and k_I scaled (translational by pos_scale, rotational by
-      att_scale; k_I by the square: the surfaces' damping kept; the z channel's k_I × z_integral_scale
-      besides), boundary layers β × beta_scale, the
+      att_scale; k_I by the square: the surfaces' damping kept; the z channel's λ × z_slope_scale and
+      k_I × z_slope_scale² × z_integral_scale besides), boundary layers β × beta_scale, the
       integrals started at 0 (eq. 17–21) or so that s(0) = 0 (``plus.integral_start``) — §4's values
       replaced by the search's;
     * in torque mode without a design, ``plus.torque_link_delay_s`` > 0 flies the laws on the state
@@ -57,7 +57,8 @@ def plus_config(cfg: ControllerConfig) -> ControllerConfig:
         for i in range(3):
             lam[i] *= p.pos_scale
             ki[i] *= p.pos_scale ** 2
-        ki[2] *= p.z_integral_scale
+        lam[2] *= p.z_slope_scale
+        ki[2] *= p.z_slope_scale ** 2 * p.z_integral_scale
         for i in range(3, 6):
             lam[i] *= p.att_scale
             ki[i] *= p.att_scale ** 2
