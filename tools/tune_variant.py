@@ -177,13 +177,14 @@ def score(variant: dict[str, dict], comps: dict[str, dict[str, dict]], nominal: 
         out["median_iadu_u"][c] = float(np.median(ic)) if ic else math.nan
     mv = out["median_iadu_u"]["mpfismc_bl_plus"]
     nominal_ok = True
+    nominal_comps = nominal_comps or {}
     for scn, rv in (nominal or {}).items():
         row = {"mpfismc_bl_plus": rv["iadu_thrust_n"] if flown(rv) else math.nan}
-        for c, rows in (nominal_comps or {}).items():
+        for c, rows in nominal_comps.items():
             row[c] = rows[scn]["iadu_thrust_n"] if flown(rows[scn]) else math.nan
         out["nominal_iadu_u"][scn] = row
         nominal_ok = nominal_ok and flown(rv) and all(
-            row["mpfismc_bl_plus"] <= row[c] for c in (nominal_comps or {}) if not math.isnan(row[c]))
+            row["mpfismc_bl_plus"] <= row[c] for c in nominal_comps if not math.isnan(row[c]))
     out["feasible"] = bool(out["diverged"] == 0 and nominal_ok
                            and all(mv <= out["median_iadu_u"][c] for c in comps))
     out["min_win"] = min(out["win_rate"].values())
@@ -230,7 +231,7 @@ def main(argv=None) -> int:
     def save():
         out_path.write_text(json.dumps({"spec": str(SPEC.relative_to(ROOT)), "comparators": COMPARATORS,
                                         "start": START, "stages": STAGES, "flights": flights,
-                                        "candidates": data.get("candidates", {}), "chosen": data.get("chosen")},
+                                        "candidates": data["candidates"], "chosen": data.get("chosen")},
                                        indent=1, sort_keys=True, default=str))
 
     comp_tasks = [t for t in tasks if t.controller in COMPARATORS]
@@ -253,7 +254,7 @@ def main(argv=None) -> int:
             v = {draw_id(t): flights[f"plus[{point_key(p)}]|{draw_id(t)}"] for t in var_tasks}
             nv = {t.scenario_name: flights[f"plus[{point_key(p)}]|nominal|{t.scenario_name}"] for t in nom_var}
             s = score(v, comps, nv, nominal_comps)
-            data.setdefault("candidates", {})[point_key(p)] = {"point": p, **s}
+            data["candidates"][point_key(p)] = {"point": p, **s}
             res.append((p, s))
         save()
         return res

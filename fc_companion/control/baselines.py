@@ -19,15 +19,20 @@ from .allocation import bodyz_to_attitude, invert_thrust, thrust_direction
 from .mpfismc import MPFISMC, check_inputs
 
 
+def fixed_gains(cfg: ControllerConfig, k, fuzzy: bool = False) -> ControllerConfig:
+    """``cfg`` with the MPC off and the switching gains held at ``k`` (one per channel); the fuzzy
+    slopes off too unless ``fuzzy``."""
+    return dataclasses.replace(cfg, sliding=dataclasses.replace(cfg.sliding, k_fixed=Channels.of(*k)),
+                               mpc=dataclasses.replace(cfg.mpc, enabled=False),
+                               fuzzy=cfg.fuzzy if fuzzy else dataclasses.replace(cfg.fuzzy, enabled=False))
+
+
 def ismc_bl(cfg: ControllerConfig, gains: str = "min", control_period_s: float = 0.01) -> MPFISMC:
     """Fixed-gain ISMC-BL with k = k_min (γ + η) or k = k_max of every channel."""
     if gains not in ("min", "max"):
         raise ValueError("gains must be 'min' or 'max'")
     k = cfg.mpc.k_min() if gains == "min" else cfg.mpc.k_max.as_tuple()
-    sliding = dataclasses.replace(cfg.sliding, k_fixed=Channels.of(*k))
-    fixed = dataclasses.replace(cfg, kind="ismc_bl", sliding=sliding,
-                                mpc=dataclasses.replace(cfg.mpc, enabled=False),
-                                fuzzy=dataclasses.replace(cfg.fuzzy, enabled=False))
+    fixed = dataclasses.replace(fixed_gains(cfg, k), kind="ismc_bl")
     return MPFISMC(fixed, control_period_s, name=f"ismc_bl_k{gains}")
 
 
@@ -218,9 +223,8 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
         if name == "ismc_bl_plus_kmax":
             # the variant with its MPC off and k held at k_max (Table 2), everything else its own: what
             # the variant's online gains are worth (docs/findings.md)
-            pc = dataclasses.replace(pc, sliding=dataclasses.replace(pc.sliding, k_fixed=pc.mpc.k_max),
-                                     mpc=dataclasses.replace(pc.mpc, enabled=False))
-        c = MPFISMC(pc, control_period_s, fuzzy=None, mpc=mpc if name == "mpfismc_bl_plus" else None, name=name)
+            pc, mpc = fixed_gains(pc, pc.mpc.k_max.as_tuple(), fuzzy=True), None
+        c = MPFISMC(pc, control_period_s, fuzzy=None, mpc=mpc, name=name)
         if cfg.design.applied_for == "attitude" and cfg.inner_loop.enabled and cfg.plus.predict:
             # on an autopilot's inner loop: fly on the state predicted over the commands in flight,
             # the model's residual fed forward (control/prediction.py; paper fidelity: improved-variant)
