@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import re
 import shlex
 from pathlib import Path
@@ -251,11 +252,17 @@ def _check_python(where: str, root: Path, args: list[str]) -> list[str]:
 
 # ---------------------------------------------------------------------------------------- fidelity
 def source_files(root: Path, exts: tuple[str, ...] = (".py",)) -> list[Path]:
+    """The project's files with these suffixes; SKIP_DIRS are pruned, not walked (a venv or asv's
+    environments hold tens of thousands of files)."""
     out = []
-    for p in root.rglob("*"):
-        if p.suffix in exts and p.is_file() and not (set(p.relative_to(root).parts) & SKIP_DIRS):
-            if p.relative_to(root).parts[0] != "tests" or p.name != "test_docs.py":
-                out.append(p)
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = [d for d in dirnames if d not in SKIP_DIRS]
+        here = Path(dirpath)
+        for name in filenames:
+            p = here / name
+            if p.suffix in exts and p.is_file():
+                if p.relative_to(root).parts[0] != "tests" or p.name != "test_docs.py":
+                    out.append(p)
     return sorted(out)
 
 

@@ -546,13 +546,14 @@ def test_moving_plan_is_the_optimum_of_its_linearised_cost():
         ss, gg = mpc.predict_moving(s[ch], d[ch], k_prev[ch], BETA[ch])
 
         def cost(k0, k1):
+            """The linearised cost; scalars or arrays (the grid as one array expression)."""
             plan = (k0, k1)
             sj = [ss[j] + sum(gg[j][m] * (plan[m] - k_prev[ch]) for m in range(2)) for j in range(1, len(ss))]
             w = [1.0, cfg.horizon - 1.0]
             return (cfg.mu_s * sum(v * v for v in sj) + cfg.mu_k * ((k0 - k_prev[ch]) ** 2 + (k1 - k0) ** 2)
                     + cfg.mu_effort * (w[0] * k0 * k0 + w[1] * k1 * k1))
         grid = np.linspace(lo[ch], hi[ch], 281)
-        c = np.array([[cost(a, b) for b in grid] for a in grid])
+        c = cost(grid[:, None], grid[None, :])
         i, j = np.unravel_index(np.argmin(c), c.shape)
         assert mpc.plan[ch] == pytest.approx((grid[i], grid[j]), abs=(hi[ch] - lo[ch]) / 280 + 1e-6)
         assert cost(*mpc.plan[ch]) <= c.min() + 1e-9

@@ -80,18 +80,15 @@ def scan_fit(t_cmd, u_cmd, t_meas, y_meas, t0, t1, max_delay_ms=150, pre_ms=400)
     base = int(round(pre_ms))
     sst = float(np.sum((ym - ym.mean()) ** 2))
     best = None
-    an_cache = {}
     for d in range(0, max_delay_ms + 1):
         ud = ug[base - d:base - d + n]
 
         def cost(tau_ms, ud=ud):
             a = math.exp(-1.0 / tau_ms)
             yf = lfilter([0.0, 1.0 - a], [1.0, -a], ud)
-            an = an_cache.get(a)
-            if an is None:
-                an = an_cache[a] = a ** np.arange(n)
-            e = (yf + y0 * an)[im] - ym
-            s = (1.0 - an)[im]
+            an = a ** im                  # a^k at the measurement instants only
+            e = yf[im] + y0 * an - ym
+            s = 1.0 - an
             ss = float(np.dot(s, s))
             off = -float(np.dot(s, e)) / ss if ss > 0 else 0.0
             r = e + off * s
@@ -102,7 +99,6 @@ def scan_fit(t_cmd, u_cmd, t_meas, y_meas, t0, t1, max_delay_ms=150, pre_ms=400)
         c = cost(math.exp(res.x))
         if best is None or c < best[0]:
             best = (c, d, math.exp(res.x))
-        an_cache.clear()
     c, d, tau = best
     return tau, float(d), math.sqrt(c / len(ym)), 1.0 - c / sst
 
@@ -189,6 +185,12 @@ def _print(rows):
         print(f"{q:58s} {r:9.3f} {s:9.3f} {100 * e:6.1f}% {100 * TOL:8.0f}%{mark}")
 
 
+# the fits on one worker (make test: --dist loadgroup), so that the retuned-gains test reads them
+# from _FITS instead of making three of them again
+FITS_GROUP = pytest.mark.xdist_group("ardupilot_fits")
+
+
+@FITS_GROUP
 @pytest.mark.parametrize("name", RECORDS)
 def test_inner_loop_replay(ref, name):
     """The record's setpoints replayed open loop: the attitude's RMS difference per axis, the first
@@ -223,6 +225,7 @@ def test_inner_loop_replay(ref, name):
     assert ok, "a fit outside its tolerance (table above)"
 
 
+@FITS_GROUP
 def test_retuned_gains_move_the_fit_as_recorded(ref):
     """Changing ATC_RAT_*_P moves the fitted delay the way the records do: half → longer, double →
     shorter than stock, roll and pitch (the fits of ``test_inner_loop_replay``, made again if it
