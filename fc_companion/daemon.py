@@ -45,7 +45,7 @@ from .runtime.readiness import Readiness, effective_rate_hz
 from .runtime.stream_rates import StreamRates
 from .runtime.state_file import VehicleState
 from .runtime.records import CSV_COLUMNS, Records
-from .datatypes import Command, Reference
+from .datatypes import Command, Reference, make_reference
 from .vehicle import VehicleView
 
 log = logging.getLogger("fc_companion.daemon")
@@ -431,7 +431,7 @@ class Daemon:
         a = m.anchor
         if a != (0.0, 0.0, 0.0):
             p = ref.pos_m
-            ref = Reference(ref.t_s, (p[0] + a[0], p[1] + a[1], p[2] + a[2]), ref.vel_m_s, ref.acc_m_s2,
+            ref = make_reference(ref.t_s, (p[0] + a[0], p[1] + a[1], p[2] + a[2]), ref.vel_m_s, ref.acc_m_s2,
                             ref.yaw_rad, ref.yaw_rate_rad_s, ref.yaw_acc_rad_s2)
         return ref
 

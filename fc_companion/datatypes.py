@@ -77,3 +77,29 @@ class Command:
     ang_acc_rad_s2: Vec3        # u_φ, u_θ, u_ψ
     diag: ControlDiagnostics | None = field(default=None, compare=False)
     attitude_q: Quat | None = None
+
+
+# ---------------------------------------------------------------- fast construction
+# A frozen dataclass's __init__ sets each field through object.__setattr__ (a name lookup and the
+# frozen check per field): ~2 µs per object, and a tick builds four (the state, the reference, the
+# diagnostics, the command). These constructors build the same objects (equal, same repr, frozen
+# afterwards) through the slots' own descriptors, positionally and with every field given; the
+# code is generated per class as dataclasses generates its __init__.
+
+def fast_constructor(cls):
+    """``make(*every field in order) -> cls`` for a frozen, slotted dataclass ``cls``."""
+    names = tuple(cls.__dataclass_fields__)
+    ns = {"_new": object.__new__, "_cls": cls}
+    ns.update({f"_set_{n}": cls.__dict__[n].__set__ for n in names})
+    body = "\n".join(f"    _set_{n}(o, {n})" for n in names)
+    exec(f"def make({', '.join(names)}):\n    o = _new(_cls)\n{body}\n    return o\n", ns)
+    make = ns["make"]
+    make.__name__ = make.__qualname__ = f"make_{cls.__name__}"
+    make.__doc__ = f"``{cls.__name__}(...)`` with every field given, built in a fraction of its __init__'s time."
+    return make
+
+
+make_state = fast_constructor(VehicleState)
+make_reference = fast_constructor(Reference)
+make_diagnostics = fast_constructor(ControlDiagnostics)
+make_command = fast_constructor(Command)

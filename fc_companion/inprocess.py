@@ -28,7 +28,7 @@ from fc_sim.plant import Plant, PlantConfig
 from .config import ControllerConfig
 from .control.baselines import CONTROLLER_NAMES, make_controller
 from .trajectory import TrajectoryConfig, make_trajectory
-from .datatypes import VehicleState
+from .datatypes import make_state
 
 log = logging.getLogger(__name__)
 
@@ -190,7 +190,7 @@ def fly(sc: ScenarioConfig, controller_name: str, effects: LoopEffects | None = 
             eul = tuple(eul[k] + sigma[2] * n[6 + k] for k in range(3))
             rates = tuple(rates[k] + sigma[3] * n[9 + k] for k in range(3))
         ref = traj(t)
-        state = VehicleState(t, pos, vel, eul, rates)
+        state = make_state(t, pos, vel, eul, rates)
         t0 = perf()
         try:
             cmd = ctrl.update(t, state, ref)
@@ -375,7 +375,7 @@ def fly_firmware(sim_config, controller, traj, duration_s: float, *, control_per
         t = ap.t_s - t0
         pos, vel, eul, rates = firmware_state(ap)
         ref = traj(t)
-        cmd = controller.update(t, VehicleState(t, pos, vel, eul, rates), ref)
+        cmd = controller.update(t, make_state(t, pos, vel, eul, rates), ref)
         q = cmd.attitude_q if getattr(cmd, "attitude_q", None) is not None else euler_to_quat(*cmd.attitude_rad)
         queue.append((q, min(max(cmd.thrust_n / mg * ap.hover_thrust, 0.0), 1.0)))
         if len(queue) > delay_ticks:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 from fc_common.schema import param
 
-from .datatypes import Reference
+from .datatypes import Reference, make_reference
 
 FOUR_PI = 4.0 * math.pi
 
@@ -105,7 +105,7 @@ class PaperTrajectory:
         else:
             e = math.exp(-0.2 * t + 8.944)
             z, vz, az = e, -0.2 * e, 0.04 * e
-        return Reference(t, (x, y, z), (vx, vy, vz), (ax, ay, az), 0.0, 0.0, 0.0)
+        return make_reference(t, (x, y, z), (vx, vy, vz), (ax, ay, az), 0.0, 0.0, 0.0)
 
 
 class HoverTrajectory:
@@ -114,7 +114,7 @@ class HoverTrajectory:
         self._yaw = cfg.yaw_rad
 
     def __call__(self, t: float) -> Reference:
-        return Reference(t, self._pos, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), self._yaw, 0.0, 0.0)
+        return make_reference(t, self._pos, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), self._yaw, 0.0, 0.0)
 
 
 def _min_jerk(tau: float) -> tuple[float, float, float]:
@@ -162,7 +162,7 @@ class WaypointTrajectory:
     def __call__(self, t: float) -> Reference:
         if t >= self.duration_s:
             p, yaw = self._final
-            return Reference(t, p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), yaw, 0.0, 0.0)
+            return make_reference(t, p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), yaw, 0.0, 0.0)
         i = max(0, bisect.bisect_right(self._starts, t) - 1)
         t0, t1, p0, p1, yaw0, dyaw = self._segments[i]
         dur = t1 - t0
@@ -173,7 +173,7 @@ class WaypointTrajectory:
         d = (p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2])
         yaw = yaw0 + s * dyaw
         yaw = math.atan2(math.sin(yaw), math.cos(yaw))
-        return Reference(t, (p0[0] + s * d[0], p0[1] + s * d[1], p0[2] + s * d[2]),
+        return make_reference(t, (p0[0] + s * d[0], p0[1] + s * d[1], p0[2] + s * d[2]),
                          (ds * d[0], ds * d[1], ds * d[2]), (dds * d[0], dds * d[1], dds * d[2]),
                          yaw, ds * dyaw, dds * dyaw)
 
@@ -196,8 +196,8 @@ class HelixTrajectory:
         acc = (-r * w * w * c, -r * w * w * s, 0.0)
         if self._tangent and r > 0.0 and w != 0.0:
             yaw = math.atan2(vel[1], vel[0])
-            return Reference(t, pos, vel, acc, yaw, w, 0.0)
-        return Reference(t, pos, vel, acc, 0.0, 0.0, 0.0)
+            return make_reference(t, pos, vel, acc, yaw, w, 0.0)
+        return make_reference(t, pos, vel, acc, 0.0, 0.0, 0.0)
 
 
 def make_trajectory(cfg: TrajectoryConfig, start_pos_m: tuple[float, float, float] | None = None,
@@ -233,7 +233,7 @@ class Shifted:
 
     def __call__(self, t: float) -> Reference:
         r = self.inner(self.t0_s + t)
-        return Reference(t, r.pos_m, r.vel_m_s, r.acc_m_s2, r.yaw_rad, r.yaw_rate_rad_s, r.yaw_acc_rad_s2)
+        return make_reference(t, r.pos_m, r.vel_m_s, r.acc_m_s2, r.yaw_rad, r.yaw_rate_rad_s, r.yaw_acc_rad_s2)
 
 
 class Prelude:
@@ -279,7 +279,7 @@ class Prelude:
     def __call__(self, t: float) -> Reference:
         if t >= self.prelude_s:
             r = self.inner(t - self.prelude_s)
-            return Reference(t, r.pos_m, r.vel_m_s, r.acc_m_s2, r.yaw_rad, r.yaw_rate_rad_s, r.yaw_acc_rad_s2)
+            return make_reference(t, r.pos_m, r.vel_m_s, r.acc_m_s2, r.yaw_rad, r.yaw_rate_rad_s, r.yaw_acc_rad_s2)
         for i, (t0, t1, p0, p1, _label) in enumerate(self._legs):
             if t < t1:
                 break
@@ -292,6 +292,6 @@ class Prelude:
         last = i == len(self._legs) - 1
         dyaw = math.atan2(math.sin(self._yaw1 - self._yaw0), math.cos(self._yaw1 - self._yaw0)) if last else 0.0
         yaw = self._yaw0 + (s * dyaw if last else 0.0)
-        return Reference(t, (p0[0] + s * d[0], p0[1] + s * d[1], p0[2] + s * d[2]),
+        return make_reference(t, (p0[0] + s * d[0], p0[1] + s * d[1], p0[2] + s * d[2]),
                          (ds * d[0], ds * d[1], ds * d[2]), (dds * d[0], dds * d[1], dds * d[2]),
                          math.atan2(math.sin(yaw), math.cos(yaw)), ds * dyaw, dds * dyaw)

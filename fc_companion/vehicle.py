@@ -22,7 +22,7 @@ from fc_common.frames import ned_to_paper, quat_ned_to_paper, quat_to_euler
 from fc_common.params import decode_param_value, param_id_text
 
 from .link import M
-from .datatypes import VehicleState
+from .datatypes import VehicleState, make_state
 
 MAV_AUTOPILOT_INVALID = 8
 MAV_TYPE_GCS = 6
@@ -304,7 +304,7 @@ class VehicleView:
         # velocity is in the child frame (body FRD) as PX4 sends it: rotate into the world (paper)
         vb = (m.vx, -m.vy, -m.vz)
         vel = vb if m.child_frame_id in _WORLD_FRAMES else _rotate(q, vb)
-        st = VehicleState(stamp_ms / 1000.0, (m.x, -m.y, -m.z), vel, quat_to_euler(q),
+        st = make_state(stamp_ms / 1000.0, (m.x, -m.y, -m.z), vel, quat_to_euler(q),
                           (m.rollspeed, -m.pitchspeed, -m.yawspeed))
         self.sample = StateSample(st, stamp_ms, rx)
         if self.clock is not None:
@@ -359,7 +359,7 @@ class VehicleView:
             self.counters["bad_quaternion"] += 1
             return []
         q = tuple(c / n for c in q)
-        st = VehicleState(stamp / 1000.0, ned_to_paper(p[1]), ned_to_paper(p[2]), quat_to_euler(q),
+        st = make_state(stamp / 1000.0, ned_to_paper(p[1]), ned_to_paper(p[2]), quat_to_euler(q),
                           ned_to_paper(a[2]))
         self.sample = StateSample(st, stamp, max(a[3], p[3]))
         return ["state"]

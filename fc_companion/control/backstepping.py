@@ -25,7 +25,7 @@ import math
 from fc_common.frames import body_rates_from_euler, quat_to_euler, wrap_pi
 
 from ..config import BacksteppingConfig, Channels, ControllerConfig
-from ..datatypes import Command, ControlDiagnostics, Reference, VehicleState
+from ..datatypes import Command, Reference, VehicleState, make_command, make_diagnostics
 from .allocation import bodyz_to_attitude, invert_thrust, thrust_direction
 from .attitude_reference import FilteredAttitude
 from .sliding import integrate
@@ -134,7 +134,7 @@ class IntegralBackstepping:
         rates = tuple(min(max(rates[i], -rmax[i]), rmax[i]) for i in range(3))
         att_q = bodyz_to_attitude(*thrust_direction(phid, thd, psi), ref.yaw_rad)
         err = tuple(-c[0] for c in chans)              # actual − desired (eq. 22), as the records have it
-        diag = ControlDiagnostics(err, ZERO6, ZERO6, ZERO6, tuple(u_t) + tuple(u_r), "off", 0,
-                                  ta.thrust_saturated, ta.tilt_saturated, any(sat))
-        cmd = Command(t, ta.thrust_n, quat_to_euler(att_q), rates, torque, tuple(u_r), diag, att_q)
+        diag = make_diagnostics(err, ZERO6, ZERO6, ZERO6, tuple(u_t) + tuple(u_r), "off", 0,
+                                ta.thrust_saturated, ta.tilt_saturated, any(sat))
+        cmd = make_command(t, ta.thrust_n, quat_to_euler(att_q), rates, torque, tuple(u_r), diag, att_q)
         return self._guard.commit(t, state, cmd)

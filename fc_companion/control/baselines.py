@@ -14,7 +14,7 @@ import dataclasses
 from fc_common.frames import body_rates_from_euler, quat_to_euler, wrap_pi
 
 from ..config import LEE_2010_GAINS, Channels, ControllerConfig, PidConfig
-from ..datatypes import Command, ControlDiagnostics, Reference, VehicleState
+from ..datatypes import Command, Reference, VehicleState, make_command, make_diagnostics
 from .allocation import bodyz_to_attitude, invert_thrust, thrust_direction
 from .mpfismc import MPFISMC, check_inputs
 
@@ -169,12 +169,12 @@ class CascadedPid:
         self._ts_prev = ts
         e_att = (phi - ta.roll_rad, theta - ta.pitch_rad, wrap_pi(psi - ref.yaw_rad))
         zero6 = (0.0,) * 6
-        diag = ControlDiagnostics(tuple(err) + e_att, zero6, zero6, zero6, tuple(acc) + tuple(u_rot), "off", 0,
-                                  ta.thrust_saturated, ta.tilt_saturated, any(sat_rot))
+        diag = make_diagnostics(tuple(err) + e_att, zero6, zero6, zero6, tuple(acc) + tuple(u_rot), "off", 0,
+                                ta.thrust_saturated, ta.tilt_saturated, any(sat_rot))
         # attitude-mode setpoint: the thrust direction with the yaw reference (bodyzToAttitude); the
         # torque law above tracks the reduced attitude (roll/pitch at the measured yaw) and yaw apart
         att_q = bodyz_to_attitude(*thrust_direction(ta.roll_rad, ta.pitch_rad, psi), ref.yaw_rad)
-        cmd = Command(t, ta.thrust_n, quat_to_euler(att_q), tuple(rsp), torque, tuple(u_rot), diag, att_q)
+        cmd = make_command(t, ta.thrust_n, quat_to_euler(att_q), tuple(rsp), torque, tuple(u_rot), diag, att_q)
         self._last_cmd = cmd
         return cmd
 

@@ -43,7 +43,7 @@ import math
 from fc_common.frames import body_rates_from_euler, euler_to_quat, quat_to_euler, wrap_pi
 
 from ..config import ControllerConfig, IndiConfig
-from ..datatypes import Command, ControlDiagnostics, Reference, VehicleState
+from ..datatypes import Command, Reference, VehicleState, make_command, make_diagnostics
 from .allocation import SecondOrderFilter, bodyz_to_attitude, invert_thrust, thrust_direction
 from .rotations import quat_error_vector, reduced_attitude
 from .tick import SampleGuard
@@ -221,9 +221,9 @@ class IndiController:
             w_ref_b = w_ref
         rate_cmd = tuple(min(max(w_ref_b[i], -rmax[i]), rmax[i]) for i in range(3))
         err = ex + (phi - phid, theta - thd, wrap_pi(psi - ref.yaw_rad))
-        diag = ControlDiagnostics(err, ZERO6, ZERO6, ZERO6, a_ref + tuple(nu), "off", 0,
-                                  ta.thrust_saturated, ta.tilt_saturated, tq_sat)
-        cmd = Command(t, ta.thrust_n, quat_to_euler(q_d), rate_cmd, torque, ang, diag, q_d)
+        diag = make_diagnostics(err, ZERO6, ZERO6, ZERO6, a_ref + tuple(nu), "off", 0,
+                                ta.thrust_saturated, ta.tilt_saturated, tq_sat)
+        cmd = make_command(t, ta.thrust_n, quat_to_euler(q_d), rate_cmd, torque, ang, diag, q_d)
         return self._guard.commit(t, state, cmd)
 
     def _adapt(self, before) -> None:

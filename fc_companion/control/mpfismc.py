@@ -21,7 +21,7 @@ import math
 from fc_common.frames import quat_to_euler, wrap_pi
 
 from ..config import ControllerConfig
-from ..datatypes import Command, ControlDiagnostics, Reference, VehicleState
+from ..datatypes import Command, Reference, VehicleState, make_command, make_diagnostics
 from .allocation import SecondOrderFilter, bodyz_to_attitude, invert_thrust, thrust_direction
 from .gains_mpc import estimate_disturbance
 from .sliding import integrate, sat  # noqa: F401 (inlined in the tick; kept for importers)
@@ -342,11 +342,11 @@ class MPFISMC:
         # Sending (φ_d, θ_d, ψ_ref) instead would rotate the horizontal thrust by ψ_ref − ψ (paper fidelity: attitude-setpoint).
         att_q = bodyz_to_attitude(*thrust_direction(phid, thd, psi), ref.yaw_rad)
 
-        diag = ControlDiagnostics(
+        diag = make_diagnostics(
             (ex, ey, ez, ephi, eth, epsi), (sx, sy, sz, sphi, sth, spsi), k, (lam[0], lam[1], lam[2], lphi, lth, lpsi),
             (ux, uy, uz, uphi, uth, upsi), self._mpc_status, 0 if self._mpc is None else self._mpc.failures,
             thrust_sat, tilt_sat, sat_phi or sat_th or sat_psi)
-        cmd = Command(t, thrust_n, quat_to_euler(att_q), rates, torque, (uphi, uth, upsi), diag, att_q)
+        cmd = make_command(t, thrust_n, quat_to_euler(att_q), rates, torque, (uphi, uth, upsi), diag, att_q)
         self._last_cmd = cmd
         return cmd
 

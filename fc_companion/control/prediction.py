@@ -32,7 +32,7 @@ from collections import deque
 from fc_common.frames import body_rates_from_euler, wrap_pi
 
 from ..config import InnerLoopConfig
-from ..datatypes import Command, VehicleState
+from ..datatypes import Command, VehicleState, make_state
 
 __all__ = ["StatePredictor"]
 
@@ -98,7 +98,7 @@ class StatePredictor:
         phi, theta, psi = att[0], att[1], att[2]
         t_end = state.t_s + horizon_s
         if self.output == "torque":
-            return VehicleState(t_end, tuple(pos), tuple(vel), (phi, theta, wrap_pi(psi)), tuple(omega))
+            return make_state(t_end, tuple(pos), tuple(vel), (phi, theta, wrap_pi(psi)), tuple(omega))
         tau, d = self.model.tau_s, self.model.delay_s
         rates_e = []
         for i in range(3):
@@ -106,7 +106,7 @@ class StatePredictor:
             err = wrap_pi(c - att[i]) if i == 2 else c - att[i]
             rates_e.append(err / tau[i])
         body = body_rates_from_euler(phi, theta, *rates_e)
-        return VehicleState(t_end, tuple(pos), tuple(vel), (phi, theta, wrap_pi(psi)), body)
+        return make_state(t_end, tuple(pos), tuple(vel), (phi, theta, wrap_pi(psi)), body)
 
     def _integrate(self, state: VehicleState, horizon_s: float, link_delay_s: float, thrust0: float):
         m, g, b = self.m, self.g, self._bias
@@ -240,7 +240,7 @@ class PredictedController:
         h = self.horizon_s()
         pred = self.predictor.predict(state, h, self.link_delay_s)
         if h > 0.0:
-            pred = VehicleState(state.t_s, pred.pos_m, pred.vel_m_s, pred.euler_rad, pred.body_rate_rad_s)
+            pred = make_state(state.t_s, pred.pos_m, pred.vel_m_s, pred.euler_rad, pred.body_rate_rad_s)
         b = self.predictor.bias_m_s2 if self.bias_feedforward else (0.0, 0.0, 0.0)
         r = self.reference_at(ref.t_s + h) if (self.reference_at is not None and h > 0.0) else None
         if r is not None:

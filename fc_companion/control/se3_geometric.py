@@ -39,7 +39,7 @@ import math
 from fc_common.frames import quat_to_euler, rotation_matrix, wrap_pi
 
 from ..config import ControllerConfig, Se3Config
-from ..datatypes import Command, ControlDiagnostics, Reference, VehicleState
+from ..datatypes import Command, Reference, VehicleState, make_command, make_diagnostics
 from .allocation import SecondOrderFilter, bodyz_to_attitude, invert_thrust, thrust_direction
 from .rotations import attitude_error, columns, cross, dot, mat_t, matmul, matvec, norm, reduced_attitude
 from .tick import SampleGuard
@@ -182,7 +182,7 @@ class GeometricSE3:
         att_q = bodyz_to_attitude(b3d[0], b3d[1], b3d[2], ref.yaw_rad)
         phid, thd = reduced_attitude(b3d, psi)
         err = ex + (phi - phid, theta - thd, wrap_pi(psi - ref.yaw_rad))
-        diag = ControlDiagnostics(err, ZERO6, ZERO6, ZERO6, acc + tuple(ang), "off", 0,
-                                  thrust_sat, ta.tilt_saturated, tq_sat)
-        cmd = Command(t, f, quat_to_euler(att_q), rates, torque, tuple(ang), diag, att_q)
+        diag = make_diagnostics(err, ZERO6, ZERO6, ZERO6, acc + tuple(ang), "off", 0,
+                                thrust_sat, ta.tilt_saturated, tq_sat)
+        cmd = make_command(t, f, quat_to_euler(att_q), rates, torque, tuple(ang), diag, att_q)
         return self._guard.commit(t, state, cmd)
