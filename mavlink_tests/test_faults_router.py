@@ -27,7 +27,7 @@ import pytest
 
 from fc_common.paths import bundled_config
 from fc_companion.analysis.mission_figures import mission_figures, read_rows
-from fc_testbed.faults import ARDUPILOT_FAST_BOOT, FAST_LAND, MAVPROXY, daemon_frames, sim_tlog, start_mission
+from fc_testbed.faults import FAST_LAND, MAVPROXY, daemon_frames, sim_tlog, start_mission
 from fc_testbed.harness import AUTOPILOT_NICE, DAEMON_NICE
 
 pytestmark = [pytest.mark.e2e]
@@ -43,12 +43,13 @@ PERSONALITIES = [
 THROTTLE_ROW = ("px4_attitude_position", "sim", "companion")
 # autopilots whose stream groups a router's REQUEST_DATA_STREAM resets (ArduPilot's way)
 GROUPS = {"ardupilot"}
-# what a row needs beyond its configs: the ArduPilot personality boots on the shortened timeline
-# (the recorded milestones in order, the EKF on GPS at 4.5 s instead of 41.6 s: MAVProxy's requests on
-# connecting and every 15 s then fall in the flight itself) at twice real time (its clock; the daemon
-# follows the autopilot's)
+# what a row needs beyond its configs: the ArduPilot personality boots as recorded (position 41.6 s
+# after boot) at twice real time (its clock; the daemon follows the autopilot's). Not on the shortened
+# boot of the inner-loop tests: MAVProxy downloads the autopilot's 1354 parameters when it connects,
+# which the recorded boot covers; on the shortened one the download overlapped the flight and, in a
+# loaded suite, the state forwarded late took the square's start out of the envelope (4.11 m)
 EXTRA = {"px4_attitude_position": {"daemon": {"link": {"state_source": "attitude_position"}}},
-         "ardupilot": {"sim_speedup": 2.0, "sim_sets": ARDUPILOT_FAST_BOOT}}
+         "ardupilot": {"sim_speedup": 2.0}}
 
 
 def _trajectory(path: Path) -> Path:
