@@ -65,13 +65,14 @@ def test_restart_in_flight_follows_on_airborne(procs, tmp_path, policy, record_p
     record_property("restart", json.dumps({"policy": policy, "rc": rc, "reason": s2.get("reason"),
                                            "flown_before_kill_s": t_flown}))
     if policy == "refuse":
-        assert rc == 3 and "mission.on_airborne is refuse" in s2["reason"], (rc, log2[-2000:])
+        # the messages as text: pytest shows a string whole, a tuple's repr cut short
+        assert rc == 3 and "mission.on_airborne is refuse" in s2["reason"], f"exit {rc}\n{log2[-2000:]}"
         # nothing commanded: after the kill, no command, parameter write or setpoint from a daemon
         last_first = max(f.t_s for f in daemon_frames(frames, "SET_ATTITUDE_TARGET"))
         late = _commands_from(frames, last_first + 0.001)
         assert not late, [(f.t_s, f.msg.get_type()) for f in late[:5]]
         return
-    assert rc == 0 and s2["reason"] == "mission flown; landed", (rc, log2[-3000:])
+    assert rc == 0 and s2["reason"] == "mission flown; landed", f"exit {rc}: {s2.get('reason')}\n{log2[-3000:]}"
     assert "the autopilot's own failsafe after the last daemon stopped answering" in log2, log2[-3000:]
     fl = s2["flight"]
     main = [r for r in open(ddir2 / "flight.csv").read().splitlines()[1:] if r.endswith(",main")]

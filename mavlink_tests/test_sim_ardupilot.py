@@ -51,6 +51,7 @@ class Client:
         self.heartbeats = True                             # 1 Hz HEARTBEAT + TIMESYNC, as the daemon
         self._last_hb = 0.0
         self.last_hb_ms = None
+        self.timesync_sent: list[float] = []               # sim ms of the client's TIMESYNC requests
 
     def sim_ms(self, wall: float) -> float | None:
         if self._anchor is None:
@@ -67,6 +68,8 @@ class Client:
                 self.send(APM.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
                 self.send(APM.MAVLink_timesync_message(0, int(now * 1e9)))
                 self.last_hb_ms = self.sim_ms(now)
+                if self.last_hb_ms is not None:
+                    self.timesync_sent.append(self.last_hb_ms)
             left = min(deadline - now, 0.2 / SPEEDUP)
             if deadline - now <= 0:
                 return
@@ -121,6 +124,30 @@ def _rates(log, t0: float, t1: float) -> dict[int, float]:
         span_s = (max(ts) - min(ts)) / 1000.0
         out[k] = (len(ts) - 1) / span_s if len(ts) >= 3 and span_s > 0 else len(ts) / ((t1 - t0) / 1000.0)
     return out
+
+
+M_TIMESYNC = 111
+
+
+def _timesync_rate(c: "Client", t0: float, t1: float) -> float | None:
+    """The autopilot's TIMESYNC in [t0, t1) as the record's daemon would have seen it: its answers
+    (tc1 ≠ 0) follow the client's requests, which a starved test process sends late (seen on a
+    loaded machine: 4.2 s of sim time without one), so they are counted per request sent in the
+    window, at the record's 1 Hz of requests; its own requests (tc1 = 0) per second of the window."""
+    sent = [t for t in c.timesync_sent if t0 <= t < t1]
+    ts = [m for t, m in c.log if t is not None and t0 <= t < t1 and m.get_type() == "TIMESYNC"]
+    if not sent:
+        return None
+    answers = sum(1 for m in ts if m.tc1 != 0)
+    own = sum(1 for m in ts if m.tc1 == 0)
+    return answers / len(sent) * 1.0 + own / ((t1 - t0) / 1000.0)
+
+
+def _per_request(sim: dict[int, float], c: "Client", t0: float, t1: float) -> None:
+    """TIMESYNC's rate in ``sim`` (from :func:`_rates`) replaced by :func:`_timesync_rate` where both exist."""
+    rate = _timesync_rate(c, t0, t1) if M_TIMESYNC in sim else None
+    if rate is not None:
+        sim[M_TIMESYNC] = rate
 
 
 def _ref_rates(window: dict) -> dict[int, float]:
@@ -234,6 +261,7 @@ def test_ardupilot_personality_against_the_records(procs, tmp_path):
     t_a0 = lpn_first + 200
     t_a1 = t_a0 + 5000
     sim_a = _rates(log, t_a0, t_a1)
+    _per_request(sim_a, c, t_a0, t_a1)
     ref_a = _ref_rates(REF["streams"]["square_still"]["windows"]["flight"])
     _compare_rates(table, "with the daemon's SET_MESSAGE_INTERVALs", ref_a, sim_a, (t_a1 - t_a0) / 1000.0)
     # ---------------------------------------------------------------- parameters: the daemon's reads and writes
@@ -253,6 +281,7 @@ def test_ardupilot_personality_against_the_records(procs, tmp_path):
     c.pump(5.6 / SPEEDUP)
     t_b0, t_b1 = t_req + 500, t_req + 5000
     sim_b = _rates(c.log, t_b0, t_b1)
+    _per_request(sim_b, c, t_b0, t_b1)
     ref_b = _ref_rates(REF["streams"]["behind_mavproxy"]["windows"]["after_drop"])
     _compare_rates(table, "after REQUEST_DATA_STREAM ALL 4 Hz", ref_b, sim_b, (t_b1 - t_b0) / 1000.0)
     # ---------------------------------------------------------------- the commands the daemon sends

@@ -599,6 +599,31 @@ def left_in(custom_mode: int, mode: str, target_system: int = 1) -> None:
                                                             12.0, "", 1, "a hand-back"))
 
 
+@pytest.mark.parametrize("answered", [True, False], ids=["failsafe-read", "failsafe-unread"])
+def test_airborne_restart_in_the_failsafe_mode_needs_the_failsafe_parameter(answered):
+    """A restart over a vehicle the last daemon flew in OFFBOARD, now in HOLD (PX4's offboard-loss
+    action COM_OBL_RC_ACT = 5): taken with the parameter read; refused without it, and the reason says
+    it is the parameter, not a pilot's choice, that decided."""
+    from fc_companion.runtime import state_file as sf
+    sf.write(sf.default_path(1), sf.VehicleRecord(1, "flying", OFFBOARD, "OFFBOARD", True, 30.0, 12.0, "", None,
+                                                  "flying"))
+    ap = FakeAutopilot()
+    assert ap.custom_mode == HOLD and ap.armed and ap.landed == M.MAV_LANDED_STATE_IN_AIR
+    if not answered:
+        del ap.params["COM_OBL_RC_ACT"]
+    d, ap, clock = make({"mission": {"on_airborne": "engage", "param_timeout_s": 1.0}}, autopilot=ap)
+    ap.heartbeat()
+    fly(d, ap, clock, 3.0)
+    asked = [m for m in ap.of_type("PARAM_REQUEST_READ") if m.param_id == "COM_OBL_RC_ACT"]
+    assert asked
+    if answered:
+        assert d.exit_code is None and d.phase != Phase.PREPARE, (d.phase, d.exit_reason)
+    else:
+        assert d.exit_code == 3 and "COM_OBL_RC_ACT not read within 1 s" in d.exit_reason, d.exit_reason
+        assert "a pilot's" not in d.exit_reason
+        assert not setpoints(ap) and not ap.commands(M.MAV_CMD_DO_SET_MODE)
+
+
 def test_ardupilot_sets_guid_options_or_refuses():
     left_in(2, "ALT_HOLD")
     ap = FakeAutopilot(autopilot=M.MAV_AUTOPILOT_ARDUPILOTMEGA)

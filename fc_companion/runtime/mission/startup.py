@@ -130,6 +130,11 @@ class StartUp:
             return False, f"not the mode the last daemon left it in ({rec.mode}): a pilot's or a ground station's choice"
         if not final:
             return None, ""
+        unread = [p for p in dl.companion_loss_params if p not in v.params]
+        if unread:
+            # refused all the same, but for what it is: the failsafe could not be told, not a pilot's choice
+            return False, (f"its failsafe for a silent companion unknown ({', '.join(unread)} not read within "
+                           f"{self.cfg.mission.param_timeout_s:g} s): not taken for the autopilot's own")
         failsafe = dl.companion_loss_modes(v.params)
         if rec is not None:
             if mode in failsafe:
