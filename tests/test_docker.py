@@ -30,6 +30,7 @@ REPO = Path(__file__).resolve().parent.parent
 TOOLS = ("podman", "buildah", "mmdebstrap")
 MISSING = [t for t in TOOLS if shutil.which(t) is None]
 IMAGE = "localhost/fc-companion:test"
+BUILD_STAGE = "localhost/fc-companion-build:test"       # the Dockerfile's build stage: its layers are the next build's cache
 CACHE = Path(os.environ.get("FC_DOCKER_CACHE", Path.home() / ".cache" / "fc-docker"))
 
 pytestmark = [pytest.mark.docker, pytest.mark.slow, pytest.mark.timeout(1800),
@@ -118,8 +119,14 @@ def build_image(tmp: Path) -> str:
     t0 = time.monotonic()
     base = base_image()
     t1 = time.monotonic()
-    _check(["podman", "build", "--isolation", "chroot", *_trust_args(tmp), "--build-arg", f"BASE={base}",
-            "-t", IMAGE, str(REPO)], timeout=1500)
+    build = ["podman", "build", "--isolation", "chroot", *_trust_args(tmp), "--build-arg", f"BASE={base}"]
+    _check([*build, "-t", IMAGE, str(REPO)], timeout=1500)
+    # the build stage tagged as well (every step from the cache: seconds). Untagged, its layers are
+    # dangling once the image is built, and the fixture's prune removed them: the next run reinstalled
+    # every dependency (pip, ~700 MB) where its cached layer would do; the suite's last minutes waited
+    # on that build. Tagged, the dependencies' layer stays until pyproject.toml, the lock or the base
+    # (one a day) changes, and the prune removes only what a newer build replaced.
+    _check([*build, "--target", "build", "-t", BUILD_STAGE, str(REPO)], timeout=600)
     t2 = time.monotonic()
     print(f"\ndocker: base image {t1 - t0:.1f} s, build {t2 - t1:.1f} s")
     return IMAGE
