@@ -40,12 +40,6 @@ SIM_RIGID = bundled_config("sim.yaml")
 SIM_PAPER = bundled_config("sim_paper.yaml")
 # quick landings: the tests do not need PX4's 2 s on the ground before the auto-disarm
 FAST_LAND = ("firmware.land.disarm_after_s=0.3",)
-# the ArduPilot personality's recorded boot (EKF on GPS 41.6 s after boot), its milestones compressed
-# with their order kept (EKF on GPS at 4.5 s): the daemon's start-up is the same, only sooner
-ARDUPILOT_FAST_BOOT = tuple(f"ardupilot.boot.{k}={v}" for k, v in (
-    ("first_heartbeat_s", 0.5), ("ready_s", 1.0), ("initialised_s", 1.2), ("ekf_init_s", 1.5), ("ekf_aligned_s", 2.0),
-    ("gps_detected_s", 2.5), ("accels_consistent_s", 3.0), ("origin_s", 3.5), ("ahrs_healthy_s", 3.7),
-    ("prearm_ok_s", 4.0), ("ekf_gps_s", 4.5)))
 # the paper plant hovering at its start point, without the paper's initial roll and gust schedule
 CALM_PAPER = ("scenario.engage_state.enabled=false", "disturbances.steps=[]") + FAST_LAND
 

@@ -20,7 +20,7 @@ import pytest
 
 from fc_common.paths import bundled_config
 from fc_companion.analysis.mission_figures import mission_figures, read_rows
-from fc_testbed.faults import ARDUPILOT_FAST_BOOT as FAST_BOOT, FAST_LAND, start_mission
+from fc_testbed.faults import FAST_LAND, start_mission
 
 pytestmark = [pytest.mark.e2e]
 
@@ -29,6 +29,12 @@ SPEEDUP = 2.0
 # figure needs it (in wind the tilt that holds the vehicle takes the integrators seconds after the
 # climb), 12 s in still air (5 s settling, 7 s measured: nothing moves it)
 SETTLE_S = 5.0
+# the ArduPilot personality's recorded boot (EKF on GPS 41.6 s after boot), its milestones compressed
+# with their order kept (EKF on GPS at 4.5 s): the daemon's start-up is the same, only sooner
+FAST_BOOT = tuple(f"ardupilot.boot.{k}={v}" for k, v in (
+    ("first_heartbeat_s", 0.5), ("ready_s", 1.0), ("initialised_s", 1.2), ("ekf_init_s", 1.5), ("ekf_aligned_s", 2.0),
+    ("gps_detected_s", 2.5), ("accels_consistent_s", 3.0), ("origin_s", 3.5), ("ahrs_healthy_s", 3.7),
+    ("prearm_ok_s", 4.0), ("ekf_gps_s", 4.5)))
 WIND = {"SIM_WIND_SPD": 5.0, "SIM_WIND_DIR": 180.0, "SIM_WIND_T": 1.0}
 # (row, the sim's changed parameters, the targets: hover m, square m, roll/pitch error RMS rad)
 STOCK_HOVER_M, STOCK_SQUARE_M, STOCK_SQUARE_WIND_M, RP_RMS_RAD = 0.03, 0.25, 0.30, 0.05
