@@ -122,7 +122,7 @@ class Daemon:
         self._t0 = self.mono
         self._hb_next = -math.inf
         self._ts_next = -math.inf
-        self._last_control_t = -math.inf
+        self._last_trigger_mono = -math.inf
         self._next_control_t = -math.inf
         self._progress_next = self.mono + 1.0
         self._prev_sample = None
@@ -341,7 +341,12 @@ class Daemon:
         new_state = "state" in events
         if self.cfg.loop.lockstep:
             return mono if (new_state or "state_repeat" in events) else None
-        fresh = self.cfg.loop.phase_lock and new_state and now - self._last_control_t >= 0.5 * self.period
+        # Phase lock: a new state is a tick's trigger when it arrived at least half a period after what
+        # triggered the last tick (a state's kernel arrival stamp, or a deadline), both on the monotonic
+        # clock: not after the last tick's run, which a late wake-up delays while the next state comes on
+        # time (measured: each wake-up ~2 ms late at 250 Hz cost the following state's tick).
+        fresh = self.cfg.loop.phase_lock and new_state and \
+            (self.view.sample.rx_s - self._last_trigger_mono) * self.clock_rate >= 0.5 * self.period
         due = now >= self._next_control_t
         if not (fresh or due):
             return None
@@ -360,7 +365,7 @@ class Daemon:
                     self.stats.overruns += missed
                     nxt += missed * self.period
                 self._next_control_t = nxt
-        self._last_control_t = now
+        self._last_trigger_mono = trigger
         return trigger
 
     def control(self, now: float, mono: float, new_state: bool, lateness_s: float) -> None:

@@ -1,4 +1,5 @@
 """The daemon's lifecycle and failsafes with a fake clock and a scripted autopilot (no sockets)."""
+import dataclasses
 import math
 import os
 import signal
@@ -257,6 +258,30 @@ def test_arming_refused_reports_statustext():
     ap.send(ap.mav.statustext_encode(M.MAV_SEVERITY_CRITICAL, b"Arming denied: not level"))
     fly(d, ap, clock, 1.0, pos=(0, 0, 0))
     assert d.exit_code == 1 and "arming refused" in d.exit_reason
+
+
+def test_phase_lock_ticks_on_each_state_its_arrival_a_period_after_the_last_trigger():
+    """Phase lock judges a new state by its arrival against what triggered the last tick, not against
+    when that tick ran: a wake-up 2.1 ms late at 250 Hz is followed at once by the next state's tick
+    (arrived on time), where judging by the late run would skip it; a second state arriving just after
+    the first (a burst) is still no tick of its own, and without any state the deadline ticks."""
+    d, ap, clock = make({"loop": {"rate_hz": 250}})
+    ap.heartbeat()
+    fly(d, ap, clock, 0.05)
+    assert d.view.sample is not None and d.clock_rate == pytest.approx(1.0)
+    period = 0.004
+    t0 = clock() + 1.0
+
+    def due(rx_s, run_s, events=("state",)):
+        d.view.sample = dataclasses.replace(d.view.sample, rx_s=rx_s)
+        return d._control_due(d.now(run_s), run_s, list(events))
+
+    assert due(t0, t0 + 0.0001) == t0                            # on time
+    assert due(t0 + period, t0 + period + 0.0021) == t0 + period  # woken 2.1 ms late: the state's tick
+    assert due(t0 + 2 * period, t0 + 2 * period) == t0 + 2 * period   # the next state on time: a tick
+    assert due(t0 + 2 * period + 0.0005, t0 + 2 * period + 0.0006) is None   # a burst: no second tick
+    assert due(t0 + 2 * period, t0 + 3.4 * period, ()) is None   # no state: not before 1.5 periods
+    assert due(t0 + 2 * period, t0 + 3.6 * period, ()) == pytest.approx(t0 + 3.5 * period)  # the deadline's
 
 
 def test_stale_state_level_hover_then_hold():
