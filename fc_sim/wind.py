@@ -367,6 +367,14 @@ class DisturbanceGenerator:
         self._pos = 0
         self._next_k = 0
 
+    def load_kernels(self) -> None:
+        """Dispatch the row kernel once on no rows, with the argument types of ``rows_at``: numba loads
+        it from its disk cache (or compiles it) now, not at the first block of rows, which is at the
+        scenario's start — mid-flight, where the load (9 ms idle, ~20 ms loaded) stalled the sim's state
+        stream at the mode switch. Changes no state."""
+        _fill_rows(0, 0, self.rate_hz, self._events, self._gusts, self._steady, self._dry,
+                   self._dry_x.copy(), self._empty_noise, np.empty((0, DIST_COLS)))
+
     def _noise(self, n: int) -> np.ndarray:
         """The next n rows (5 normals each) of the stream. Drawn in fixed blocks: a Generator fills
         arrays element by element from one sequential stream, so normal number i is the same

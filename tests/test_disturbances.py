@@ -2,8 +2,12 @@
 MIL-F-8785C numbers computed by hand, chunking invariance (bit for bit), config validation."""
 from __future__ import annotations
 
+import json
 import logging
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -248,3 +252,31 @@ def test_bench_rows_reports():
     _log.info("disturbance rows: %.2f us per chunk (Dryden), %.2f us (steps only)",
               with_dryden["us_per_chunk"], without["us_per_chunk"])
     assert with_dryden["us_per_chunk"] > 0.0
+
+
+# ---------------------------------------------------------------- kernels loaded before the flight
+_KERNEL_PROBE = """
+import json
+from fc_sim import wind
+from fc_sim.firmware.autopilot import Autopilot
+from fc_sim.plant import PlantConfig
+cfg = wind.DisturbanceConfig(gusts=(wind.GustConfig(start_s=0.5, duration_s=1.0, peak_velocity_m_s=(2.0, 0.0, 0.0)),),
+                             dryden=wind.DrydenConfig(enabled=True))
+ap = Autopilot(PlantConfig(model="rigid_body"), dist=cfg)
+loaded = [str(s) for s in wind._fill_rows.signatures]
+ap.gen.rows_at(0, 1000)
+ap.gen.rows_at(5000, 1000)              # a seek through the turbulence stream, then its rows
+print(json.dumps({"loaded": loaded, "after": [str(s) for s in wind._fill_rows.signatures]}))
+"""
+
+
+def test_the_sim_loads_its_disturbance_kernel_before_the_flight():
+    """The firmware dispatches the row kernel when it is built (numba loads it from the disk cache, or
+    compiles it, then), with the argument types the flight's rows use: the first block of rows, at the
+    scenario's start in the air, needs no new specialisation (in a process of its own: nothing else
+    has run the kernel)."""
+    out = subprocess.run([sys.executable, "-c", _KERNEL_PROBE], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "MAVLINK20": "1"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    sig = json.loads(out.stdout.strip().splitlines()[-1])
+    assert len(sig["loaded"]) == 1 and sig["after"] == sig["loaded"], sig

@@ -61,6 +61,7 @@ class Autopilot:
         self.work = sp.new_work(self.P)
         self.dist_cfg = dist if dist is not None else DisturbanceConfig()
         self.gen = DisturbanceGenerator.for_plant(self.dist_cfg, plant_cfg)
+        self.gen.load_kernels()         # before the flight: its first rows are at the scenario's start
         v = plant_cfg.vehicle
         self.mass_kg = v.mass_kg
         t_max = self.fw.max_thrust_n or 4.0 * v.thrust_coeff_n_s2 * plant_cfg.rigid_body.motor_speed_max_rad_s ** 2
