@@ -326,11 +326,24 @@ class Daemon:
     def tick(self, mono: float, lateness_s: float | None = None) -> None:
         """One iteration: drain the link; the control tick if it is due (before the housekeeping, so
         that a state's setpoint leaves as soon as it can: the mission's step, parameters, commands,
-        heartbeat follow); then the housekeeping. Lockstep: a control tick on a state (new, or the
-        sim re-announcing its frozen time). Real time, phase-locked: on a new state at least half a
-        period after the last control tick, or at the fallback deadline."""
+        heartbeat follow); then the housekeeping. Real time, phase-locked: on a new state arriving
+        at least half a period after the last tick's trigger, or at the fallback deadline.
+        Lockstep: the housekeeping, then a control tick on a state (new, or the sim re-announcing
+        its frozen time)."""
         events = self._receive(mono)
         now = self.now(mono)
+        if self.cfg.loop.lockstep:
+            # Lockstep: the housekeeping first. The sim steps on our echo of its stamp; what the
+            # mission's step sends after the echo (the engage's DO_SET_MODE) reached it before or after
+            # that step, and an ACK read with the next state took effect a tick late, as the two
+            # datagrams happened to be scheduled: the scenario's start and the first controlled tick
+            # were a period apart in some flights only (y ISE 17.4 or 25.5, one configuration). Before
+            # the echo, the command is always handled at the state it was sent with, and a phase the
+            # ACK starts is this tick's. (Real time keeps the setpoint first: its latency counts.)
+            self._housekeeping(now, events)
+            if "state" in events or "state_repeat" in events:
+                self.control(now, mono, "state" in events, 0.0 if lateness_s is None else lateness_s)
+            return
         trigger = self._control_due(now, mono, events)
         if trigger is not None:
             self.control(now, mono, "state" in events, mono - trigger if lateness_s is None else lateness_s)
@@ -339,8 +352,6 @@ class Daemon:
     def _control_due(self, now: float, mono: float, events: list[str]) -> float | None:
         """The monotonic time of what triggers this control tick, or None when none is due."""
         new_state = "state" in events
-        if self.cfg.loop.lockstep:
-            return mono if (new_state or "state_repeat" in events) else None
         # Phase lock: a new state is a tick's trigger when it arrived at least half a period after what
         # triggered the last tick (a state's kernel arrival stamp, or a deadline), both on the monotonic
         # clock: not after the last tick's run, which a late wake-up delays while the next state comes on

@@ -191,6 +191,28 @@ def test_setpoints_echo_state_stamp_and_encode_frames():
     assert sp.thrust == pytest.approx(0.5, abs=1e-6)       # m·g at MPC_THR_HOVER = 0.5
 
 
+def test_lockstep_engage_reaches_the_sim_before_the_echo_it_steps_on():
+    """Lockstep: the tick's housekeeping goes before its echo, so the mode switch reaches the sim while
+    it holds the state the command was sent with (the trajectory's time 0), and the ACK, read with
+    the next state, starts the flight on that tick: the controller's setpoint answers that state.
+    (Setpoint first, the sim stepped before or after reading the command, and the first controlled
+    tick came one or two states after the switch, as the datagrams happened to be scheduled.)"""
+    d, ap, clock = make({"loop": {"lockstep": True}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY
+    mode_cmd = ap.commands(M.MAV_CMD_DO_SET_MODE)[0]
+    i = ap.received.index(mode_cmd)
+    before = [m for m in ap.received[:i] if m.get_type() == "SET_ATTITUDE_TARGET"]
+    after = [m for m in ap.received[i + 1:] if m.get_type() == "SET_ATTITUDE_TARGET"]
+    k = d.mission.engage_stamp_ms
+    assert before[-1].time_boot_ms == k - 10 and after[0].time_boot_ms == k
+    level = quat_to_euler(quat_ned_to_paper(tuple(after[0].q)))
+    first = quat_to_euler(quat_ned_to_paper(tuple(after[1].q)))
+    assert level == pytest.approx((0.0, 0.0, 0.0), abs=1e-6)        # the engage's state: level hover
+    assert after[1].time_boot_ms == k + 10 and first == pytest.approx((0.1, -0.05, 0.2), abs=1e-6)
+
+
 @pytest.mark.parametrize("hover,thrust_n,expected", [(0.4, 0.74 * 9.81, 0.4), (0.4, 0.74 * 9.81 * 2, 0.8),
                                                      (0.6, 0.74 * 9.81 * 2, 1.0), (0.5, 0.0, 0.0)])
 def test_thrust_normalisation(hover, thrust_n, expected):
