@@ -634,7 +634,8 @@ class MissionConfig:
                                      doc="give up waiting for a ready autopilot (state, parameters, health, "
                                          "pre-arm) after this much autopilot time; 0 = wait for ever")
     param_timeout_s: float = param(3.0, lo=0.1, hi=600.0, unit="s",
-                                   doc="optional parameters not received by then: configured values stand")
+                                   doc="optional parameters not received by then (our clock: a wait for the link): "
+                                       "configured values stand")
     arm_retry_s: float = param(2.0, lo=0.1, hi=60.0, unit="s", doc="retry an arming refused for a pre-arm reason")
     ready_hold_s: float = param(1.0, lo=0.0, hi=60.0, unit="s",
                                 doc="the autopilot must look ready this long without a break before the daemon acts")

@@ -247,6 +247,26 @@ def test_missing_parameters_fall_back_to_config():
     assert d.phase in (Phase.FLY, Phase.LAND) and d.history
 
 
+def test_optional_parameters_are_waited_for_on_our_clock():
+    """The optional parameters' wait (mission.param_timeout_s) is on our clock: asked before the first
+    stamped message, the mission's clock then jumping to the autopilot's uptime (60 s), the hover
+    thrust answered to its second request is read, not given up for the configured value."""
+    ap = FakeAutopilot()
+    ap.custom_mode, ap.armed = HOLD, False
+    ap.landed = M.MAV_LANDED_STATE_ON_GROUND
+    value = ap.params.pop("MPC_THR_HOVER")
+    d, ap, clock = make({"mission": {"param_timeout_s": 1.0}}, autopilot=ap)
+    ap.t_ms = 60_000
+    ap.heartbeat()
+    fly(d, ap, clock, 0.03, odometry=False)             # connect, prepare: the parameters asked
+    assert d.phase == Phase.PREPARE and [m for m in ap.of_type("PARAM_REQUEST_READ") if m.param_id == "MPC_THR_HOVER"]
+    fly(d, ap, clock, 0.3)                              # the stamps in: the mission's clock jumps
+    ap.params["MPC_THR_HOVER"] = value
+    fly(d, ap, clock, 1.0)
+    assert d.view.params.get("MPC_THR_HOVER") == pytest.approx(value) and not d.params.missing(), d.params.missing()
+    assert "MPC_THR_HOVER" not in d.params._given_up
+
+
 def test_offboard_refused_exits_1_with_reason():
     ap = FakeAutopilot()
     ap.ack_results[M.MAV_CMD_DO_SET_MODE] = M.MAV_RESULT_DENIED
@@ -669,6 +689,30 @@ def test_airborne_restart_in_the_failsafe_mode_needs_the_failsafe_parameter(answ
         assert d.exit_code == 3 and "COM_OBL_RC_ACT not read within 1 s" in d.exit_reason, d.exit_reason
         assert "a pilot's" not in d.exit_reason
         assert not setpoints(ap) and not ap.commands(M.MAV_CMD_DO_SET_MODE)
+
+
+def test_airborne_restart_waits_for_the_failsafe_parameter_on_our_clock():
+    """The wait for the companion-loss parameter is on our clock, not the mission's: that one is ours
+    until the first stamped message and the autopilot's (its time since boot) from then on, a jump of
+    its uptime. A heartbeat first, the autopilot up for 60 s, its stamps a tick later, the parameter
+    answered only to its second request: the restart waits for it and takes the vehicle (it was decided on the
+    jump, as "not read within 1 s", 10 ms after asking)."""
+    from fc_companion.runtime import state_file as sf
+    sf.write(sf.default_path(1), sf.VehicleRecord(1, "flying", OFFBOARD, "OFFBOARD", True, 30.0, 12.0, "", None,
+                                                  "flying"))
+    ap = FakeAutopilot()
+    value = ap.params.pop("COM_OBL_RC_ACT")
+    d, ap, clock = make({"mission": {"on_airborne": "engage", "param_timeout_s": 1.0}}, autopilot=ap)
+    ap.t_ms = 60_000
+    ap.heartbeat()
+    ap.status()
+    fly(d, ap, clock, 0.01, odometry=False)             # the heartbeat alone: the parameter asked
+    assert [m for m in ap.of_type("PARAM_REQUEST_READ") if m.param_id == "COM_OBL_RC_ACT"]
+    fly(d, ap, clock, 0.3)                              # the stamps in: the mission's clock jumps by 60 s
+    assert d.exit_code is None, d.exit_reason
+    ap.params["COM_OBL_RC_ACT"] = value                 # answered at the next request (0.5 s after the first)
+    fly(d, ap, clock, 2.0)
+    assert d.exit_code is None and d.phase != Phase.CONNECT, (d.phase, d.exit_reason)
 
 
 def test_ardupilot_sets_guid_options_or_refuses():

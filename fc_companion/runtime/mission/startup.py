@@ -79,10 +79,15 @@ class StartUp:
         companion: any other mode is a pilot's or a ground station's choice, never taken over.
         True: go on with the start-up."""
         v, dl = self.view, self.dialect
+        # the waits here are for answers over the link: on our monotonic clock. (The mission's clock
+        # is the autopilot's once a stamped message is in, and ours before: it jumps to the
+        # autopilot's time since boot at the first stamp, which came after the first heartbeat in a
+        # loaded run, and "3 s without the parameter" was decided 55 ms after asking.)
+        wall = self.clock.wall
         if self._airborne_since is None:
-            self._airborne_since = now
+            self._airborne_since = wall
             log.info("the vehicle is armed (mode %s): finding out whether it is airborne and whose it is", v.mode)
-        waited = now - self._airborne_since
+        waited = wall - self._airborne_since
         if v.landed_state == 0 and waited < 1.0:                 # EXTENDED_SYS_STATE, if it streams unasked
             return False
         if v.landed_state == LANDED_ON_GROUND:
@@ -218,8 +223,8 @@ class StartUp:
             self.params.want(*required, *optional)
             self.params.background(*background)         # asked, not waited for
             self._optional_params = optional
-            self.params_asked_t = now
-        elif now - self.params_asked_t > cfg.mission.param_timeout_s:
+            self.params_asked_t = self.clock.wall        # a wait for the link's answers: our clock
+        elif self.clock.wall - self.params_asked_t > cfg.mission.param_timeout_s:
             late = [p for p in self._optional_params if p in self.params.missing()]
             if late:
                 log.warning("parameters %s not received: using configured values", ", ".join(late))
