@@ -267,6 +267,23 @@ def test_optional_parameters_are_waited_for_on_our_clock():
     assert "MPC_THR_HOVER" not in d.params._given_up
 
 
+def test_startup_timeout_counts_from_the_first_heartbeat_across_the_clock_sync():
+    """An autopilot up for 10 min whose first message is its heartbeat (ArduPilot streams nothing
+    else until asked): the start-up's timeout (mission.startup_timeout_s, 180 s) counts from that
+    heartbeat as an age, not across the mission clock's jump to the autopilot's uptime at the first
+    stamp (which ended the start-up at once: "not ready within 180 s")."""
+    ap = FakeAutopilot()
+    ap.custom_mode, ap.armed = HOLD, False
+    ap.landed = M.MAV_LANDED_STATE_ON_GROUND
+    d, ap, clock = make(autopilot=ap)
+    ap.t_ms = 600_000
+    ap.heartbeat()
+    fly(d, ap, clock, 0.03, odometry=False)
+    assert d.phase == Phase.PREPARE
+    fly(d, ap, clock, 1.5)
+    assert d.exit_code is None and d.phase not in (Phase.CONNECT, Phase.PREPARE), (d.phase, d.exit_reason)
+
+
 def test_offboard_refused_exits_1_with_reason():
     ap = FakeAutopilot()
     ap.ack_results[M.MAV_CMD_DO_SET_MODE] = M.MAV_RESULT_DENIED

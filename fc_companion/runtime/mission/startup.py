@@ -18,7 +18,7 @@ log = logging.getLogger("fc_companion.daemon")
 
 class StartUp:
     def _init_startup(self) -> None:
-        self.start_t: float | None = None          # first heartbeat (start-up timeout from here)
+        self.start_t: float | None = None          # first heartbeat, our clock (start-up timeout from here)
         self.arm_retry_at: float | None = None
         self.arm_refusals = 0
         self.prepared = False
@@ -56,7 +56,10 @@ class StartUp:
 
     def _startup_expired(self, now: float) -> bool:
         to = self.cfg.mission.startup_timeout_s
-        return to > 0 and self.start_t is not None and now - self.start_t > to
+        # an age from the first heartbeat (wall time × the clock's rate), not a difference of mission
+        # times: the mission's clock jumps to the autopilot's uptime at its first stamped message,
+        # which can follow the first heartbeat (ArduPilot streams nothing else until asked)
+        return to > 0 and self.start_t is not None and self.clock.age(self.start_t) > to
 
     def _in_connect(self, now, events):
         v = self.view
@@ -64,7 +67,7 @@ class StartUp:
             if self.start_t is None:
                 log.info("autopilot sysid %d compid %d, mode %s, %s", v.target_system, v.target_component, v.mode,
                          "armed" if v.armed else "disarmed")
-                self.start_t = now
+                self.start_t = self.clock.wall
             if v.armed and not self._airborne_decided and not self._airborne_decision(now):
                 return                                  # still looking, or refused (exited)
             self.set_phase(Phase.PREPARE, now)
@@ -387,7 +390,7 @@ class StartUp:
 
     def _armed(self, now: float) -> None:
         ms = self.cfg.mission
-        log.info("armed after %.1f s of start-up%s", now - (self.start_t or now),
+        log.info("armed after %.1f s of start-up%s", 0.0 if self.start_t is None else self.clock.age(self.start_t),
                  f" ({self.arm_refusals} refusals)" if self.arm_refusals else "")
         dl = self.dialect
         if dl.arms_in_control_mode:
