@@ -29,6 +29,7 @@ from fc_common.paths import bundled_config
 from fc_companion.analysis.mission_figures import mission_figures, read_rows
 from fc_testbed.faults import FAST_LAND, MAVPROXY, daemon_frames, sim_tlog, start_mission
 from fc_testbed.harness import AUTOPILOT_NICE, DAEMON_NICE
+from fc_testbed.sitl import machine_busy
 
 pytestmark = [pytest.mark.e2e]
 
@@ -69,11 +70,28 @@ def _trajectory(path: Path) -> Path:
 # truth as the vehicle sank): the daemon held less than hover thrust, then overcorrected, and the
 # square's start left the envelope (3.69 m).
 FLIGHT_NICE = {"sim": AUTOPILOT_NICE, "linkem": DAEMON_NICE, "daemon": DAEMON_NICE}
+# Beside two busy loops on both cores the ArduPilot row behind MAVProxy at 2x still left the envelope at
+# the square's start (3.74 m): MAVProxy forwards twice the messages a wall second at 2x. On a contended
+# machine (the latency flights' pressure thresholds) the rows with a speed-up fly in real time: the same
+# flight on the autopilot's clock, on which the daemon runs, the router's work a second halved.
+ROUTER_BUSY_PRESSURE = (0.30, 0.50)
 
 
-def _fly(procs, tmp_path, row, name, mavproxy_args=None, linkem_args=None, daemon=None):
+def _speedup(pname: str) -> tuple[float | None, str]:
+    """The row's sim speed-up and why: its nominal one (EXTRA), 1 when the machine is busy."""
+    nominal = EXTRA.get(pname, {}).get("sim_speedup")
+    if nominal is None or nominal <= 1.0:
+        return nominal, "real time"
+    busy, why = machine_busy(*ROUTER_BUSY_PRESSURE)
+    return (1.0, f"{why}: busy, real time") if busy else (nominal, why)
+
+
+def _fly(procs, tmp_path, row, name, mavproxy_args=None, linkem_args=None, daemon=None, speedup=None):
+    """One mission of ``row``; ``speedup`` the sim's (default: the row's nominal one, EXTRA)."""
     pname, sim_cfg, profile = row
     extra = EXTRA.get(pname, {})
+    nominal = extra.get("sim_speedup")
+    speedup = nominal if speedup is None else speedup
     over = {"mission": {"takeoff_alt_m": 2.0}}
     for part in (extra.get("daemon", {}), daemon or {}):
         for k, v in part.items():
@@ -81,9 +99,9 @@ def _fly(procs, tmp_path, row, name, mavproxy_args=None, linkem_args=None, daemo
     m = start_mission(procs, tmp_path, sim_config=bundled_config(f"{sim_cfg}.yaml"),
                       sim_sets=FAST_LAND + tuple(extra.get("sim_sets", ())), trajectory=_trajectory(tmp_path / "t.yaml"),
                       daemon_base=bundled_config(f"{profile}.yaml"), daemon_overrides=over, name=name,
-                      mavproxy_args=mavproxy_args, linkem_args=linkem_args, sim_speedup=extra.get("sim_speedup"),
+                      mavproxy_args=mavproxy_args, linkem_args=linkem_args, sim_speedup=speedup,
                       nice=FLIGHT_NICE)
-    rc = m.wait_daemon(150)
+    rc = m.wait_daemon(150 * (nominal or 1.0) / (speedup or 1.0))     # the same autopilot time
     m.stop_sim()
     if m.router is not None:
         m.router.proc.stop(10.0)
@@ -106,13 +124,15 @@ ROUTER_ROWS = [(row, router) for row in PERSONALITIES for router in ("direct", "
 
 
 @pytest.mark.mavproxy
-@pytest.mark.timeout(200)
+@pytest.mark.timeout(360)       # a row with a speed-up flown in real time on a busy machine
 @pytest.mark.parametrize("row,router", ROUTER_ROWS, ids=[f"{r[0]}-{k}" for r, k in ROUTER_ROWS])
 def test_mission_behind_mavproxy_flies_as_direct(procs, tmp_path, row, router, record_property):
     if router != "direct" and MAVPROXY is None:
         pytest.skip("MAVProxy is not installed (make venv installs it: the Makefile's MAVPROXY pin)")
     args = None if router == "direct" else (["--streamrate", "-1"] if router.endswith("-1") else [])
-    m, rc, s = _fly(procs, tmp_path, row, f"{row[0]}-{router}", mavproxy_args=args)
+    speedup, why = _speedup(row[0])
+    record_property("speedup", json.dumps({"speedup": speedup, "why": why}))
+    m, rc, s = _fly(procs, tmp_path, row, f"{row[0]}-{router}", mavproxy_args=args, speedup=speedup)
     log = m.daemon_log()
     assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), log[-3000:])
     fig = _figures(m, s)
