@@ -29,7 +29,8 @@ from fc_common.paths import bundled_config
 from fc_companion.analysis.mission_figures import mission_figures, read_rows
 from fc_testbed.faults import FAST_LAND, MAVPROXY, daemon_frames, sim_tlog, start_mission
 from fc_testbed.harness import AUTOPILOT_NICE, DAEMON_NICE
-from fc_testbed.sitl import machine_busy
+from fc_testbed.latency_flight import LATENCY_BUSY_PRESSURE
+from fc_testbed.sitl import load_speedup
 
 pytestmark = [pytest.mark.e2e]
 
@@ -72,18 +73,17 @@ def _trajectory(path: Path) -> Path:
 FLIGHT_NICE = {"sim": AUTOPILOT_NICE, "linkem": DAEMON_NICE, "daemon": DAEMON_NICE}
 # Beside two busy loops on both cores the ArduPilot row behind MAVProxy at 2x still left the envelope at
 # the square's start (3.74 m): MAVProxy forwards twice the messages a wall second at 2x. On a contended
-# machine (the latency flights' pressure thresholds) the rows with a speed-up fly in real time: the same
-# flight on the autopilot's clock, on which the daemon runs, the router's work a second halved.
-ROUTER_BUSY_PRESSURE = (0.30, 0.50)
+# machine (the latency flights' pressure thresholds) a row's speed-up is halved (sitl.load_speedup): the
+# same flight on the autopilot's clock, on which the daemon runs, the router's work a second halved.
 
 
 def _speedup(pname: str) -> tuple[float | None, str]:
-    """The row's sim speed-up and why: its nominal one (EXTRA), 1 when the machine is busy."""
+    """The row's sim speed-up and why: its nominal one (EXTRA), halved when the machine is busy
+    (FC_SITL_SPEEDUP forces it, as for the SITL flights)."""
     nominal = EXTRA.get(pname, {}).get("sim_speedup")
-    if nominal is None or nominal <= 1.0:
-        return nominal, "real time"
-    busy, why = machine_busy(*ROUTER_BUSY_PRESSURE)
-    return (1.0, f"{why}: busy, real time") if busy else (nominal, why)
+    if nominal is None:
+        return None, "real time"
+    return load_speedup(nominal, *LATENCY_BUSY_PRESSURE)
 
 
 def _fly(procs, tmp_path, row, name, mavproxy_args=None, linkem_args=None, daemon=None, speedup=None):
@@ -124,7 +124,7 @@ ROUTER_ROWS = [(row, router) for row in PERSONALITIES for router in ("direct", "
 
 
 @pytest.mark.mavproxy
-@pytest.mark.timeout(360)       # a row with a speed-up flown in real time on a busy machine
+@pytest.mark.timeout(360)       # a row's speed-up halved on a busy machine (2x: real time)
 @pytest.mark.parametrize("row,router", ROUTER_ROWS, ids=[f"{r[0]}-{k}" for r, k in ROUTER_ROWS])
 def test_mission_behind_mavproxy_flies_as_direct(procs, tmp_path, row, router, record_property):
     if router != "direct" and MAVPROXY is None:

@@ -126,21 +126,18 @@ def _rates(log, t0: float, t1: float) -> dict[int, float]:
     return out
 
 
-M_TIMESYNC = 111
-
-
 def _per_request(sim: dict[int, float], c: "Client", t0: float, t1: float) -> None:
     """TIMESYNC's rate in ``sim`` (from :func:`_rates`) as the record's daemon would have seen it: the
     autopilot's answers (tc1 ≠ 0) follow the client's requests, which a starved test process sends
     late (seen on a loaded machine: 4.2 s of sim time without one), so they are counted per request
     sent in [t0, t1), at the record's 1 Hz of requests; its own requests (tc1 = 0) per second."""
     sent = [t for t in c.timesync_sent if t0 <= t < t1]
-    if M_TIMESYNC not in sim or not sent:
+    if APM.MAVLINK_MSG_ID_TIMESYNC not in sim or not sent:
         return
     ts = [m for t, m in c.log if t is not None and t0 <= t < t1 and m.get_type() == "TIMESYNC"]
     answers = sum(1 for m in ts if m.tc1 != 0)
     own = len(ts) - answers
-    sim[M_TIMESYNC] = answers / len(sent) + own / ((t1 - t0) / 1000.0)
+    sim[APM.MAVLINK_MSG_ID_TIMESYNC] = answers / len(sent) + own / ((t1 - t0) / 1000.0)
 
 
 def _ref_rates(window: dict) -> dict[int, float]:

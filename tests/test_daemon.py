@@ -683,14 +683,19 @@ def left_in(custom_mode: int, mode: str, target_system: int = 1) -> None:
                                                             12.0, "", 1, "a hand-back"))
 
 
+def flying_in_offboard(target_system: int = 1) -> None:
+    """The state file of a daemon that was flying the vehicle in OFFBOARD when it stopped answering."""
+    from fc_companion.runtime import state_file as sf
+    sf.write(sf.default_path(target_system), sf.VehicleRecord(target_system, "flying", OFFBOARD, "OFFBOARD", True,
+                                                            30.0, 12.0, "", None, "flying"))
+
+
 @pytest.mark.parametrize("answered", [True, False], ids=["failsafe-read", "failsafe-unread"])
 def test_airborne_restart_in_the_failsafe_mode_needs_the_failsafe_parameter(answered):
     """A restart over a vehicle the last daemon flew in OFFBOARD, now in HOLD (PX4's offboard-loss
     action COM_OBL_RC_ACT = 5): taken with the parameter read; refused without it, and the reason says
     it is the parameter, not a pilot's choice, that decided."""
-    from fc_companion.runtime import state_file as sf
-    sf.write(sf.default_path(1), sf.VehicleRecord(1, "flying", OFFBOARD, "OFFBOARD", True, 30.0, 12.0, "", None,
-                                                  "flying"))
+    flying_in_offboard()
     ap = FakeAutopilot()
     assert ap.custom_mode == HOLD and ap.armed and ap.landed == M.MAV_LANDED_STATE_IN_AIR
     if not answered:
@@ -714,9 +719,7 @@ def test_airborne_restart_waits_for_the_failsafe_parameter_on_our_clock():
     its uptime. A heartbeat first, the autopilot up for 60 s, its stamps a tick later, the parameter
     answered only to its second request: the restart waits for it and takes the vehicle (it was decided on the
     jump, as "not read within 1 s", 10 ms after asking)."""
-    from fc_companion.runtime import state_file as sf
-    sf.write(sf.default_path(1), sf.VehicleRecord(1, "flying", OFFBOARD, "OFFBOARD", True, 30.0, 12.0, "", None,
-                                                  "flying"))
+    flying_in_offboard()
     ap = FakeAutopilot()
     value = ap.params.pop("COM_OBL_RC_ACT")
     d, ap, clock = make({"mission": {"on_airborne": "engage", "param_timeout_s": 1.0}}, autopilot=ap)

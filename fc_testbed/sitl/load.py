@@ -41,16 +41,17 @@ def machine_busy(p60: float = BUSY_CPU_PRESSURE_60S, p10: float = BUSY_CPU_PRESS
     return per_core >= 1.5, f"load {per_core:.2f} per core (1 min)"
 
 
-def load_speedup(nominal: float) -> tuple[float, str]:
+def load_speedup(nominal: float, p60: float = BUSY_CPU_PRESSURE_60S,
+                 p10: float = BUSY_CPU_PRESSURE_10S) -> tuple[float, str]:
     """The speed-up a SITL flight runs at, and why: ``nominal`` on a machine with cores to spare,
     half of it (at least 1) when the CPU is contended — a SITL at a speed-up needs that many times
     its real-time CPU, and starved it goes silent in bursts that its speed-up multiplies on its own
-    clock (beside two busy loops at 5x: heartbeats 3–4 s apart in autopilot time). ``FC_SITL_SPEEDUP``
-    forces a value."""
+    clock (beside two busy loops at 5x: heartbeats 3–4 s apart in autopilot time). ``p60`` / ``p10``:
+    the pressures that make the machine busy (``machine_busy``). ``FC_SITL_SPEEDUP`` forces a value."""
     forced = os.environ.get("FC_SITL_SPEEDUP")
     if forced:
         return float(forced), "FC_SITL_SPEEDUP"
-    busy, why = machine_busy()
+    busy, why = machine_busy(p60, p10)
     if busy:
         return max(1.0, nominal / 2.0), f"{why}: busy, half the nominal {nominal:g}x"
     return nominal, why
