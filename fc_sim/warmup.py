@@ -31,34 +31,12 @@ IDLE_ESTIMATE_S = 20.0
 
 
 def estimate_s() -> int:
-    """The compile time to announce: the idle figure scaled by the machine's load (compilation is
-    one CPU-bound process: with more runnable processes than CPUs it gets its share)."""
-    try:
-        load = os.getloadavg()[0]
-    except OSError:
-        load = 0.0
-    share = max(1.0, (load + 1.0) / (os.cpu_count() or 1))
-    return int(5 * round(IDLE_ESTIMATE_S * share / 5))
+    """The compile time to announce (the idle figure scaled by the machine's load)."""
+    from fc_common.numba_cache import compile_estimate_s
+    return compile_estimate_s(IDLE_ESTIMATE_S)
+
 
 _log = logging.getLogger(__name__)
-
-
-def _listener(on_first, compiled: list):
-    from numba.core import event
-
-    class FirstCompile(event.Listener):
-        def on_start(self, ev):
-            if not compiled:
-                on_first()
-            d = ev.data or {}
-            fn = getattr(d.get("dispatcher"), "py_func", None)
-            if fn is not None and fn.__module__.startswith("fc_sim."):     # not numba's own overloads
-                compiled.append(f"{fn.__module__}.{fn.__qualname__}")
-
-        def on_end(self, ev):
-            pass
-
-    return FirstCompile()
 
 
 def warm_plant(models=None) -> float:
@@ -129,18 +107,13 @@ def warm_wind() -> None:
 
 def warm(announce=None) -> dict:
     """Compile or load every kernel; ``announce()`` is called once, at the first real compilation."""
-    from numba.core import event
-    compiled: list[str] = []
-    lis = _listener(announce or (lambda: None), compiled)
-    event.register("numba:compile", lis)
+    from fc_common.numba_cache import compilations
     t0 = time.perf_counter()
-    try:
+    with compilations("fc_sim.", announce) as compiled:
         warm_plant()
         warm_firmware()
         warm_logs()
         warm_wind()
-    finally:
-        event.unregister("numba:compile", lis)
     return {"compiled": compiled, "seconds": time.perf_counter() - t0}
 
 

@@ -99,7 +99,7 @@ def test_thrust_saturation_freezes_the_z_integral(cfg, fuzzy):
         cmd = c.update(i * 0.01, hover_state(i * 0.01, z=0.0), far_below)
     assert cmd.diag.thrust_saturated and cmd.thrust_n == pytest.approx(cfg.limits.thrust_max_n)
     # the integral stopped after the first saturated tick instead of winding up for 2 s
-    assert abs(c._I[2]) < 50.0 * 0.02
+    assert abs(c.integrals[2]) < 50.0 * 0.02
 
 
 def test_rate_command_realises_the_sliding_acceleration(cfg, fuzzy):
@@ -251,7 +251,7 @@ def test_integrals_run_on_sample_time_not_tick_time(cfg, fuzzy, name):
             c10.update(i * 0.01, s10, ref)
             c20.update(i * 0.01, s20, ref)
         # ∫e_x dt with e_x = −0.3 held: 4 intervals of 10 ms vs 20 ms (frozen flags aside)
-        assert c10._I[0] == pytest.approx(-0.3 * 0.04) and c20._I[0] == pytest.approx(-0.3 * 0.08)
+        assert c10.integrals[0] == pytest.approx(-0.3 * 0.04) and c20.integrals[0] == pytest.approx(-0.3 * 0.08)
 
 
 def test_the_flying_disturbance_estimate_recovers_a_known_disturbance_in_a_transient(cfg, fuzzy):
@@ -388,7 +388,7 @@ def test_surface_start_puts_every_channel_on_its_surface_at_the_first_tick(cfg, 
     far = dataclasses.replace(start, euler_rad=(0.5, 0.0, 0.1))         # I_φ would be −1.7: clamped at −1
     c = MPFISMC(surf, 0.01, fuzzy=fuzzy)
     c.update(0.0, far, ref)
-    assert c._I[3] == -cfg.sliding.integral_limit.phi
+    assert c.integrals[3] == -cfg.sliding.integral_limit.phi
 
 
 def _gap_flight(cfg, fuzzy, gap_s, gap_handling=True):
@@ -419,7 +419,7 @@ def test_a_stall_of_the_sample_stream_does_not_kick_the_rate_command(cfg, fuzzy)
     kick, kick_off = abs(after - before[-1]), abs(after_off - before[-1])
     assert kick_off > 4.0 * kick and kick_off > 1.0, (kick, kick_off)
     # the filter left moving with the ramp of its input (held, it would have come to rest)
-    assert abs(c._filt[0].v) > 0.05 and abs(held._filt[0].v) < 0.01
+    assert abs(c.command_filter[0][1]) > 0.05 and abs(held.command_filter[0][1]) < 0.01
     # a short interval (jitter) is not a gap: the ordinary hold, also over 3 periods (0.06 s < 0.1 s:
     # a jittery link's refused samples leave such intervals)
     for short_s in (0.04, 0.06):

@@ -74,3 +74,32 @@ def test_bad_config_exits_2(tmp_path):
     assert cli.main(["repro", "--config", str(bad)]) == 2
     bad.write_text("controller: [unclosed\n")
     assert cli.main(["repro", "--config", str(bad)]) == 2
+
+
+# The whole run's ISE (x, y, z, φ, θ, ψ) and IADU (U, τ_φ, τ_θ, τ_ψ) of ``fc-companion repro`` as the
+# controller's tick flew it in plain Python (before its arithmetic moved into the numba kernel,
+# control/ismc_kernel.py, which reproduced every command to the bit). A wrong coefficient or index
+# moves them by far more than 1e-9 (k_I,y for k_I,z in s_z: 3 of 3 fail); a sum merely reassociated
+# does not. A controller changed on purpose moves them too: then re-record them here.
+PINNED = {
+    "mpfismc_bl": (
+        (0.26994155854396357, 0.06076089009078843, 0.1506217614643408,
+         0.1034660457158426, 0.008715266191600096, 0.024309064067588527),
+        (28.831280845176316, 10.775403057908079, 10.330417561156693, 0.026514500871342266)),
+    "mpfismc_bl_plus": (
+        (0.12724995604209033, 0.05581717218445109, 0.13217050463884844,
+         0.009538945655997097, 0.04392010021760798, 0.004796410052916148),
+        (15.491302161873477, 4.705353511463272, 5.026530251145293, 0.13482883751624064)),
+    "ismc_bl_kmax": (
+        (0.15969775337412118, 0.06334144550815841, 0.09282265696427845,
+         0.1540329944245645, 0.004981699686249406, 0.01581655721383962),
+        (30.724934835594176, 10.869968357264291, 10.71661554858959, 0.009223519862066059)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_the_paper_scenario_flies_as_the_python_tick_did(scenario, name):
+    w = summarize(scenario, fly(scenario, name))["whole_run"]
+    ise, iadu = PINNED[name]
+    assert [w["ise"][c] for c in ("x", "y", "z", "phi", "theta", "psi")] == pytest.approx(ise, rel=1e-9, abs=1e-12)
+    assert [w["iadu"][c] for c in ("U", "tau_phi", "tau_theta", "tau_psi")] == pytest.approx(iadu, rel=1e-9, abs=1e-12)

@@ -1,0 +1,63 @@
+"""Compile (or load from numba's disk cache) the controller's kernels, before a flight.
+
+    python -m fc_companion.warmup [--quiet] [--json]
+
+``MPFISMC``'s tick runs in numba (``control/ismc_kernel.py``). Every controller loads its kernels
+when it is built (``ismc_kernel.load``: off the daemon's control loop, on its build thread), so a
+flight never compiles; but on a fresh install the first build compiles them (about 10 s on the 2-core
+development VM, idle), which delays the daemon's start-up by as much. ``make demo``, the e2e tests
+(``fc_testbed.harness.warm_sim_kernels``) and the Docker image run this first, beside the sim's
+``python -m fc_sim.warmup``. With a valid cache nothing is printed; when something compiles, the line
+``compiling controller kernels, once: ~N s`` goes to stderr at the first compilation. Exit 0; the last
+stdout line is JSON ``{"compiled": [kernels compiled], "seconds": S}`` with ``--json``. Where the
+cache lives: beside the sources (``fc_companion/control/__pycache__``), or ``NUMBA_CACHE_DIR``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+# what the compilation took on the 2-core development VM, idle
+IDLE_ESTIMATE_S = 10.0
+
+
+def warm(announce=None) -> dict:
+    """Compile or load every kernel of the controller; ``announce()`` is called once, at the first
+    real compilation."""
+    from fc_common.numba_cache import compilations
+
+    from .control import ismc_kernel as K
+    t0 = time.perf_counter()
+    with compilations("fc_companion.", announce) as compiled:
+        z3, z6 = (0.0,) * 3, (1.0,) * 6
+        p, table, diff = K.params(z6, z6, z6, z6, 1.0, 9.81, 1.0, 20.0, 0.5, z3, z3, (1.0,) * 3, (1.0,) * 3, 1.0, 0.01,
+                                  0.1, 1.0, 10.0, 0.7, None, False, False, "average", True)
+        K.load(p, table, diff)
+    return {"compiled": compiled, "seconds": time.perf_counter() - t0}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m fc_companion.warmup", description=__doc__.splitlines()[0])
+    ap.add_argument("--quiet", action="store_true", help="no 'compiling' line")
+    ap.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    a = ap.parse_args(argv)
+
+    def say():
+        if not a.quiet:
+            from fc_common.numba_cache import compile_estimate_s
+            sys.stderr.write(f"compiling controller kernels, once: ~{compile_estimate_s(IDLE_ESTIMATE_S)} s\n")
+            sys.stderr.flush()
+
+    res = warm(say)
+    if res["compiled"] and not a.quiet:
+        sys.stderr.write(f"controller kernels compiled in {res['seconds']:.0f} s "
+                         f"({len(res['compiled'])} compilations; cached for the next start)\n")
+    if a.json:
+        sys.stdout.write(json.dumps(res) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
