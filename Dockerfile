@@ -37,9 +37,9 @@ RUN useradd --system --uid 10001 --create-home --home-dir /home/fc fc \
  && mkdir -p /tmp/numba-cache /tmp/cache \
  && chown -R fc /tmp/numba-cache /tmp/cache
 USER 10001
-# compile every numba kernel fc-sim runs (plant, firmware, truth rows, disturbances) and the
-# controller's once, at build time, into NUMBA_CACHE_DIR: nothing compiles when fc-sim or the daemon
-# starts (tests/test_docker.py checks it for the sim)
+# compile every numba kernel fc-sim runs (plant, firmware, truth rows, disturbances) once, at build
+# time, into NUMBA_CACHE_DIR: nothing compiles when fc-sim starts (tests/test_docker.py checks it);
+# and the in-process flights' controller kernels (fc-companion repro, campaign)
 RUN python -m fc_sim.warmup && python -m fc_companion.warmup
 EXPOSE 14540/udp 14550/udp
 ENTRYPOINT []

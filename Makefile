@@ -44,11 +44,12 @@ check-lock: $(STAMP)
 # pytest-xdist workers (most of the suite waits on real-time flights and SITL boots: on two workers the
 # 2-core machine's CPU was busy 53 % of the suite's 15 min, so a third worker uses what the flights leave
 # idle; the docker tests stay together on one worker). pytest exit code 5 (no tests collected) is a
-# failure, not a pass. The sim's and the controller's numba kernels are compiled (or loaded) once first,
-# side by side, rather than by each worker.
+# failure, not a pass. The sim's numba kernels and the in-process controller's are compiled (or loaded)
+# once first, side by side, rather than by each worker.
 TEST_WORKERS ?= 3
 test: $(STAMP)
-	MAVLINK20=1 $(BIN)/python -c 'from fc_testbed.harness import warm_sim_kernels; warm_sim_kernels()'
+	MAVLINK20=1 $(BIN)/python -m fc_sim.warmup & sim=$$!; $(BIN)/python -m fc_companion.warmup; rc=$$?; \
+	  wait $$sim && [ $$rc -eq 0 ]
 	MAVLINK20=1 $(BIN)/python -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadgroup; rc=$$?; \
 	  if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing" >&2; exit 1; fi; exit $$rc
 

@@ -1,7 +1,7 @@
 """``fc-companion``: the MPFISMC-BL companion flight controller (control/: the pure controller;
 runtime/ and daemon.py: the MAVLink daemon; inprocess.py, campaign/, repro.py: flights without I/O).
 
-The controller's numba kernel (control/ismc_kernel.py) compiles in control/allocation.py and
+The in-process controller's numba kernel (control/ismc_kernel.py) compiles in control/allocation.py and
 fc_common/frames.py, which numba's disk cache does not watch: ``fc_common.numba_cache.guard`` drops
 its cache entries when they changed, here, before any cached kernel is loaded."""
 from pathlib import Path as _Path

@@ -142,7 +142,8 @@ def fly(sc: ScenarioConfig, controller_name: str, effects: LoopEffects | None = 
                           f"the plant rate ({sc.plant.rate_hz} Hz) must be a multiple of the control rate")
     duration = sc.trajectory.duration_s
     n_ticks = int(round(duration / dt_ctrl))
-    ctrl = make_controller(sc.controller, controller_name, dt_ctrl, fuzzy=fuzzy, mpc=mpc)
+    # the MPFISMC family with its tick compiled (the same commands as over MAVLink, at ~0.4 of the cost)
+    ctrl = make_controller(sc.controller, controller_name, dt_ctrl, fuzzy=fuzzy, mpc=mpc, compiled=True)
     traj = make_trajectory(sc.trajectory, tuple(initial.pos_m), initial.euler_rad[2])
     if sc.controller.design.reference_ahead == "trajectory":
         _give_trajectory(ctrl, traj)

@@ -1,12 +1,12 @@
-"""Compile (or load from numba's disk cache) the controller's kernels, before a flight.
+"""Compile (or load from numba's disk cache) the in-process controller's kernels.
 
     python -m fc_companion.warmup [--quiet] [--json]
 
-``MPFISMC``'s tick runs in numba (``control/ismc_kernel.py``). Every controller loads its kernels
-when it is built (``ismc_kernel.load``: off the daemon's control loop, on its build thread), so a
-flight never compiles; but on a fresh install the first build compiles them (about 10 s on the 2-core
-development VM, idle), which delays the daemon's start-up by as much. ``make demo``, the e2e tests
-(``fc_testbed.harness.warm_sim_kernels``) and the Docker image run this first, beside the sim's
+The in-process flights (``repro``, campaigns, the bench) fly ``CompiledMPFISMC``, whose tick runs in
+numba (``control/ismc_kernel.py``); the daemon flies the plain-Python ``MPFISMC`` and needs none of
+this. A controller loads its kernels when it is built (``ismc_kernel.load``), so no flight's timing
+includes them; on a fresh install the first build compiles them (about 10 s on the 2-core
+development VM, idle). ``make test`` and the Docker image run this first, beside the sim's
 ``python -m fc_sim.warmup``. With a valid cache nothing is printed; when something compiles, the line
 ``compiling controller kernels, once: ~N s`` goes to stderr at the first compilation. Exit 0; the last
 stdout line is JSON ``{"compiled": [kernels compiled], "seconds": S}`` with ``--json``. Where the

@@ -298,51 +298,39 @@ _WARMED = False
 
 
 def warm_sim_kernels(timeout_s: float = 900.0, echo: bool = True) -> float:
-    """Compile (or load from numba's cache) every kernel fc-sim runs and the controller's
-    (``python -m fc_sim.warmup`` and ``python -m fc_companion.warmup``, side by side in processes of
-    their own), before any flight's clock starts: a kernel compiled inside a lockstep flight stalls
-    the sim for seconds after the first echo and the daemon's heartbeat timeout loses the flight, and
-    a daemon that compiles its controller starts seconds late. Once per process. With ``echo``
-    their "compiling ..." lines (only when something compiles) go to our stderr as they come.
-    Returns the seconds taken; raises WarmupError with the last line of an error."""
+    """Compile (or load from numba's cache) every kernel fc-sim runs, in a process of its own
+    (``python -m fc_sim.warmup``), before any flight's clock starts: a kernel compiled inside a
+    lockstep flight stalls the sim for seconds after the first echo and the daemon's heartbeat
+    timeout loses the flight. Once per process. With ``echo`` its "compiling ..." lines (only when
+    something compiles) go to our stderr as they come. Returns the seconds taken; raises
+    WarmupError with the last line of its error."""
     global _WARMED
     if _WARMED:
         return 0.0
     t0 = time.monotonic()
-    env = dict(os.environ, MAVLINK20="1")
-    runs = [(module, subprocess.Popen([sys.executable, "-m", module], env=env, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.PIPE, text=True))
-            for module in ("fc_sim.warmup", "fc_companion.warmup")]
-    output: dict[str, list[str]] = {module: [] for module, _ in runs}
-
-    def read(module, proc):
+    proc = subprocess.Popen([sys.executable, "-m", "fc_sim.warmup"], env=dict(os.environ, MAVLINK20="1"),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+    watchdog = threading.Timer(timeout_s, proc.kill)
+    watchdog.start()
+    try:
         for line in proc.stderr:
-            output[module].append(line)
-            if echo and line.startswith(("compiling", "simulator", "controller")):
+            lines.append(line)
+            if echo and line.startswith(("compiling", "simulator")):
                 sys.stderr.write(line)
                 sys.stderr.flush()
-
-    readers = [threading.Thread(target=read, args=run, daemon=True) for run in runs]
-    for r in readers:
-        r.start()
-    try:
-        for _, proc in runs:
-            try:
-                proc.wait(timeout=max(0.0, timeout_s - (time.monotonic() - t0)))
-            except subprocess.TimeoutExpired:
-                raise WarmupError(f"the kernel warm-up did not finish within {timeout_s:.0f} s") from None
-        for r in readers:
-            r.join(timeout=5.0)
+        proc.wait()
     finally:
-        for _, proc in runs:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-            proc.stderr.close()
-    for module, proc in runs:
-        if proc.returncode != 0:
-            raise WarmupError(f"the kernel warm-up (python -m {module}) exited {proc.returncode}: "
-                              f"{last_error_line(''.join(output[module]))}")
+        watchdog.cancel()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    if time.monotonic() - t0 >= timeout_s:
+        raise WarmupError(f"the sim's kernel warm-up did not finish within {timeout_s:.0f} s")
+    if proc.returncode != 0:
+        raise WarmupError(f"the sim's kernel warm-up (python -m fc_sim.warmup) exited {proc.returncode}: "
+                          f"{last_error_line(''.join(lines))}")
     _WARMED = True
     return time.monotonic() - t0
 

@@ -3,9 +3,8 @@ isolation) on a Debian bookworm base made by mmdebstrap, and buildah runs comman
 
 Checked inside the image: ``fc-companion --help`` and ``fc-sim --help``; the non-root user (uid
 10001); a short lockstep flight (fc-sim + fc-companion run, torque mode, 2 s hover, over 127.0.0.1)
-flown to "mission flown; landed"; and that no numba kernel compiles when fc-sim or the daemon starts
-(numba's cache log: every kernel loaded from the image's NUMBA_CACHE_DIR, none saved, i.e. none
-compiled).
+flown to "mission flown; landed"; and that no numba kernel compiles when fc-sim starts (numba's
+cache log: every kernel loaded from the image's NUMBA_CACHE_DIR, none saved, i.e. none compiled).
 
 Cost: the base tarball is cached under ~/.cache/fc-docker (``FC_DOCKER_CACHE``), one per day;
 podman's layer cache keeps the dependency layer (it changes only with pyproject.toml and
@@ -45,7 +44,7 @@ printf 'kind: hover\nduration_s: 2.0\nhover: {pos_m: [0.0, 0.5, 0.5]}\n' > /tmp/
 NUMBA_DEBUG_CACHE=1 fc-sim --config /app/configs/sim_paper.yaml --lockstep --link api=127.0.0.1:$1 \
     --link gcs=127.0.0.1:$2 --log-dir /tmp/simlog --log-level warning > /tmp/sim.out 2>&1 &
 SIM=$!
-NUMBA_DEBUG_CACHE=1 timeout 120 fc-companion --log-level warning run --connect udpin:127.0.0.1:$1 --mode torque --lockstep \
+timeout 120 fc-companion --log-level warning run --connect udpin:127.0.0.1:$1 --mode torque --lockstep \
     --trajectory /tmp/hover.yaml --log-dir /tmp/run > /tmp/run.out 2>&1
 rc=$?
 kill -TERM $SIM; wait $SIM; src=$?
@@ -259,9 +258,3 @@ def test_lockstep_flight_in_the_image_compiles_nothing(container, tmp_path):
     loaded = {ln.split("/")[-1].split("-")[0] for ln in sim_out.splitlines()
               if ln.startswith("[cache] data loaded from '/tmp/numba-cache/")}
     assert {"loop.fw_run", "logs._truth_row", "plant.new_work"} <= loaded, sorted(loaded)
-    # and the daemon's: its controller's kernels loaded from that cache, none compiled
-    saved = [ln for ln in daemon_out.splitlines() if ln.startswith("[cache] data saved")]
-    assert not saved, saved
-    loaded = {ln.split("/")[-1].split("-")[0] for ln in daemon_out.splitlines()
-              if ln.startswith("[cache] data loaded from '/tmp/numba-cache/")}
-    assert {"ismc_kernel.tick", "ismc_kernel.post"} <= loaded, sorted(loaded)

@@ -426,3 +426,99 @@ def test_a_stall_of_the_sample_stream_does_not_kick_the_rate_command(cfg, fuzzy)
         b2, a2, _ = _gap_flight(cfg, fuzzy, short_s)
         b3, a3, _ = _gap_flight(cfg, fuzzy, short_s, gap_handling=False)
         assert a2 == a3, short_s
+
+
+# ---------------------------------------------------------------- the compiled tick
+@pytest.fixture(scope="module")
+def paper_inputs():
+    """The (t, state, reference) of every tick of the paper scenario flown in-process, then the
+    stream spoiled as links spoil it: gaps of 50–400 ms (beyond the gap rule's 0.1 s), samples
+    repeated (a tick without a new state), sample times jittered by up to ±3 ms."""
+    import random
+
+    from fc_companion.control import mpfismc_compiled
+    from fc_companion.inprocess import fly, load_scenario
+    sc = load_scenario()
+    seen = []
+    update = mpfismc_compiled.CompiledMPFISMC.update
+
+    def recording(self, t, s, r):
+        seen.append((t, s, r))
+        return update(self, t, s, r)
+
+    mpfismc_compiled.CompiledMPFISMC.update = recording
+    try:
+        fly(sc, "mpfismc_bl")
+    finally:
+        mpfismc_compiled.CompiledMPFISMC.update = update
+    rng = random.Random(3)
+    out, i, last = [], 0, -1.0
+    while i < len(seen):
+        t, s, r = seen[i]
+        u = rng.random()
+        if u < 0.01:
+            i += rng.randint(5, 40)
+            continue
+        if u < 0.03:
+            out += [(t, s, r), (t + 0.001, s, r)]
+        else:
+            if u < 0.05 and i + 1 < len(seen):
+                s = dataclasses.replace(s, t_s=s.t_s + rng.uniform(-0.003, 0.003))
+            if s.t_s >= last:
+                out.append((t, s, r))
+                last = s.t_s
+        i += 1
+    return sc, out
+
+
+def _variants(c0):
+    from fc_companion.control.baselines import plus_config
+    cf = c0.command_filter
+    return {
+        "mpfismc_bl": c0,
+        "feedforward instant": dataclasses.replace(c0, command_filter=dataclasses.replace(cf, feedforward="instant")),
+        "feedforward none": dataclasses.replace(c0, command_filter=dataclasses.replace(cf, feedforward="none")),
+        "no slew limit": dataclasses.replace(c0, command_filter=dataclasses.replace(cf, slew_rad_s=0.0)),
+        "mpfismc_bl_plus": plus_config(c0),
+        "ismc_bl (no MPC, no fuzzy)": dataclasses.replace(c0, mpc=dataclasses.replace(c0.mpc, enabled=False),
+                                                          fuzzy=dataclasses.replace(c0.fuzzy, enabled=False)),
+    }
+
+
+@pytest.mark.parametrize("variant", list(_variants(ControllerConfig())))
+def test_the_compiled_tick_gives_every_command_to_the_bit(paper_inputs, variant):
+    """CompiledMPFISMC (the in-process flights') against MPFISMC (the daemon's), one sequence of
+    samples with gaps, repeats and jitter, twice with a reset between: every command and every
+    diagnostic equal, not close."""
+    from fc_companion.control.mpfismc_compiled import CompiledMPFISMC
+    sc, inputs = paper_inputs
+    cfg = _variants(sc.controller)[variant]
+    a, b = MPFISMC(cfg, 0.01), CompiledMPFISMC(cfg, 0.01)
+    gaps = sum(1 for (_, s0, _), (_, s1, _) in zip(inputs, inputs[1:]) if s1.t_s - s0.t_s > 0.1)
+    held = sum(1 for (_, s0, _), (_, s1, _) in zip(inputs, inputs[1:]) if s1.t_s == s0.t_s)
+    assert gaps > 10 and held > 10
+    for _ in range(2):
+        for t, s, r in inputs:
+            ca, cb = a.update(t, s, r), b.update(t, s, r)
+            assert ca == cb and ca.diag == cb.diag, (t, ca, cb)
+        assert a.integrals == b.integrals and a.command_filter == b.command_filter
+        a.reset()
+        b.reset()
+
+
+def test_the_compiled_tick_refuses_what_the_python_tick_refuses(cfg, fuzzy):
+    from fc_companion.control.mpfismc_compiled import CompiledMPFISMC
+    a, b = MPFISMC(cfg, 0.01, fuzzy=fuzzy), CompiledMPFISMC(cfg, 0.01, fuzzy=fuzzy)
+    for c in (a, b):
+        c.update(0.0, hover_state(0.0), REF)
+        c.update(0.01, hover_state(0.01), REF)
+    bad = [(0.02, hover_state(0.02, z=math.nan)), (0.005, hover_state(0.02)), (0.03, hover_state(0.005))]
+    for t, s in bad:
+        errs = []
+        for c in (a, b):
+            with pytest.raises(ValueError) as e:
+                c.update(t, s, REF)
+            errs.append(str(e.value))
+        assert errs[0] == errs[1]
+    ca, cb = a.update(0.02, hover_state(0.02), REF), b.update(0.02, hover_state(0.02), REF)
+    assert ca == cb and ca.diag == cb.diag

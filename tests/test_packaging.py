@@ -98,7 +98,6 @@ def test_a_lockstep_flight_with_the_packaged_configs(installed):
     venv, work = installed
     env = _clean_env(venv)
     _ok(_run([venv / "bin" / "python", "-m", "fc_sim.warmup", "--quiet"], work, env))
-    _ok(_run([venv / "bin" / "python", "-m", "fc_companion.warmup", "--quiet"], work, env))
     (work / "hover.yaml").write_text("kind: hover\nduration_s: 2.0\nhover: {pos_m: [0.0, 0.5, 0.5]}\n")
     import socket
     socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]

@@ -76,11 +76,11 @@ def test_bad_config_exits_2(tmp_path):
     assert cli.main(["repro", "--config", str(bad)]) == 2
 
 
-# The whole run's ISE (x, y, z, φ, θ, ψ) and IADU (U, τ_φ, τ_θ, τ_ψ) of ``fc-companion repro`` as the
-# controller's tick flew it in plain Python (before its arithmetic moved into the numba kernel,
-# control/ismc_kernel.py, which reproduced every command to the bit). A wrong coefficient or index
-# moves them by far more than 1e-9 (k_I,y for k_I,z in s_z: 3 of 3 fail); a sum merely reassociated
-# does not. A controller changed on purpose moves them too: then re-record them here.
+# The whole run's ISE (x, y, z, φ, θ, ψ) and IADU (U, τ_φ, τ_θ, τ_ψ) of ``fc-companion repro``, as
+# recorded when the in-process flights' tick moved into numba kernels (control/mpfismc_compiled.py,
+# every command the same to the bit: tests/test_mpfismc.py). A wrong coefficient or index moves them
+# by far more than 1e-9 (k_I,y for k_I,z in s_z: 3 of 3 fail); a sum merely reassociated does not. A
+# controller changed on purpose moves them too: then re-record them here.
 PINNED = {
     "mpfismc_bl": (
         (0.26994155854396357, 0.06076089009078843, 0.1506217614643408,
@@ -98,7 +98,7 @@ PINNED = {
 
 
 @pytest.mark.parametrize("name", sorted(PINNED))
-def test_the_paper_scenario_flies_as_the_python_tick_did(scenario, name):
+def test_the_paper_scenario_flies_as_recorded(scenario, name):
     w = summarize(scenario, fly(scenario, name))["whole_run"]
     ise, iadu = PINNED[name]
     assert [w["ise"][c] for c in ("x", "y", "z", "phi", "theta", "psi")] == pytest.approx(ise, rel=1e-9, abs=1e-12)

@@ -27,13 +27,22 @@ def fixed_gains(cfg: ControllerConfig, k, fuzzy: bool = False) -> ControllerConf
                                fuzzy=cfg.fuzzy if fuzzy else dataclasses.replace(cfg.fuzzy, enabled=False))
 
 
-def ismc_bl(cfg: ControllerConfig, gains: str = "min", control_period_s: float = 0.01) -> MPFISMC:
+def ismc_bl(cfg: ControllerConfig, gains: str = "min", control_period_s: float = 0.01,
+            compiled: bool = False) -> MPFISMC:
     """Fixed-gain ISMC-BL with k = k_min (γ + η) or k = k_max of every channel."""
     if gains not in ("min", "max"):
         raise ValueError("gains must be 'min' or 'max'")
     k = cfg.mpc.k_min() if gains == "min" else cfg.mpc.k_max.as_tuple()
     fixed = dataclasses.replace(fixed_gains(cfg, k), kind="ismc_bl")
-    return MPFISMC(fixed, control_period_s, name=f"ismc_bl_k{gains}")
+    return _ismc_class(compiled)(fixed, control_period_s, name=f"ismc_bl_k{gains}")
+
+
+def _ismc_class(compiled: bool):
+    """MPFISMC, or its tick compiled by numba (the same commands; mpfismc_compiled.py says when)."""
+    if not compiled:
+        return MPFISMC
+    from .mpfismc_compiled import CompiledMPFISMC
+    return CompiledMPFISMC
 
 
 def plus_config(cfg: ControllerConfig) -> ControllerConfig:
@@ -201,30 +210,32 @@ def _predicted(cfg: ControllerConfig, c):
     return p
 
 
-def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 0.01, fuzzy=None, mpc=None):
+def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 0.01, fuzzy=None, mpc=None,
+                    compiled: bool = False):
     """Controllers by name: mpfismc_bl, mpfismc_bl_effort, ismc_bl_kmin, ismc_bl_kmax, pid_cascade,
     pid_px4_defaults; mpfismc_bl_plus (the improved variant) and ismc_bl_plus_kmax (it with the MPC
     off, k = k_max); the comparators (docs/comparators.md) se3_geometric (and se3_geometric_lee_gains:
     Lee et al.'s example gains, normalised), indi, backstepping, mpc_hinf; ``excitation``:
-    ``cfg.excitation.inner`` with the identify steps on top."""
+    ``cfg.excitation.inner`` with the identify steps on top. ``compiled``: the MPFISMC family's tick
+    in numba (``mpfismc_compiled.py``: the same commands, for the in-process flights)."""
     if name == "excitation":
         from .excitation import ExcitationController
         if cfg.excitation.inner == "excitation":
             raise ValueError("excitation.inner cannot be 'excitation'")
-        return ExcitationController(make_controller(cfg, cfg.excitation.inner, control_period_s, fuzzy, mpc),
+        return ExcitationController(make_controller(cfg, cfg.excitation.inner, control_period_s, fuzzy, mpc, compiled),
                                     cfg.excitation)
     if name == "mpfismc_bl":
-        return _predicted(cfg, MPFISMC(cfg, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name))
+        return _predicted(cfg, _ismc_class(compiled)(cfg, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name))
     if name == "mpfismc_bl_effort":
         eff = dataclasses.replace(cfg, mpc=dataclasses.replace(cfg.mpc, variant="effort"))
-        return _predicted(cfg, MPFISMC(eff, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name))
+        return _predicted(cfg, _ismc_class(compiled)(eff, control_period_s, fuzzy=fuzzy, mpc=mpc, name=name))
     if name in ("mpfismc_bl_plus", "ismc_bl_plus_kmax"):
         pc = plus_config(cfg)
         if name == "ismc_bl_plus_kmax":
             # the variant with its MPC off and k held at k_max (Table 2), everything else its own: what
             # the variant's online gains are worth (docs/findings.md)
             pc, mpc = fixed_gains(pc, pc.mpc.k_max.as_tuple(), fuzzy=True), None
-        c = MPFISMC(pc, control_period_s, fuzzy=None, mpc=mpc, name=name)
+        c = _ismc_class(compiled)(pc, control_period_s, fuzzy=None, mpc=mpc, name=name)
         if cfg.design.applied_for == "attitude" and cfg.inner_loop.enabled and cfg.plus.predict:
             # on an autopilot's inner loop: fly on the state predicted over the commands in flight,
             # the model's residual fed forward (control/prediction.py; paper fidelity: improved-variant)
@@ -247,9 +258,9 @@ def make_controller(cfg: ControllerConfig, name: str, control_period_s: float = 
             return c
         return _predicted(cfg, c)
     if name == "ismc_bl_kmin":
-        return _predicted(cfg, ismc_bl(cfg, "min", control_period_s))
+        return _predicted(cfg, ismc_bl(cfg, "min", control_period_s, compiled))
     if name == "ismc_bl_kmax":
-        return _predicted(cfg, ismc_bl(cfg, "max", control_period_s))
+        return _predicted(cfg, ismc_bl(cfg, "max", control_period_s, compiled))
     if name == "pid_cascade":
         return CascadedPid(cfg, control_period_s)
     if name == "pid_px4_defaults":

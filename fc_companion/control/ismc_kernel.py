@@ -1,12 +1,13 @@
-"""The arithmetic of one MPFISMC-BL tick (``mpfismc.MPFISMC.update``), compiled by numba.
+"""The arithmetic of one MPFISMC-BL tick (``mpfismc.MPFISMC.update``), compiled by numba, for
+``mpfismc_compiled.CompiledMPFISMC``.
 
 Pure like the rest of ``control/``: floats and arrays in, floats and arrays out; the controller's
 state lives in arrays its owner keeps (``mem``: integrals, anti-windup flags, the command filter,
-the last raw attitude command, the fed-forward d̂; ``work``: what one kernel hands the next within
-a tick). ``mpfismc.py`` keeps everything that is not arithmetic on floats: the input checks, the
-sample bookkeeping, the MPC (OSQP, called between two kernels where its gains are due), the
-command filter's transition (computed and cached per interval in Python, passed in), the
-diagnostics and the command.
+the last raw attitude command, ∫kσ, the σ held, the fed-forward d̂; ``work``: what one kernel hands
+the next within a tick). ``mpfismc_compiled.py`` keeps everything that is not arithmetic on floats:
+the input checks, the sample bookkeeping, the MPC (OSQP, called between two kernels where its gains
+are due), the command filter's transition (computed and cached per interval in Python, passed in),
+the diagnostics and the command.
 
 A tick is three kernels: ``pre`` (translational errors, integrals and sliding variables, Euler
 rates, the command filter advanced and the rotational errors: eq. 6, 17–22), ``post_t`` (the laws
@@ -15,10 +16,9 @@ slew limit, the gap's first-order hold) and ``post_r`` (the rotational laws, τ 
 command and the attitude setpoint: eq. 26–28, 8). Where the MPC is not due they run as one call
 (``tick``); where it is, the MPC runs between them. Each expression is the one the Python
 controller evaluated, in the same order: no fastmath, and the Python error model (a division by
-zero raises ``ZeroDivisionError`` as it did), so every command is the same to the bit as the
-controller's plain-Python tick gave (compared command by command, gaps, repeated and jittered samples
-and every variant included, when the tick moved here; tests/test_repro.py pins the paper scenario's
-figures it flew).
+zero raises ``ZeroDivisionError`` as it does), so every command is the same to the bit as
+``MPFISMC``'s (tests/test_mpfismc.py compares them command by command: gaps, repeated and jittered
+samples, resets and every variant).
 
 ``allocation.invert_thrust``, ``thrust_direction``, ``bodyz_to_attitude`` and ``frames``'
 conversions are compiled from their Python sources (:func:`_jit_from`): one definition, run by
