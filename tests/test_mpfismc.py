@@ -522,3 +522,18 @@ def test_the_compiled_tick_refuses_what_the_python_tick_refuses(cfg, fuzzy):
         assert errs[0] == errs[1]
     ca, cb = a.update(0.02, hover_state(0.02), REF), b.update(0.02, hover_state(0.02), REF)
     assert ca == cb and ca.diag == cb.diag
+
+
+def test_a_compiled_controller_loads_every_kernel_signature_its_flights_use():
+    """``CompiledMPFISMC.__init__`` loads the kernels with the argument types of a flight
+    (``ismc_kernel.load``): no flight compiles or loads one inside its timed loop."""
+    from fc_companion.control import ismc_kernel as K
+    from fc_companion.control.mpfismc_compiled import CompiledMPFISMC
+    from fc_companion.inprocess import fly, load_scenario
+    sc = load_scenario()
+    CompiledMPFISMC(sc.controller, 0.01)
+    kernels = (K.tick, K.pre, K.post_t, K.post_r, K.post, K.accumulate, K.hold)
+    before = [list(k.signatures) for k in kernels]
+    for name in ("mpfismc_bl", "mpfismc_bl_plus", "ismc_bl_kmax"):
+        assert fly(sc, name).status == "ok"
+    assert [list(k.signatures) for k in kernels] == before
