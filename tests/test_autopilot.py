@@ -397,3 +397,17 @@ def test_dynamics_touch_no_clock_file_socket_and_the_mavlink_edge_reads_no_offse
     for path in sorted((root / "mavlink").glob("*.py")):
         hits = [ln for ln in path.read_text().splitlines() if offsets.search(ln)]
         assert not hits, (path.name, hits[:3])
+
+
+def test_every_file_the_numba_cache_guards_exists():
+    """A misspelt dependency would be hashed as nothing and never drop a stale kernel."""
+    from pathlib import Path
+
+    import fc_companion
+    from fc_sim import numba_cache
+    for root, groups in ((numba_cache.ROOT, numba_cache.GUARDED),
+                         (Path(fc_companion.__file__).resolve().parent, fc_companion.NUMBA_GUARDED)):
+        for folder, _entries, deps in groups:
+            assert (root / folder).is_dir(), (root, folder)
+            for pattern in deps:
+                assert list(root.glob(pattern)), (root, pattern)
