@@ -13,13 +13,16 @@ controller is never flown. Where the cache lives follows numba's locators: ``NUM
 folder per source folder) when set, else the ``__pycache__`` beside the sources."""
 from __future__ import annotations
 
+import argparse
 import contextlib
 import hashlib
+import json
 import logging
 import os
+import sys
 from pathlib import Path
 
-__all__ = ["cache_dir", "compilations", "compile_estimate_s", "guard"]
+__all__ = ["cache_dir", "compilations", "compile_estimate_s", "guard", "warmup_main"]
 
 _log = logging.getLogger(__name__)
 
@@ -108,3 +111,28 @@ def compile_estimate_s(idle_s: float) -> int:
         load = 0.0
     share = max(1.0, (load + 1.0) / (os.cpu_count() or 1))
     return int(5 * round(idle_s * share / 5))
+
+
+def warmup_main(argv, prog: str, description: str, what: str, idle_s: float, warm) -> int:
+    """The command line of a warm-up (``python -m fc_sim.warmup``, ``python -m fc_companion.warmup``):
+    ``warm(announce)`` compiles or loads its kernels and returns ``{"compiled": [...], "seconds": S}``;
+    at the first real compilation the line ``compiling <what> kernels, once: ~N s`` (``idle_s``
+    scaled by the load) goes to stderr, after it how long it took; ``--quiet`` neither, ``--json``
+    the result on stdout. Exit 0."""
+    ap = argparse.ArgumentParser(prog=prog, description=description)
+    ap.add_argument("--quiet", action="store_true", help="no 'compiling' line")
+    ap.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
+    a = ap.parse_args(argv)
+
+    def say():
+        if not a.quiet:
+            sys.stderr.write(f"compiling {what} kernels, once: ~{compile_estimate_s(idle_s)} s\n")
+            sys.stderr.flush()
+
+    res = warm(say)
+    if res["compiled"] and not a.quiet:
+        sys.stderr.write(f"{what} kernels compiled in {res['seconds']:.0f} s "
+                         f"({len(res['compiled'])} compilations; cached for the next start)\n")
+    if a.json:
+        sys.stdout.write(json.dumps(res) + "\n")
+    return 0

@@ -14,8 +14,6 @@ cache lives: beside the sources (``fc_companion/control/__pycache__``), or ``NUM
 """
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 import time
 
@@ -33,30 +31,15 @@ def warm(announce=None) -> dict:
     with compilations("fc_companion.", announce) as compiled:
         z3, z6 = (0.0,) * 3, (1.0,) * 6
         p, table, diff = K.params(z6, z6, z6, z6, 1.0, 9.81, 1.0, 20.0, 0.5, z3, z3, (1.0,) * 3, (1.0,) * 3, 1.0, 0.01,
-                                  0.1, 1.0, 10.0, 0.7, None, False, False, "average", True)
+                                  1.0, 10.0, 0.7, None, False, False, "average", True)
         K.load(p, table, diff)
     return {"compiled": compiled, "seconds": time.perf_counter() - t0}
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m fc_companion.warmup", description=__doc__.splitlines()[0])
-    ap.add_argument("--quiet", action="store_true", help="no 'compiling' line")
-    ap.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
-    a = ap.parse_args(argv)
-
-    def say():
-        if not a.quiet:
-            from fc_common.numba_cache import compile_estimate_s
-            sys.stderr.write(f"compiling controller kernels, once: ~{compile_estimate_s(IDLE_ESTIMATE_S)} s\n")
-            sys.stderr.flush()
-
-    res = warm(say)
-    if res["compiled"] and not a.quiet:
-        sys.stderr.write(f"controller kernels compiled in {res['seconds']:.0f} s "
-                         f"({len(res['compiled'])} compilations; cached for the next start)\n")
-    if a.json:
-        sys.stdout.write(json.dumps(res) + "\n")
-    return 0
+    from fc_common.numba_cache import warmup_main
+    return warmup_main(argv, "python -m fc_companion.warmup", __doc__.splitlines()[0], "controller", IDLE_ESTIMATE_S,
+                       warm)
 
 
 if __name__ == "__main__":

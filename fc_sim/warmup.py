@@ -17,8 +17,6 @@ Where the cache lives: beside the sources (``fc_sim/__pycache__``), or ``NUMBA_C
 """
 from __future__ import annotations
 
-import argparse
-import json
 import logging
 import os
 import sys
@@ -28,13 +26,6 @@ os.environ.setdefault("MAVLINK20", "1")
 
 # what a full compilation took on the 2-core development VM: 18 s idle, 80 s at a load average of 7.6
 IDLE_ESTIMATE_S = 20.0
-
-
-def estimate_s() -> int:
-    """The compile time to announce (the idle figure scaled by the machine's load)."""
-    from fc_common.numba_cache import compile_estimate_s
-    return compile_estimate_s(IDLE_ESTIMATE_S)
-
 
 _log = logging.getLogger(__name__)
 
@@ -118,23 +109,8 @@ def warm(announce=None) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m fc_sim.warmup", description=__doc__.splitlines()[0])
-    ap.add_argument("--quiet", action="store_true", help="no 'compiling' line")
-    ap.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
-    a = ap.parse_args(argv)
-
-    def say():
-        if not a.quiet:
-            sys.stderr.write(f"compiling simulator kernels, once: ~{estimate_s()} s\n")
-            sys.stderr.flush()
-
-    res = warm(say)
-    if res["compiled"] and not a.quiet:
-        sys.stderr.write(f"simulator kernels compiled in {res['seconds']:.0f} s "
-                         f"({len(res['compiled'])} compilations; cached for the next start)\n")
-    if a.json:
-        sys.stdout.write(json.dumps(res) + "\n")
-    return 0
+    from fc_common.numba_cache import warmup_main
+    return warmup_main(argv, "python -m fc_sim.warmup", __doc__.splitlines()[0], "simulator", IDLE_ESTIMATE_S, warm)
 
 
 if __name__ == "__main__":

@@ -87,15 +87,15 @@ WORK_SIZE = 48
 P_LAM, P_KI, P_BETA, P_ILIM = 0, 6, 12, 18
 P_MASS, P_G, P_TMIN, P_TMAX, P_TILT = 24, 25, 26, 27, 28
 P_UMAX, P_RMAX, P_WR, P_J = 29, 32, 35, 38
-P_SLEW, P_DTN, P_GAP, P_FSCALE, P_OMEGA, P_ZETA = 41, 42, 43, 44, 45, 46
-P_EMAX, P_INVH, P_LAST, P_FIRSTV, P_LASTV = 47, 48, 49, 50, 51
-P_SURF, P_SURF_ROT, P_FF, P_FUZZY, P_MPC = 52, 53, 54, 55, 56
-PARAM_SIZE = 57
+P_SLEW, P_DTN, P_FSCALE, P_OMEGA, P_ZETA = 41, 42, 43, 44, 45
+P_EMAX, P_INVH, P_LAST, P_FIRSTV, P_LASTV = 46, 47, 48, 49, 50
+P_SURF, P_SURF_ROT, P_FF, P_FUZZY, P_MPC = 51, 52, 53, 54, 55
+PARAM_SIZE = 56
 FF_NONE, FF_AVERAGE, FF_INSTANT = 0.0, 1.0, 2.0
 
 
 def params(lam, ki, beta, ilim, mass_kg, g, thrust_min_n, thrust_max_n, tilt_max_rad, umax, rmax, wr, inertia,
-           slew_rad_s, dt_nominal, gap_s, fuzzy_scale, omega, zeta, fuzzy, surface_start, surface_start_rot,
+           slew_rad_s, dt_nominal, fuzzy_scale, omega, zeta, fuzzy, surface_start, surface_start_rot,
            feedforward: str, mpc: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The parameter array and the fuzzy table (values, differences; one point each when there is
     no fuzzy slope) for the kernels."""
@@ -103,7 +103,7 @@ def params(lam, ki, beta, ilim, mass_kg, g, thrust_min_n, thrust_max_n, tilt_max
     p[P_LAM:P_LAM + 6], p[P_KI:P_KI + 6], p[P_BETA:P_BETA + 6], p[P_ILIM:P_ILIM + 6] = lam, ki, beta, ilim
     p[P_MASS], p[P_G], p[P_TMIN], p[P_TMAX], p[P_TILT] = mass_kg, g, thrust_min_n, thrust_max_n, tilt_max_rad
     p[P_UMAX:P_UMAX + 3], p[P_RMAX:P_RMAX + 3], p[P_WR:P_WR + 3], p[P_J:P_J + 3] = umax, rmax, wr, inertia
-    p[P_SLEW], p[P_DTN], p[P_GAP], p[P_FSCALE] = slew_rad_s, dt_nominal, gap_s, fuzzy_scale
+    p[P_SLEW], p[P_DTN], p[P_FSCALE] = slew_rad_s, dt_nominal, fuzzy_scale
     p[P_OMEGA], p[P_ZETA] = omega, zeta
     p[P_SURF], p[P_SURF_ROT] = float(surface_start), float(surface_start_rot)
     p[P_FF] = {"average": FF_AVERAGE, "instant": FF_INSTANT}.get(feedforward, FF_NONE)

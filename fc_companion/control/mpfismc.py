@@ -192,17 +192,10 @@ class MPFISMC:
                          + (rx + ry + rz) + (wx + wy + wz) + (acc[0] + acc[1] + acc[2]) + ref.yaw_rad
                          + ref.yaw_rate_rad_s + ref.yaw_acc_rad_s2):
             raise ValueError("non-finite state or reference: command refused, controller unchanged")
-        t_prev = self._t_prev
-        if t_prev is not None and t < t_prev:
-            raise ValueError(f"time went backwards ({t} < {t_prev}): reset() the controller first")
-        ts_prev = self._ts_prev
-        if ts_prev is not None:
-            if ts < ts_prev:
-                raise ValueError(f"sample older than the previous one ({ts} < {ts_prev}): refused")
-            if ts == ts_prev and self._last_cmd is not None:
-                return self._held(t)
-        first = ts_prev is None
-        dt = 0.0 if first else ts - ts_prev
+        dt = self._interval(t, ts)
+        if dt is None:
+            return self._held(t)
+        first = self._ts_prev is None
         lam, ki, beta, I, fr, ilim = self._lam, self._ki, self._beta, self._I, self._freeze, self._ilim
         k = self._k
 
@@ -358,6 +351,22 @@ class MPFISMC:
         cmd = make_command(t, thrust_n, quat_to_euler(att_q), rates, torque, (uphi, uth, upsi), diag, att_q)
         self._last_cmd = cmd
         return cmd
+
+    def _interval(self, t: float, ts: float) -> float | None:
+        """The interval since the last sample used (0 on the first), or None for a sample that is not
+        new (the same ``t_s``: the previous command is held); ValueError, changing nothing, for a
+        tick time going backwards or a sample older than the last."""
+        t_prev = self._t_prev
+        if t_prev is not None and t < t_prev:
+            raise ValueError(f"time went backwards ({t} < {t_prev}): reset() the controller first")
+        ts_prev = self._ts_prev
+        if ts_prev is None:
+            return 0.0
+        if ts < ts_prev:
+            raise ValueError(f"sample older than the previous one ({ts} < {ts_prev}): refused")
+        if ts == ts_prev and self._last_cmd is not None:
+            return None
+        return ts - ts_prev
 
     def _held(self, t: float) -> Command:
         """The previous command, stamped ``t`` (a sample that is not new: nothing integrated)."""

@@ -34,7 +34,7 @@ class CompiledMPFISMC(MPFISMC):
         self._trans = self._filt[0]        # its transition cache: both filters share ω, ζ and the intervals
         self._prm, self._tab, self._dif = _K.params(
             self._lam, self._ki, self._beta, self._ilim, self._m, self._g, self._thrust_min, self._thrust_max,
-            self._tilt_max, self._umax, self._rmax, self._wr, self._J, self._slew, self.dt_nominal, self._gap_s,
+            self._tilt_max, self._umax, self._rmax, self._wr, self._J, self._slew, self.dt_nominal,
             self._fuzzy_scale, cf.omega_rad_s, cf.zeta, self._fuzzy, self._surface_start, self._surface_start_rot,
             self._ff, self._mpc is not None)
         self._mem = np.zeros(_K.MEM_SIZE)
@@ -78,17 +78,10 @@ class CompiledMPFISMC(MPFISMC):
                          + (rx + ry + rz) + (wx + wy + wz) + (acc[0] + acc[1] + acc[2]) + yaw_ref
                          + yaw_rate_ref + yaw_acc_ref):
             raise ValueError("non-finite state or reference: command refused, controller unchanged")
-        t_prev = self._t_prev
-        if t_prev is not None and t < t_prev:
-            raise ValueError(f"time went backwards ({t} < {t_prev}): reset() the controller first")
-        ts_prev = self._ts_prev
-        if ts_prev is not None:
-            if ts < ts_prev:
-                raise ValueError(f"sample older than the previous one ({ts} < {ts_prev}): refused")
-            if ts == ts_prev and self._last_cmd is not None:
-                return self._held(t)
-        first = ts_prev is None
-        dt = 0.0 if first else ts - ts_prev
+        dt = self._interval(t, ts)
+        if dt is None:
+            return self._held(t)
+        first = self._ts_prev is None
         gap = not first and dt > self._gap_s
         # the command filter's transitions, asked for in the order the filters of MPFISMC ask (its
         # cache keeps the first interval of each 1 ns bin: the same coefficients, to the bit)
