@@ -240,13 +240,23 @@ def test_ardupilot_personality_against_the_records(procs, tmp_path):
     tl("LOCAL_POSITION_NED first (EKF uses GPS), s", ref_boot["local_position_ned_first"]["time_boot_ms"], lpn_first)
     # the refusal texts: each recorded request's texts against the sim's at the same boot time
     rec_req = [((ab["first_heartbeat_ms_estimate"] + t_s * 1000.0), res, texts) for t_s, res, texts in ab["requests"]]
+    # the request the record accepted came a moment before the pre-arm bit reported healthy: a request of
+    # ours within 0.6 s of it may meet the autopilot either side of that moment (our requests' phase is
+    # not the record's, and shifts with the machine's load), so there the refusal before it is as right
+    # as the acceptance; the moment itself is compared above, within its tolerance
+    i_acc = next(i for i, r in enumerate(rec_req) if r[1] == 0)
+    at_acceptance = {(rec_req[i][1], tuple(rec_req[i][2])) for i in (i_acc - 1, i_acc) if i >= 0}
     mism = []
     for t, res, texts in arm_results:
         near = min(rec_req, key=lambda r: abs(r[0] - t))
-        if abs(near[0] - t) < 600 and (near[1], near[2]) != (res, texts):
+        allowed = {(near[1], tuple(near[2]))}
+        if abs(rec_req[i_acc][0] - t) < 600:
+            allowed |= at_acceptance
+        if abs(near[0] - t) < 600 and (res, tuple(texts)) not in allowed:
             mism.append((round(t), res, texts, near))
     table.add("arm refusals: FAILED + 'Arm: ...' texts as recorded at the same time", f"{len(rec_req)} requests",
-              f"{len(arm_results)} requests, {len(mism)} differ", "all equal within 0.6 s", not mism)
+              f"{len(arm_results)} requests, {len(mism)} differ",
+              "all equal within 0.6 s (at the recorded acceptance: it or the refusal before)", not mism)
     # ---------------------------------------------------------------- streams with the daemon's requests
     t_a0 = lpn_first + 200
     t_a1 = t_a0 + 5000
