@@ -813,6 +813,36 @@ def test_thrust_clipped_counted_once_per_tick_with_records(tmp_path):
     assert len(calls) == commanded and d.stats.thrust_clipped == commanded
 
 
+def test_the_flight_csv_is_what_csv_writer_writes(tmp_path, monkeypatch):
+    """flight.csv's rows are formatted in one operation where no field needs quoting: the file is
+    byte for byte the one csv.writer writes for the same flight (and a text that needs quoting, a
+    mode label with a comma, goes through csv.writer and reads back as it was)."""
+    import csv
+    from fc_companion.runtime import records
+
+    def flight(log_dir, mode_label=None):
+        d, ap, clock = make({"trajectory": {"duration_s": 2.0}})
+        d.open_records(log_dir)
+        ap.heartbeat()
+        if mode_label is not None:
+            d.view.__class__ = type("View", (d.view.__class__,), {"mode": property(lambda self: mode_label)})
+        fly(d, ap, clock, 3.0)
+        d.close()
+        return (log_dir / "flight.csv").read_bytes()
+
+    fast = flight(tmp_path / "fast")
+    with monkeypatch.context() as m:
+        m.setattr(records, "_needs_quoting", lambda text: True)
+        m.setattr(records, "_CSV_LINE", None)         # any use of the one-operation row fails
+        slow = flight(tmp_path / "writer")
+    assert fast.count(b"\r\n") > 100 and b"None" not in fast
+    assert fast == slow
+    quoted = flight(tmp_path / "quoted", "OFFBOARD, sub")
+    with open(tmp_path / "quoted" / "flight.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) > 100 and {r["mode"] for r in rows} == {"OFFBOARD, sub"}
+
+
 # ====================================================================== start-up like a companion
 def _on_ground(**kw):
     ap = FakeAutopilot()
@@ -1048,3 +1078,27 @@ def test_a_predicting_controller_reads_the_reference_ahead_from_the_mission_traj
     assert h >= 0.09 and ref.t_s == pytest.approx(t + h)
     want = d._reference(t + h)
     assert ref.pos_m == pytest.approx(want.pos_m) and ref.vel_m_s == pytest.approx(want.vel_m_s)
+
+
+def test_the_first_heartbeat_waits_for_no_numpy(tmp_path):
+    """What ``fc-companion run`` does before its first heartbeat (the imports, the configuration, the
+    daemon built, its records opened) loads neither numpy nor the analysis: they cost ~45 ms of a
+    ~0.2 s start here, and an autopilot already talking to us waits for that heartbeat."""
+    import subprocess
+    import sys
+    from fc_common.net import free_udp_port
+    code = (
+        "import sys\n"
+        "import fc_companion.cli as cli\n"
+        "from fc_companion.daemon import Daemon\n"
+        f"args = cli.build_parser().parse_args(['run', '--connect', 'udpin:127.0.0.1:{free_udp_port()}',"
+        f" '--mode', 'attitude', '--log-dir', {str(tmp_path)!r}])\n"
+        "cfg = cli.load_companion_config(args)\n"
+        "d = Daemon(cfg)\n"
+        "d.open_records(cfg.log_dir)\n"
+        "d.close()\n"
+        "print(sorted(m for m in sys.modules if m == 'numpy' or m.startswith('fc_companion.analysis')))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         env=dict(os.environ, MAVLINK20="1"), cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout

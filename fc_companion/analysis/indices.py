@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..datatypes import CHANNELS
+
 PAPER_SAMPLE_S = 0.01
 
-STATES = ("x", "y", "z", "phi", "theta", "psi")
+STATES = CHANNELS                    # the tracked states: the six channels, in their order
 SIGNALS = ("U", "tau_phi", "tau_theta", "tau_psi")
 
 # Tables 3 and 4 of the paper (its own column and the two columns it copies from its reference [9]).

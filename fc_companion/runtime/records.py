@@ -24,16 +24,23 @@ import threading
 import time
 from pathlib import Path
 
-from ..analysis import indices
+from ..datatypes import CHANNELS
 
 CSV_COLUMNS = (["t_s", "stamp_ms", "phase", "mode", "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s",
                 "phi_rad", "theta_rad", "psi_rad", "p_rad_s", "q_rad_s", "r_rad_s",
                 "x_ref_m", "y_ref_m", "z_ref_m", "vx_ref_m_s", "vy_ref_m_s", "vz_ref_m_s", "psi_ref_rad",
                 "thrust_n", "thrust_norm", "phi_cmd_rad", "theta_cmd_rad", "psi_cmd_rad",
                 "p_cmd_rad_s", "q_cmd_rad_s", "r_cmd_rad_s", "tau_phi_nm", "tau_theta_nm", "tau_psi_nm"]
-               + [f"e_{c}" for c in indices.STATES] + [f"s_{c}" for c in indices.STATES]
-               + [f"k_{c}" for c in indices.STATES] + [f"lam_{c}" for c in indices.STATES]
+               + [f"e_{c}" for c in CHANNELS] + [f"s_{c}" for c in CHANNELS]
+               + [f"k_{c}" for c in CHANNELS] + [f"lam_{c}" for c in CHANNELS]
                + ["mpc_status", "lateness_us", "compute_us", "state_age_us", "autopilot_s", "segment"])
+# one row of flight.csv as csv.writer (excel dialect) writes it when no field needs quoting; the
+# texts that could (the autopilot's mode label, the trajectory's segment) are checked, ours never do
+_CSV_LINE = ",".join(["%s"] * len(CSV_COLUMNS)) + "\r\n"
+
+
+def _needs_quoting(text) -> bool:
+    return not isinstance(text, str) or any(c in text for c in ',"\r\n')
 
 
 class Records:
@@ -49,6 +56,7 @@ class Records:
         self.cpu_ticks = 0                     # recorded ticks with a CPU reading
         self._cpu_first: tuple | None = None   # (monotonic s, rusage self, rusage children, threads)
         self._cpu_last: tuple | None = None    # (monotonic s, rusage self)
+        self._plain: set = {""}                # strings seen that csv.writer would not quote
 
     def open(self, log_dir: str | Path) -> None:
         d = Path(log_dir)
@@ -56,6 +64,7 @@ class Records:
         self._csv_file = open(d / "flight.csv", "w", newline="", buffering=1 << 16)  # noqa: SIM115
         self.csv = csv.writer(self._csv_file)
         self.csv.writerow(CSV_COLUMNS)
+        self._write = self._csv_file.write
 
     def tick(self, t: float, sample, phase: str, mode: str, ref, cmd, thrust_norm: float,
              lateness_s: float, compute_s: float, state_age_s: float | None, autopilot_s: float,
@@ -86,7 +95,15 @@ class Records:
             row = (t, sample.stamp_ms, phase, mode, *st.pos_m, *st.vel_m_s, *st.euler_rad,
                    *st.body_rate_rad_s, *ref.pos_m, *ref.vel_m_s, ref.yaw_rad, "", thrust_norm,
                    *([""] * 9), *([""] * 24), "level_hover", *tail)
-        self.csv.writerow(row)
+        if mode in self._plain and segment in self._plain:
+            # the row as csv.writer writes it (str of each field: repr for a float), in one format
+            # operation: 38 against 57 µs a row of 64 fields here (the float formatting is most of it)
+            self._write(_CSV_LINE % row)
+        elif _needs_quoting(mode) or _needs_quoting(segment):
+            self.csv.writerow(row)
+        else:
+            self._plain.update((mode, segment))
+            self._write(_CSV_LINE % row)
 
     def _cpu_mark(self) -> None:
         """The process's CPU time now (all threads), after this tick's setpoint left."""
@@ -126,7 +143,8 @@ class Records:
             self.csv = None
 
     def flight_summary(self, wall_s: float | None) -> dict | None:
-        import numpy as np
+        import numpy as np                    # (numpy and the indices: not before the first heartbeat)
+        from ..analysis import indices
         if not self.history:
             if not self.track:
                 return None
@@ -151,6 +169,7 @@ class Records:
                 "position_error_max_m": float(np.max(pos_err))}
 
     def loop_summary(self) -> dict:
+        from ..analysis import indices
         return {"lateness_us": indices.timing_stats(self.lateness_us),
                 "bare_timer_lateness_us": indices.timing_stats(self.bare_lateness_us),
                 "compute_us": indices.timing_stats(self.compute_us),
