@@ -813,10 +813,11 @@ def test_thrust_clipped_counted_once_per_tick_with_records(tmp_path):
     assert len(calls) == commanded and d.stats.thrust_clipped == commanded
 
 
-def test_the_flight_csv_is_what_csv_writer_writes(tmp_path, monkeypatch):
-    """flight.csv's rows are formatted in one operation where no field needs quoting: the file is
-    byte for byte the one csv.writer writes for the same flight (and a text that needs quoting, a
-    mode label with a comma, goes through csv.writer and reads back as it was)."""
+def test_the_flight_csv_reads_back_as_csv_writer_wrote_it(tmp_path, monkeypatch):
+    """flight.csv's rows are formatted in one operation where no field needs quoting (a commanded
+    tick's numbers as %.17g): read back, every field is what csv.writer's file of the same flight
+    holds, the texts equal and the numbers the same floats; a text that needs quoting (a mode label
+    with a comma) goes through csv.writer and reads back as it was."""
     import csv
     from fc_companion.runtime import records
 
@@ -828,19 +829,30 @@ def test_the_flight_csv_is_what_csv_writer_writes(tmp_path, monkeypatch):
             d.view.__class__ = type("View", (d.view.__class__,), {"mode": property(lambda self: mode_label)})
         fly(d, ap, clock, 3.0)
         d.close()
-        return (log_dir / "flight.csv").read_bytes()
+        with open(log_dir / "flight.csv", newline="") as f:
+            return (log_dir / "flight.csv").read_bytes(), list(csv.reader(f))
 
-    fast = flight(tmp_path / "fast")
+    fast, fast_rows = flight(tmp_path / "fast")
     with monkeypatch.context() as m:
         m.setattr(records, "_needs_quoting", lambda text: True)
-        m.setattr(records, "_CSV_LINE", None)         # any use of the one-operation row fails
-        slow = flight(tmp_path / "writer")
-    assert fast.count(b"\r\n") > 100 and b"None" not in fast
-    assert fast == slow
-    quoted = flight(tmp_path / "quoted", "OFFBOARD, sub")
-    with open(tmp_path / "quoted" / "flight.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
-    assert len(rows) > 100 and {r["mode"] for r in rows} == {"OFFBOARD, sub"}
+        m.setattr(records, "_CSV_LINE", None)         # any use of the one-operation rows fails
+        m.setattr(records, "_CMD_LINE", None)
+        slow, slow_rows = flight(tmp_path / "writer")
+    assert fast.endswith(b"\r\n") and b"None" not in fast
+    assert fast_rows[0] == slow_rows[0] == list(records.CSV_COLUMNS)
+    assert len(fast_rows) == len(slow_rows) > 100
+    commanded = 0
+    for a, b in zip(fast_rows[1:], slow_rows[1:]):
+        assert len(a) == len(b) == len(records.CSV_COLUMNS)
+        for col, x, y in zip(records.CSV_COLUMNS, a, b):
+            if col in records._TEXT_COLUMNS or y == "":
+                assert x == y, (col, x, y)
+            else:
+                assert float(x) == float(y) or (math.isnan(float(x)) and math.isnan(float(y))), (col, x, y)
+        commanded += b[records.CSV_COLUMNS.index("thrust_n")] != ""
+    assert commanded > 100
+    _, quoted = flight(tmp_path / "quoted", "OFFBOARD, sub")
+    assert len(quoted) > 100 and {r[records.CSV_COLUMNS.index("mode")] for r in quoted[1:]} == {"OFFBOARD, sub"}
 
 
 # ====================================================================== start-up like a companion

@@ -23,6 +23,7 @@ import collections
 import json
 import os
 import shlex
+import signal
 import subprocess
 import sys
 import tempfile
@@ -143,16 +144,24 @@ def run_pair(out: Path, lockstep: bool, target: str, profiler: str, py_spy: str,
     env = dict(os.environ, MAVLINK20="1")
     t0 = time.monotonic()
     with open(out / "daemon.log", "w") as dlog, open(out / "sim.log", "w") as slog:
-        d = subprocess.Popen(dcmd, stdout=subprocess.DEVNULL, stderr=dlog, env=env)
-        s = subprocess.Popen(scmd, stdout=slog, stderr=slog, env=env)
+        # each in a process group of its own, stopped by SIGINT to the group: py-spy then writes its
+        # profile and the process it runs stops too (a SIGTERM to py-spy alone left the sim running)
+        d = subprocess.Popen(dcmd, stdout=subprocess.DEVNULL, stderr=dlog, env=env, start_new_session=True)
+        s = subprocess.Popen(scmd, stdout=slog, stderr=slog, env=env, start_new_session=True)
         try:
             d.wait(timeout=240)
         finally:
-            s.terminate()
-            try:
-                s.wait(20)
-            except subprocess.TimeoutExpired:
-                s.kill()
+            for p in (s, d):
+                try:
+                    os.killpg(p.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+            for p in (s, d):
+                try:
+                    p.wait(20)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()
     summary = json.loads((out / "summary.json").read_text()) if (out / "summary.json").exists() else {}
     lp = summary.get("loop", {})
     fl = summary.get("flight", {})

@@ -1,5 +1,7 @@
 """Records of a flight: every control tick in ``flight.csv`` (and in memory for the summary), the
-loop's timing samples, and the flight part of the summary.
+loop's timing samples, and the flight part of the summary. A row is one format operation (a
+commanded tick's numbers as ``%.17g``: each reads back to the float logged; csv.writer for a row
+with a text it would quote).
 
 Timing figures of a control tick (µs, wall clock):
 * ``state_age_at_send``: from the arrival of the state used (the kernel's receive stamp) to the
@@ -34,9 +36,14 @@ CSV_COLUMNS = (["t_s", "stamp_ms", "phase", "mode", "x_m", "y_m", "z_m", "vx_m_s
                + [f"e_{c}" for c in CHANNELS] + [f"s_{c}" for c in CHANNELS]
                + [f"k_{c}" for c in CHANNELS] + [f"lam_{c}" for c in CHANNELS]
                + ["mpc_status", "lateness_us", "compute_us", "state_age_us", "autopilot_s", "segment"])
-# one row of flight.csv as csv.writer (excel dialect) writes it when no field needs quoting; the
-# texts that could (the autopilot's mode label, the trajectory's segment) are checked, ours never do
+# One row of flight.csv in one format operation, where csv.writer (excel dialect) would quote no
+# field: the texts that could (the autopilot's mode label, the trajectory's segment) are checked,
+# ours never need it. A commanded tick's numbers as %.17g: every float reads back to the same float
+# (it round-trips) and costs 25 µs a row of 59 floats here against 35 µs for repr's shortest form
+# (csv.writer's own: 52 µs); a level-hover row, or a text in a number's place, as str (= repr).
+_TEXT_COLUMNS = frozenset(("stamp_ms", "phase", "mode", "mpc_status", "segment"))
 _CSV_LINE = ",".join(["%s"] * len(CSV_COLUMNS)) + "\r\n"
+_CMD_LINE = ",".join("%s" if c in _TEXT_COLUMNS else "%.17g" for c in CSV_COLUMNS) + "\r\n"
 
 
 def _needs_quoting(text) -> bool:
@@ -91,19 +98,23 @@ class Records:
                    *st.body_rate_rad_s, *ref.pos_m, *ref.vel_m_s, ref.yaw_rad, cmd.thrust_n,
                    thrust_norm, *cmd.attitude_rad, *cmd.body_rate_rad_s, *cmd.torque_nm,
                    *d.error, *d.s, *d.k, *d.lam, d.mpc_status, *tail)
+            line = _CMD_LINE
         else:
             row = (t, sample.stamp_ms, phase, mode, *st.pos_m, *st.vel_m_s, *st.euler_rad,
                    *st.body_rate_rad_s, *ref.pos_m, *ref.vel_m_s, ref.yaw_rad, "", thrust_norm,
                    *([""] * 9), *([""] * 24), "level_hover", *tail)
-        if mode in self._plain and segment in self._plain:
-            # the row as csv.writer writes it (str of each field: repr for a float), in one format
-            # operation: 38 against 57 µs a row of 64 fields here (the float formatting is most of it)
-            self._write(_CSV_LINE % row)
-        elif _needs_quoting(mode) or _needs_quoting(segment):
-            self.csv.writerow(row)
-        else:
-            self._plain.update((mode, segment))
-            self._write(_CSV_LINE % row)
+            line = _CSV_LINE
+        plain = self._plain
+        if mode not in plain or segment not in plain:
+            if _needs_quoting(mode) or _needs_quoting(segment):
+                self.csv.writerow(row)
+                return
+            plain.update((mode, segment))
+        try:
+            text = line % row
+        except TypeError:                      # a text where a number goes (no state age)
+            text = _CSV_LINE % row
+        self._write(text)
 
     def _cpu_mark(self) -> None:
         """The process's CPU time now (all threads), after this tick's setpoint left."""
