@@ -1,9 +1,9 @@
 """The sim under load, in real time: it serves the daemon (ODOMETRY at 100 Hz on the API link,
 setpoints back) and two more clients on its gcs link that ask for every stream at the link's cap
-(50 Hz each). Asserted: the mission is flown; every stream reaches both clients at the interval
-asked for, checked on the sim's own stamps (whole multiples of the interval apart: nothing off the
-rate, whatever the load) or, for unstamped messages, by count beside the stamped ones of the same
-window; little lost on the loopback. Reported (not asserted: `fc-companion bench` reports timing):
+(50 Hz each; HEARTBEAT's interval is refused, as PX4 refuses it). Asserted: the mission is flown;
+every stream reaches both clients at the interval asked for, checked on the sim's own stamps (whole
+multiples of the interval apart: nothing off the rate, whatever the load) or, for unstamped
+messages, by count beside the stamped ones of the same window; little lost on the loopback. Reported (not asserted: `fc-companion bench` reports timing):
 the rates as the clients' clocks saw them, the daemon's tick lateness and state age."""
 from __future__ import annotations
 
@@ -39,7 +39,9 @@ def test_sim_with_two_full_rate_ground_stations_daemon_on_time(procs, tmp_path, 
         for c in (c1, c2):
             for name, msgid in STREAM_MESSAGES.items():
                 ack = c.set_message_interval(msgid, 1e6 / GCS_HZ)
-                assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, (name, ack)
+                # HEARTBEAT's interval is refused, as PX4 refuses it: it stays at 1 Hz
+                want = M.MAV_RESULT_FAILED if name == "HEARTBEAT" else M.MAV_RESULT_ACCEPTED
+                assert ack is not None and ack.result == want, (name, ack)
         m.wait_flying(20)
         time.sleep(1.0)
         got: dict[str, list] = {}
@@ -92,9 +94,10 @@ def test_sim_with_two_full_rate_ground_stations_daemon_on_time(procs, tmp_path, 
         assert len(g) >= 8, (key, sorted(g))
         bad = {n: v for n, v in g.items() if v["off_grid"] or v["loss"] > 0.05}
         assert not bad, (key, bad)
-        # unstamped streams (HEARTBEAT, SYS_STATUS, ...): the same interval, so the same count in the
+        # unstamped streams (SYS_STATUS, EXTENDED_SYS_STATE, ...): the same interval, so the same count in the
         # window as the stamped ones (each stream has its own phase: +-1, plus what a receiver lost)
         ref = max(v["n"] + v["missing"] for v in g.values())
-        for n, c in ((n, int(r * WINDOW_S)) for n, r in rates[key].items() if n not in g):
+        unstamped = (n for n in rates[key] if n not in g and n != "HEARTBEAT")
+        for n, c in ((n, int(rates[key][n] * WINDOW_S)) for n in unstamped):
             assert 0.95 * ref - 1 <= c <= ref + 1, (key, n, c, ref)
     assert not odo_grid["off_grid"] and odo_grid["loss"] <= 0.05, odo_grid

@@ -106,7 +106,8 @@ def test_every_command_acknowledged(procs, tmp_path):
         (M.MAV_CMD_REQUEST_MESSAGE, (245,), M.MAV_RESULT_ACCEPTED),
         (M.MAV_CMD_REQUEST_MESSAGE, (9999,), M.MAV_RESULT_UNSUPPORTED),
         (M.MAV_CMD_SET_MESSAGE_INTERVAL, (30, 100000), M.MAV_RESULT_ACCEPTED),
-        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (30, 500), M.MAV_RESULT_DENIED),             # 2 kHz: above the limit
+        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (30, 500), M.MAV_RESULT_ACCEPTED),           # 2 kHz: as PX4, sent at 1 kHz
+        (M.MAV_CMD_SET_MESSAGE_INTERVAL, (0, 100000), M.MAV_RESULT_FAILED),            # HEARTBEAT: as PX4 SIH
         (M.MAV_CMD_SET_MESSAGE_INTERVAL, (147, 100000), M.MAV_RESULT_UNSUPPORTED),     # not streamed
         (M.MAV_CMD_GET_MESSAGE_INTERVAL, (30,), M.MAV_RESULT_ACCEPTED),
         (M.MAV_CMD_DO_SET_MODE, (1, 4, 3), M.MAV_RESULT_ACCEPTED),
@@ -148,7 +149,6 @@ def test_stream_rates_on_the_sims_clock(procs, tmp_path):
     want = {331: 200.0, 30: 50.0, 105: 100.0, 32: 25.0, 31: 250.0}
     for msgid, hz in want.items():
         assert c.set_message_interval(msgid, 1e6 / hz).result == M.MAV_RESULT_ACCEPTED
-    assert c.set_message_interval(331, 1e6 / 2000).result == M.MAV_RESULT_DENIED     # > 1000 Hz
     time.sleep(0.5)
     c.drain()
     seconds = 3.0
@@ -162,6 +162,17 @@ def test_stream_rates_on_the_sims_clock(procs, tmp_path):
         g = stream_on_grid([message_stamp_us(m) for m in got], int(round(1e6 / hz)))
         print(f"{names[msgid]}: {len(got) / seconds:.1f} Hz on the receiver's clock, asked {hz:g}", g)
         assert g["n"] >= 0.5 * hz * seconds and not g["off_grid"] and g["loss"] <= 0.05, (names[msgid], g)
+    # faster than the API link's loop (1000 Hz): accepted as PX4 accepts it, reported as asked, sent
+    # at the loop's rate (every plant step)
+    assert c.set_message_interval(331, 1e6 / 2000).result == M.MAV_RESULT_ACCEPTED
+    iv = c.recv_match("MESSAGE_INTERVAL", 3, cond=lambda m: m.message_id == 331)
+    assert iv is not None and iv.interval_us == 500, iv
+    time.sleep(0.3)
+    c.drain()
+    fast = [message_stamp_us(m) for m in c.collect(1.0) if m.get_type() == "ODOMETRY"]
+    g = stream_on_grid(fast, 1000)
+    print("ODOMETRY asked at 2000 Hz:", g)
+    assert g["n"] >= 0.5 * 1000 and not g["off_grid"] and g["loss"] <= 0.05, g
     assert c.set_message_interval(331, -1).result == M.MAV_RESULT_ACCEPTED
     time.sleep(0.2)
     c.drain()

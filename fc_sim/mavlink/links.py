@@ -27,6 +27,7 @@ class Stream:
     msgid: int
     interval_us: int          # 0: off
     next_us: int = 0
+    asked_us: int = 0         # the interval a client asked for (MESSAGE_INTERVAL's; 0: none, the default)
 
 
 # the fastest stream a link takes when its configuration names none: the API link as PX4's onboard

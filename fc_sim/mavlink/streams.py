@@ -395,33 +395,37 @@ class Streams:
             s.next_us = nxt if nxt > now else now + iv
 
     def set_interval(self, ln: Link, msgid: int, interval_us: float) -> tuple[int, str]:
-        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: −1 off, 0 default, > 0 the interval in µs."""
+        """MAV_CMD_SET_MESSAGE_INTERVAL as PX4's MavlinkReceiver::set_message_interval: a negative
+        interval stops the stream, 0 restores its default, a positive one is accepted whatever it is
+        and the stream then sends at most as often as the link's loop allows (``max_rate_hz``, the
+        plant step): MESSAGE_INTERVAL reports the interval asked, as PX4 reports its stream's. HEARTBEAT
+        is refused (FAILED), as on PX4 SIH (docs/sitl.md). In lockstep the API link's state stream
+        needs a whole number of ms and of plant steps (the lockstep's period)."""
+        if msgid == 0:
+            return M.MAV_RESULT_FAILED, ""
         if msgid not in ln.streams:
             return M.MAV_RESULT_UNSUPPORTED, f"Message {msgid} is not streamed by the sim"
-        if interval_us == -1:
+        asked = 0
+        if interval_us < -1e-5:
             iv = 0
-        elif interval_us == 0:
+        elif interval_us <= 1e-5:
             iv = ln.defaults[msgid]
-        elif interval_us > 0:
-            iv = int(round(interval_us))
-            if iv < 1e6 / ln.max_rate_hz - 1e-6:
-                return M.MAV_RESULT_DENIED, f"Interval {iv} us: above the link's {ln.max_rate_hz:g} Hz limit"
-            if iv < self.step_us:
-                return M.MAV_RESULT_DENIED, f"Interval {iv} us is shorter than the plant step"
+        else:
+            iv = asked = max(1, int(round(interval_us)))
             if self.lockstep and ln is self.api and msgid in STATE_MSGS:
                 steps = iv / self.step_us
                 if abs(steps - round(steps)) > 1e-9 or iv % 1000 != 0:
                     return (M.MAV_RESULT_DENIED,
                             f"Lockstep: interval {iv} us must be a whole number of ms and of plant steps")
-        else:
-            return M.MAV_RESULT_DENIED, f"Invalid interval {interval_us!r}"
+            iv = max(iv, int(math.ceil(self.step_us - 1e-9)), int(math.ceil(1e6 / ln.max_rate_hz - 1e-6)))
         s = ln.streams[msgid]
         s.interval_us = iv
+        s.asked_us = asked
         s.next_us = self.ap.now_us
         self._update_due(ln)
         if ln is self.api and msgid in (331, 31):
             # lockstep follows the state stream the client asked for (ODOMETRY or ATTITUDE_QUATERNION)
-            if interval_us > 0:
+            if interval_us > 1e-5:
                 self._state_req = msgid
             elif self._state_req == msgid:
                 self._state_req = None
@@ -447,8 +451,10 @@ class Streams:
         return 331
 
     def message_interval(self, ln: Link, msgid: int, addr) -> None:
-        """MESSAGE_INTERVAL of ``msgid`` on ``ln`` (−1: off), to ``addr``."""
-        iv = ln.streams[msgid].interval_us
+        """MESSAGE_INTERVAL of ``msgid`` on ``ln`` (−1: off; the interval asked, where the link sends
+        it less often), to ``addr``."""
+        st = ln.streams[msgid]
+        iv = st.asked_us or st.interval_us
         self.links.emit(ln, M.MAVLink_message_interval_message(msgid, iv if iv > 0 else -1), addr)
 
 
