@@ -855,6 +855,29 @@ def test_the_flight_csv_reads_back_as_csv_writer_wrote_it(tmp_path, monkeypatch)
     assert len(quoted) > 100 and {r[records.CSV_COLUMNS.index("mode")] for r in quoted[1:]} == {"OFFBOARD, sub"}
 
 
+def test_a_flight_csv_row_with_an_odd_field_is_csv_writers(tmp_path):
+    """A commanded row with something not a number where a number goes (None here) is written by
+    csv.writer (None as an empty field), not formatted into the file as "None"."""
+    import csv
+    from types import SimpleNamespace as NS
+    from fc_companion.runtime.records import CSV_COLUMNS, Records
+    r = Records()
+    r.open(tmp_path)
+    six = (0.1,) * 6
+    sample = NS(stamp_ms=10, state=NS(pos_m=(1.0, 2.0, 3.0), vel_m_s=(0.0,) * 3, euler_rad=(0.0,) * 3,
+                                      body_rate_rad_s=(0.0,) * 3))
+    ref = NS(pos_m=(1.0, 2.0, 3.0), vel_m_s=(0.0,) * 3, yaw_rad=0.0)
+    cmd = NS(thrust_n=7.0, attitude_rad=(0.0,) * 3, body_rate_rad_s=(0.0,) * 3, torque_nm=(0.0,) * 3,
+             ang_acc_rad_s2=(0.0,) * 3, diag=NS(error=six, s=six, k=six, lam=six, mpc_status="solved"))
+    for autopilot_s in (1.5, None):
+        r.tick(0.01, sample, "fly", "OFFBOARD", ref, cmd, 0.5, 1e-4, 2e-4, 3e-4, autopilot_s, "main", True)
+    r.close()
+    with open(tmp_path / "flight.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["autopilot_s"] for row in rows] == ["1.5", ""]
+    assert [float(row["x_m"]) for row in rows] == [1.0, 1.0] and len(rows[1]) == len(CSV_COLUMNS)
+
+
 # ====================================================================== start-up like a companion
 def _on_ground(**kw):
     ap = FakeAutopilot()

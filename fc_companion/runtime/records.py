@@ -40,7 +40,7 @@ CSV_COLUMNS = (["t_s", "stamp_ms", "phase", "mode", "x_m", "y_m", "z_m", "vx_m_s
 # field: the texts that could (the autopilot's mode label, the trajectory's segment) are checked,
 # ours never need it. A commanded tick's numbers as %.17g: every float reads back to the same float
 # (it round-trips) and costs 25 µs a row of 59 floats here against 35 µs for repr's shortest form
-# (csv.writer's own: 52 µs); a level-hover row, or a text in a number's place, as str (= repr).
+# (csv.writer's own: 52 µs); a level-hover row as str (= repr); anything else by csv.writer.
 _TEXT_COLUMNS = frozenset(("stamp_ms", "phase", "mode", "mpc_status", "segment"))
 _CSV_LINE = ",".join(["%s"] * len(CSV_COLUMNS)) + "\r\n"
 _CMD_LINE = ",".join("%s" if c in _TEXT_COLUMNS else "%.17g" for c in CSV_COLUMNS) + "\r\n"
@@ -112,8 +112,9 @@ class Records:
             plain.update((mode, segment))
         try:
             text = line % row
-        except TypeError:                      # a text where a number goes (no state age)
-            text = _CSV_LINE % row
+        except TypeError:                      # a text (or None) where a number goes: csv.writer's
+            self.csv.writerow(row)
+            return
         self._write(text)
 
     def _cpu_mark(self) -> None:
