@@ -240,6 +240,94 @@ def test_flight_termination_stops_motors_in_the_air():
     assert ap.request_arm(True).result == DENIED
 
 
+# ---------------------------------------------------------------- the geofence (PX4's GF_*)
+def _fenced(action: int, **kw) -> Commander:
+    c = airborne_commander(**{"GF_ACTION": float(action), "GF_MAX_HOR_DIST": 2.0, "GF_MAX_VER_DIST": 0.0, **kw})
+    c.setpoint_accepted(10 * S, A.KIND_ATT)
+    assert c.request_mode(10 * S, 1, 6, 0).ok
+    c.pop_events()
+    return c
+
+
+@pytest.mark.parametrize("action, mode, armed, status", [
+    (A.GF_WARN, MODE_OFFBOARD, True, A.MAV_STATE_ACTIVE),
+    (A.GF_HOLD, MODE_HOLD, True, A.MAV_STATE_CRITICAL),
+    (A.GF_RETURN, MODE_RTL, True, A.MAV_STATE_CRITICAL),
+    (A.GF_LAND, MODE_LAND, True, A.MAV_STATE_CRITICAL),
+    (A.GF_TERMINATE, MODE_HOLD, False, A.MAV_STATE_EMERGENCY),
+])
+def test_the_geofence_acts_once_on_leaving_it(action, mode, armed, status):
+    c = _fenced(action)
+    c.check_geofence(10 * S, 1.99, 30.0)                 # inside (no vertical limit)
+    assert (c.mode, c.pop_events(), c.geofence_breaches) == (MODE_OFFBOARD, [], 0)
+    c.check_geofence(10 * S + 10_000, 2.01, 1.0)
+    assert (c.mode, c.armed, c.system_status) == (mode, armed, status)
+    texts = [t for _s, t in c.pop_events()]
+    assert texts[0] == "Maximum distance from home reached (2.00000)", texts
+    assert f"Failsafe: geofence breached, action {A.GF_NAMES[action]}" in texts, texts
+    assert c.geofence_breached and c.geofence_breaches == 1
+    if action == A.GF_TERMINATE:
+        assert c.terminated and c.request_arm(11 * S, True, False).result == DENIED
+        return
+    # still outside: no second action (the pilot may take it back, as PX4 lets a user take over), and
+    # the navigator's warning again only 5 s after the last
+    c.setpoint_accepted(10 * S + 20_000, A.KIND_ATT)
+    assert c.request_mode(10 * S + 20_000, 1, 6, 0).ok
+    c.pop_events()
+    c.check_geofence(14 * S, 2.5, 1.0)
+    assert c.mode == MODE_OFFBOARD and c.pop_events() == [] and c.geofence_breaches == 1
+    c.setpoint_accepted(15 * S, A.KIND_ATT)
+    c.check_geofence(15 * S + 10_000, 2.5, 1.0)
+    assert [t for _s, t in c.pop_events()] == ["Maximum distance from home reached (2.00000)"]
+    # back inside, then out again: acted on again
+    c.check_geofence(15 * S + 20_000, 1.5, 1.0)
+    assert not c.geofence_breached
+    c.check_geofence(15 * S + 30_000, 2.2, 1.0)
+    assert c.geofence_breaches == 2 and c.mode == mode
+
+
+def test_the_geofence_height_limit_none_when_off_landed_or_already_returning():
+    c = _fenced(A.GF_HOLD, GF_MAX_VER_DIST=3.0)
+    c.check_geofence(10 * S, 0.0, 3.2)
+    assert c.mode == MODE_HOLD
+    assert [t for _s, t in c.pop_events()][0] == "Maximum altitude above home reached (3.00000)"
+    off = _fenced(A.GF_NONE)                             # GF_ACTION 0: no check at all
+    off.check_geofence(10 * S, 50.0, 50.0)
+    assert off.mode == MODE_OFFBOARD and off.pop_events() == [] and not off.geofence_breached
+    ground = Commander(params(GF_ACTION=2.0, GF_MAX_HOR_DIST=2.0, GF_MAX_VER_DIST=0.0), mode=MODE_HOLD,
+                       armed=False, airborne=False)
+    ground.check_geofence(0, 5.0, 0.0)                   # disarmed on the ground: nothing to do
+    assert ground.pop_events() == [] and ground.geofence_breaches == 0
+    rtl = _fenced(A.GF_HOLD)
+    assert rtl.request_rtl(10 * S).ok
+    rtl.pop_events()
+    rtl.check_geofence(11 * S, 2.5, 3.0)                 # already returning: RTL kept, said so
+    assert rtl.mode == MODE_RTL
+    assert "Failsafe: geofence breached, action Hold (already RTL)" in [t for _s, t in rtl.pop_events()]
+
+
+def test_the_geofence_holds_the_vehicle_where_it_left_it():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 2.0))
+    assert ap.set_param("GF_MAX_HOR_DIST", 1.0) == (True, "")
+    assert ap.params["GF_ACTION"] == A.GF_HOLD                      # PX4's default, as recorded
+    q = np.array([math.cos(0.05), 0.0, math.sin(0.05), 0.0])        # pitched 0.1 rad: drifts along x
+    ap.setpoint_attitude(q, ap.hover_thrust / math.cos(0.1), 7)
+    assert ap.request_mode(1, 6, 0).ok
+    c = ap.commander
+    t_out = None
+    while t_out is None or ap.t_s < t_out + 8.0:
+        if c.mode == MODE_OFFBOARD:
+            ap.setpoint_attitude(q, ap.hover_thrust / math.cos(0.1), 7)
+        ap.advance(10)
+        if t_out is None and math.hypot(ap.obs[0], ap.obs[1]) > 1.0:
+            t_out = ap.t_s
+        assert ap.t_s < 20.0, "never left the fence"
+    assert c.mode == MODE_HOLD and c.geofence_breaches == 1
+    assert math.hypot(ap.obs[0], ap.obs[1]) == pytest.approx(1.0, abs=0.1)  # held where it crossed
+    assert abs(ap.obs[3]) < 0.02 and abs(ap.obs[2] - 2.0) < 0.1     # stopped, at its height
+    assert not ap.set_param("GF_ACTION", 6)[0] and not ap.set_param("GF_MAX_HOR_DIST", -1.0)[0]
+
+
 # ---------------------------------------------------------------- Shepperd's conversion, shared
 def _shepperd_inline(r00, r01, r02, r10, r11, r12, r20, r21, r22):
     """Shepperd's method as the sim's position controller and the companion's allocation each wrote it

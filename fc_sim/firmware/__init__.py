@@ -52,8 +52,8 @@ from fc_sim.firmware.commander import (FORCE_MAGIC, LANDED_IN_AIR, LANDED_LANDIN
                                        SEV_CRITICAL, SEV_ERROR, SEV_INFO, SEV_NOTICE, SEV_WARNING, START_MODES,
                                        SUB_LAND, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_TAKEOFF, Commander, Refusal,
                                        Result, decode_custom_mode, encode_custom_mode, mode_name)
-from fc_sim.firmware.config import (AttitudeGains, CrashConfig, EngageStateConfig, FirmwareConfig, LandConfig,
-                                    OffboardConfig, PositionGains, RateGains, ScenarioConfig, StartConfig,
+from fc_sim.firmware.config import (AttitudeGains, CrashConfig, EngageStateConfig, FirmwareConfig, GeofenceConfig,
+                                    LandConfig, OffboardConfig, PositionGains, RateGains, ScenarioConfig, StartConfig,
                                     TakeoffConfig)
 from fc_sim.firmware.estimator import observe
 from fc_sim.firmware.layout import (CS_ACC, CS_AIR_STEPS, CS_CONTACT, CS_CONTACT_STEPS, CS_DF, CS_IMPACT, CS_INIT,
@@ -70,13 +70,14 @@ from fc_sim.firmware.layout import (CS_ACC, CS_AIR_STEPS, CS_CONTACT, CS_CONTACT
                                     SP_Q, SP_RATE, SP_THRUST, SP_TORQUE, SP_VEL, SP_VZ_UP, SP_YAW, SP_ZVEL, Estimate,
                                     Views)
 from fc_sim.firmware.loop import fw_run
-from fc_sim.firmware.params import (OBL_ALTITUDE, OBL_DISARM, OBL_HOLD, OBL_LAND, OBL_MANUAL, OBL_NAMES, OBL_POSITION,
+from fc_sim.firmware.params import (GF_HOLD, GF_LAND, GF_NAMES, GF_NONE, GF_RETURN, GF_TERMINATE, GF_WARN,
+                                    OBL_ALTITUDE, OBL_DISARM, OBL_HOLD, OBL_LAND, OBL_MANUAL, OBL_NAMES, OBL_POSITION,
                                     OBL_RETURN, OBL_TERMINATE, PARAM_SPECS)
 
 __all__ = [
     "Autopilot", "Commander", "Result", "Refusal", "fw_run", "observe", "Views", "Estimate", "PARAM_SPECS",
     "FirmwareConfig", "AttitudeGains", "RateGains", "PositionGains", "OffboardConfig", "TakeoffConfig",
-    "LandConfig", "CrashConfig", "StartConfig", "EngageStateConfig", "ScenarioConfig",
+    "LandConfig", "CrashConfig", "GeofenceConfig", "StartConfig", "EngageStateConfig", "ScenarioConfig",
     "MODE_HOLD", "MODE_TAKEOFF", "MODE_LAND", "MODE_RTL", "MODE_OFFBOARD", "MODE_NAMES", "START_MODES",
     "mode_name", "encode_custom_mode", "decode_custom_mode",
     "MAIN_MANUAL", "MAIN_ALTCTL", "MAIN_POSCTL", "MAIN_AUTO", "MAIN_ACRO", "MAIN_OFFBOARD", "MAIN_STABILIZED",
@@ -86,5 +87,6 @@ __all__ = [
     "LANDED_UNDEFINED", "LANDED_ON_GROUND", "LANDED_IN_AIR", "LANDED_TAKEOFF", "LANDED_LANDING",
     "SEV_CRITICAL", "SEV_ERROR", "SEV_WARNING", "SEV_NOTICE", "SEV_INFO", "FORCE_MAGIC",
     "OBL_POSITION", "OBL_ALTITUDE", "OBL_MANUAL", "OBL_RETURN", "OBL_LAND", "OBL_HOLD", "OBL_TERMINATE",
-    "OBL_DISARM", "OBL_NAMES", *LAYOUT_NAMES,
+    "OBL_DISARM", "OBL_NAMES", "GF_NONE", "GF_WARN", "GF_HOLD", "GF_RETURN", "GF_TERMINATE", "GF_LAND", "GF_NAMES",
+    *LAYOUT_NAMES,
 ]

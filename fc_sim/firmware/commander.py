@@ -5,7 +5,8 @@ so unit tests drive it with a fake clock.
 Modes (PX4 numbers, ``fc_common.modes``: custom_mode = main << 16 | sub << 24): AUTO/LOITER (HOLD),
 AUTO/TAKEOFF, AUTO/LAND, AUTO/RTL, OFFBOARD. Manual-class modes (MANUAL, ALTCTL, POSCTL, ACRO,
 STABILIZED) need RC, which the sim has not: refused. Arming checks, OFFBOARD gating (last setpoint
-younger than COM_OF_LOSS_T), offboard-loss failsafe (COM_OBL_RC_ACT, PX4 enum), takeoff to
+younger than COM_OF_LOSS_T), offboard-loss failsafe (COM_OBL_RC_ACT, PX4 enum), the geofence
+failsafe (GF_ACTION on leaving the cylinder GF_MAX_HOR_DIST / GF_MAX_VER_DIST about home), takeoff to
 MIS_TAKEOFF_ALT, land (descend, touchdown, auto-disarm after COM_DISARM_LAND), pre-flight
 auto-disarm (COM_DISARM_PRFLT), crash handling (impact speed, tilt: motors stop, arming refused
 until a reboot command). The land detector reads the plant's ground contact (truth) instead of
@@ -20,7 +21,12 @@ from dataclasses import dataclass
 
 from fc_common.modes import PX4_AUTO_SUB_NAMES, PX4_MAIN_NAMES, px4_custom_mode, px4_mode, px4_mode_name
 from fc_sim.firmware.layout import KIND_OFF
-from fc_sim.firmware.params import OBL_DISARM, OBL_LAND, OBL_MANUAL, OBL_NAMES, OBL_RETURN, OBL_TERMINATE
+from fc_sim.firmware.params import (GF_HOLD, GF_LAND, GF_NAMES, GF_NONE, GF_RETURN, GF_TERMINATE, GF_WARN, OBL_DISARM,
+                                    OBL_LAND, OBL_MANUAL, OBL_NAMES, OBL_RETURN, OBL_TERMINATE)
+
+# the failsafes' actions (COM_OBL_RC_ACT's Position, Altitude, Manual and Hold: Hold, no RC here)
+_OBL_ACTIONS = {OBL_TERMINATE: "terminate", OBL_DISARM: "disarm", OBL_LAND: "land", OBL_RETURN: "rtl"}
+_GF_ACTIONS = {GF_HOLD: "hold", GF_RETURN: "rtl", GF_TERMINATE: "terminate", GF_LAND: "land"}
 
 __all__ = ["Commander", "Result", "Refusal", "MODE_NAMES", "mode_name", "encode_custom_mode", "decode_custom_mode",
            "MODE_HOLD", "MODE_TAKEOFF", "MODE_LAND", "MODE_RTL", "MODE_OFFBOARD", "START_MODES"]
@@ -111,6 +117,9 @@ class Commander:
         self.engage_count = 0
         self.ready_at_us = 0            # arming refused before this (PX4's start-up health checks)
         self._events: list[tuple[int, str]] = []
+        self.geofence_breached = False  # outside the geofence now (navigator's geofence_result)
+        self.geofence_breaches = 0      # breaches acted on (each entry into "outside" while armed)
+        self._gf_warned_us = [None, None]   # the last horizontal / vertical range warning
         self.on_mode_change = None      # callable(old, new, now_us)
         self.on_arm_change = None       # callable(armed, now_us)
 
@@ -265,6 +274,56 @@ class Commander:
         return Result(MAV_RESULT_ACCEPTED, "Returning to launch", SEV_INFO)
 
     # -- periodic
+    def check_geofence(self, now_us: int, horizontal_m: float, height_m: float) -> None:
+        """PX4's failsafe geofence (navigator Geofence::isCloserThanMaxDistToHome / isBelowMaxAltitude,
+        then the commander's failsafe): ``horizontal_m`` / ``height_m`` = the estimate's horizontal
+        distance from home and height above it. Outside a limit (GF_MAX_HOR_DIST / GF_MAX_VER_DIST,
+        0 = none) while armed and in the air: the navigator's critical warning, at most every 5 s per
+        limit ("Maximum distance from home reached (…)", "Maximum altitude above home reached (…)"),
+        and on entering "outside" the action GF_ACTION once (1 warning only, 2 Hold, 3 Return,
+        4 flight termination, 5 Land; a vehicle already landing or returning keeps its mode), again
+        only after it has come back inside. GF_ACTION 0: no check."""
+        p = self.params
+        act = int(p["GF_ACTION"])
+        h_max, v_max = p["GF_MAX_HOR_DIST"], p["GF_MAX_VER_DIST"]
+        if act == GF_NONE or (h_max <= 0.0 and v_max <= 0.0) or not self.armed or self.landed:
+            self.geofence_breached = False
+            return
+        out = False
+        for i, (val, lim, text) in enumerate(((horizontal_m, h_max, "Maximum distance from home reached"),
+                                             (height_m, v_max, "Maximum altitude above home reached"))):
+            if lim > 0.0 and val > lim:
+                out = True
+                last = self._gf_warned_us[i]
+                if last is None or now_us - last >= 5_000_000:
+                    self._gf_warned_us[i] = now_us
+                    self._say(SEV_CRITICAL, f"{text} ({lim:.5f})")
+        if out and not self.geofence_breached:
+            self.geofence_breaches += 1
+            self._geofence_action(now_us, act)
+        self.geofence_breached = out
+
+    def _geofence_action(self, now_us: int, act: int) -> None:
+        if act == GF_WARN or self.mode in (MODE_LAND, MODE_RTL):
+            self._say(SEV_CRITICAL, f"Failsafe: geofence breached, action {GF_NAMES[act]}"
+                      + ("" if act == GF_WARN else f" (already {mode_name(self.mode)})"))
+            return
+        self.failsafe = True
+        self._say(SEV_CRITICAL, f"Failsafe: geofence breached, action {GF_NAMES[act]}")
+        self._failsafe_action(now_us, _GF_ACTIONS[act])
+
+    def _failsafe_action(self, now_us: int, action: str) -> None:
+        """A failsafe's action: "hold", "land", "rtl", or "terminate" / "disarm" (motors off, in Hold)."""
+        if action in ("terminate", "disarm"):
+            if action == "terminate":
+                self.terminated = True
+            if self.armed:
+                self._disarm(now_us, "Failsafe: " + ("flight termination" if action == "terminate" else "disarm"),
+                             SEV_CRITICAL)
+            self._set_mode(MODE_HOLD, now_us)
+        else:
+            self._set_mode(MODE_LAND if action == "land" else MODE_RTL if action == "rtl" else MODE_HOLD, now_us)
+
     def update(self, now_us: int, contact_s: float, air_s: float, crash: str = "",
                takeoff_done: bool = False, rtl_over_home: bool = False) -> None:
         """Once per chunk: ``contact_s`` / ``air_s`` = how long the vehicle has been continuously in /
@@ -297,19 +356,7 @@ class Commander:
             self.failsafe = True
             self._say(SEV_CRITICAL, f"Failsafe: offboard lost, action {OBL_NAMES[act]}"
                       + (" (no RC: Hold)" if act <= OBL_MANUAL else ""))
-            if act in (OBL_TERMINATE, OBL_DISARM):
-                if act == OBL_TERMINATE:
-                    self.terminated = True
-                if self.armed:
-                    self._disarm(now_us, "Failsafe: " + ("flight termination" if act == OBL_TERMINATE else "disarm"),
-                                 SEV_CRITICAL)
-                self._set_mode(MODE_HOLD, now_us)
-            elif act == OBL_LAND:
-                self._set_mode(MODE_LAND, now_us)
-            elif act == OBL_RETURN:
-                self._set_mode(MODE_RTL, now_us)
-            else:
-                self._set_mode(MODE_HOLD, now_us)
+            self._failsafe_action(now_us, _OBL_ACTIONS.get(act, "hold"))
         # auto modes
         if self.armed and self.mode == MODE_TAKEOFF and takeoff_done:
             self._say(SEV_INFO, "Takeoff complete: Hold")

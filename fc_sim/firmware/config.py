@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 from fc_common.schema import param
 from fc_sim.firmware.commander import START_MODES
-from fc_sim.firmware.params import OBL_HOLD
+from fc_sim.firmware.params import GF_HOLD, OBL_HOLD
 
 __all__ = ["FirmwareConfig", "AttitudeGains", "RateGains", "PositionGains", "OffboardConfig", "TakeoffConfig",
            "LandConfig", "CrashConfig", "StartConfig", "EngageStateConfig", "ScenarioConfig"]
@@ -96,6 +96,18 @@ class CrashConfig:
 
 
 @dataclass(frozen=True)
+class GeofenceConfig:
+    """PX4's failsafe geofence: a cylinder about home (navigator's Geofence, GF_*)."""
+    action: int = param(GF_HOLD, lo=0, hi=5,
+                        doc="GF_ACTION (PX4 enum): 0 none, 1 warning, 2 Hold, 3 Return, 4 terminate, 5 Land "
+                            "(PX4's default 2, as its parameter dump records)")
+    max_horizontal_m: float = param(0.0, lo=0.0, hi=10000.0, unit="m",
+                                    doc="GF_MAX_HOR_DIST: horizontal distance from home (0: no limit, PX4's default)")
+    max_vertical_m: float = param(0.0, lo=0.0, hi=10000.0, unit="m",
+                                  doc="GF_MAX_VER_DIST: height above home (0: no limit, PX4's default)")
+
+
+@dataclass(frozen=True)
 class FirmwareConfig:
     max_thrust_n: float = param(0.0, lo=0.0, hi=1e4, unit="N",
                                 doc="collective thrust at setpoint thrust 1.0 (linear); 0 = derived: "
@@ -110,6 +122,7 @@ class FirmwareConfig:
     takeoff: TakeoffConfig = param(default_factory=TakeoffConfig)
     land: LandConfig = param(default_factory=LandConfig)
     crash: CrashConfig = param(default_factory=CrashConfig)
+    geofence: GeofenceConfig = param(default_factory=GeofenceConfig)
     arming_ready_s: float = param(4.0, lo=0.0, hi=600.0, unit="s",
                                   doc="PX4-like start-up: for this long after a ground boot (or a reboot) arming "
                                       "is refused (TEMPORARILY_REJECTED, 'Arming denied: Resolve system health "

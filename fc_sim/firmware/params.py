@@ -14,12 +14,15 @@ from fc_sim.firmware.layout import (C_ATT_P, C_CRASH_TILT, C_CRASH_TILT_T, C_CRA
                                     C_TQMAX, C_VEL_ILIM, C_VXY_MAX, C_VZ_DN, C_VZ_UP, C_XY_P, C_XY_VD, C_XY_VI,
                                     C_XY_VP, C_Z_P, C_Z_VD, C_Z_VI, C_Z_VP)
 
-__all__ = ["PARAM_SPECS", "OBL_NAMES", "initial_params", "refusal", "is_integer", "persistent", "load_constants",
+__all__ = ["PARAM_SPECS", "OBL_NAMES", "GF_NAMES", "initial_params", "refusal", "is_integer", "persistent", "load_constants",
            "authority_rad_s2"]
 
 # COM_OBL_RC_ACT (PX4 enum): what to do on offboard loss
 OBL_POSITION, OBL_ALTITUDE, OBL_MANUAL, OBL_RETURN, OBL_LAND, OBL_HOLD, OBL_TERMINATE, OBL_DISARM = range(8)
 OBL_NAMES = ("Position", "Altitude", "Manual", "Return", "Land", "Hold", "Terminate", "Disarm")
+# GF_ACTION (PX4 enum, geofence_result GF_ACTION_*): what to do when the geofence is breached
+GF_NONE, GF_WARN, GF_HOLD, GF_RETURN, GF_TERMINATE, GF_LAND = range(6)
+GF_NAMES = ("None", "Warning", "Hold", "Return", "Terminate", "Land")
 
 # name: (unit, read_only, integer, doc), in the order of the wire's param_index
 PARAM_SPECS: dict[str, tuple[str, bool, bool, str]] = {
@@ -66,6 +69,10 @@ PARAM_SPECS: dict[str, tuple[str, bool, bool, str]] = {
                                             "(read-only, derived; a rates-mode companion reads it)"),
     "SIM_RATE_BW_P": ("rad/s", True, False, "pitch rate loop's bandwidth (read-only, derived)"),
     "SIM_RATE_BW_Y": ("rad/s", True, False, "yaw rate loop's bandwidth (read-only, derived)"),
+    "GF_ACTION": ("enum", False, True, "geofence breach action (PX4 enum: 0 none, 1 warning, 2 Hold, 3 Return, "
+                                       "4 terminate, 5 Land)"),
+    "GF_MAX_HOR_DIST": ("m", False, False, "geofence: horizontal distance from home (0: no limit)"),
+    "GF_MAX_VER_DIST": ("m", False, False, "geofence: height above home (0: no limit)"),
 }
 RATE_AXES = ("ROLL", "PITCH", "YAW")
 _TQ_NAMES = ("SIM_TQ_MAX_R", "SIM_TQ_MAX_P", "SIM_TQ_MAX_Y")
@@ -77,6 +84,7 @@ _PARAM_RANGES = {
     "MPC_LAND_SPEED": (0.1, 5.0), "RTL_RETURN_ALT": (0.5, 500.0),
     "SIM_TQ_MAX_R": (1e-4, 1e3), "SIM_TQ_MAX_P": (1e-4, 1e3), "SIM_TQ_MAX_Y": (1e-4, 1e3),
     "SIM_WIND_N": (-50.0, 50.0), "SIM_WIND_E": (-50.0, 50.0), "SIM_WIND_D": (-50.0, 50.0),
+    "GF_ACTION": (0, 5), "GF_MAX_HOR_DIST": (0.0, 10000.0), "GF_MAX_VER_DIST": (0.0, 10000.0),
 }
 _GAIN_RANGE = (0.0, 10000.0)
 
@@ -106,6 +114,8 @@ def initial_params(fw, system_id: int, hover_thrust: float, max_thrust_n: float,
         "SIM_TQ_MAX_R": fw.torque_max_nm[0], "SIM_TQ_MAX_P": fw.torque_max_nm[1],
         "SIM_TQ_MAX_Y": fw.torque_max_nm[2], "SIM_THR_MAX": max_thrust_n, "SIM_MASS": mass_kg,
         "SIM_WIND_N": 0.0, "SIM_WIND_E": 0.0, "SIM_WIND_D": 0.0,
+        "GF_ACTION": float(fw.geofence.action), "GF_MAX_HOR_DIST": fw.geofence.max_horizontal_m,
+        "GF_MAX_VER_DIST": fw.geofence.max_vertical_m,
         "_LAND_DETECT_T": fw.land.detect_time_s,
     }
     auth = authority_rad_s2(params, inertia_kg_m2)
