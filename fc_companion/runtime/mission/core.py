@@ -3,7 +3,8 @@
 
 Times: ``now`` is the mission clock — the autopilot's time in real time (``runtime.clock``), the
 wall clock in lockstep (where the sim's time only moves when we answer); ages of the held state
-and heartbeat are on it too (``MissionClock``)."""
+and heartbeat are on it too (``MissionClock``). What lasts in the vehicle's time (the envelope's
+persistence, the estimator's grace) reads ``mission_time``: the sim's in lockstep."""
 from __future__ import annotations
 
 import enum

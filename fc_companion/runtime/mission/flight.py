@@ -129,11 +129,15 @@ class Flight:
         if "estimator_reset" in events or "position_jump" in events:
             self.reanchor(now, "estimator reset (ODOMETRY reset_counter)" if "estimator_reset" in events
                           else "position jump")
+        # the estimator's grace and the envelope's persistence are the vehicle's time: the sim's in
+        # lockstep (the mission clock is the wall there, and a lockstep flight runs ~45x: 0.1 s of wall
+        # let a vehicle leaving the envelope at 0.5 m/s fly 2 m on, past the autopilot's own fence)
+        t_ap = self.mission_time(now)
         est = v.estimator_ok
         if est is False:
             if self.estimator_bad_since is None:
-                self.estimator_bad_since = now
-            elif now - self.estimator_bad_since >= fs.estimator_grace_s:
+                self.estimator_bad_since = t_ap
+            elif t_ap - self.estimator_bad_since >= fs.estimator_grace_s:
                 self.hand_back(now, "the autopilot reports its estimate bad", self.cfg.failsafe.action)
                 return
         else:
@@ -143,7 +147,7 @@ class Flight:
         s = v.sample
         ref = self.last_ref
         if s is not None:
-            why = self.envelope.check(now, s.state.pos_m, s.state.euler_rad, ref.pos_m if ref is not None else None)
+            why = self.envelope.check(t_ap, s.state.pos_m, s.state.euler_rad, ref.pos_m if ref is not None else None)
             if why is not None:
                 self.hand_back(now, f"left the safety envelope: {why}", self.cfg.envelope.action)
                 return
