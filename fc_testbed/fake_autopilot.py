@@ -70,6 +70,7 @@ class FakeAutopilot:
         self.received: list = []
         self.custom_mode = HOLD
         self.armed = True
+        self.system_status: int | None = None   # HEARTBEAT's; None: ACTIVE armed, STANDBY disarmed
         self.landed = M.MAV_LANDED_STATE_IN_AIR
         # what PX4 answers for the parameters the daemon reads (fence off: GF_ACTION 1 = warning)
         self.params = {"COM_OBL_RC_ACT": 5.0, "MPC_THR_HOVER": 0.5, "MIS_TAKEOFF_ALT": 2.5, "GF_ACTION": 1.0, "GF_MAX_HOR_DIST": 0.0,
@@ -129,8 +130,10 @@ class FakeAutopilot:
 
     def heartbeat(self) -> None:
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        self.send(self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, self.autopilot, base, self.custom_mode,
-                                            M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY))
+        status = self.system_status
+        if status is None:
+            status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
+        self.send(self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, self.autopilot, base, self.custom_mode, status))
 
     def status(self) -> None:
         bits = 0b111

@@ -54,6 +54,6 @@ def test_without_the_daemons_margin_the_autopilots_fence_takes_the_vehicle(procs
     got = [t for _t, t in texts]
     assert f"Maximum distance from home reached ({FENCE_M:.5f})" in got, got
     assert "Failsafe: geofence breached, action Hold" in got, got
-    # the daemon saw the autopilot leave OFFBOARD and yielded (it did not fly on, or ask again)
-    assert "OFFBOARD" in s["reason"] or "mode" in s["reason"], s["reason"]
+    # the daemon saw the autopilot's failsafe take the vehicle out of OFFBOARD and yielded
+    assert "the autopilot's own failsafe (system status CRITICAL, mode AUTO.LOITER)" in s["reason"], s["reason"]
     assert s["flight"]["t_end_s"] < 14.0, s["flight"]

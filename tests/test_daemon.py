@@ -414,6 +414,25 @@ def test_ground_station_switch_after_a_brief_stall_is_not_a_link_failsafe():
     assert d.exit_code == 1 and "pilot or a ground station" in d.exit_reason, d.exit_reason
 
 
+def test_a_mode_change_with_the_autopilot_in_failsafe_is_said_to_be_its_failsafe():
+    """The autopilot's own failsafe (its geofence: PX4 GF_ACTION Hold) takes the vehicle out of
+    OFFBOARD with the link healthy: HEARTBEAT's system_status says CRITICAL, and the reason says it
+    was the autopilot's failsafe, not a pilot; the daemon yields for good either way."""
+    d, ap, clock = make({"trajectory": {"duration_s": 30.0}})
+    ap.heartbeat()
+    fly(d, ap, clock, 1.5)
+    assert d.phase == Phase.FLY
+    ap.custom_mode = HOLD
+    ap.system_status = M.MAV_STATE_CRITICAL
+    ap.heartbeat()
+    ap.clear()
+    fly(d, ap, clock, 1.0, stop_on_exit=False)
+    assert d.exit_code == 1 and "the autopilot's own failsafe (system status CRITICAL, mode " in d.exit_reason, \
+        d.exit_reason
+    assert "yielding" in d.exit_reason
+    assert not setpoints(ap) and not ap.commands(M.MAV_CMD_DO_SET_MODE)   # never fights back
+
+
 def test_ground_station_switch_after_the_autopilot_was_starved_is_not_a_link_failsafe():
     """PX4 SIH at 2.5x beside two busy loops: 0.74 s of wall without a state while its own clock
     advanced 16 ms (the process starved: its clock stops with its messages). On the wall clock × its

@@ -122,6 +122,13 @@ class Failsafes:
             else:
                 self._ensure_safe()
                 self.exit(EXIT_ABORTED, f"aborted by the autopilot's failsafe after link loss (mode {mode})", now)
+        elif self.view.system_status in (M.MAV_STATE_CRITICAL, M.MAV_STATE_EMERGENCY):
+            # a failsafe of the autopilot's own (its geofence, battery, estimator): PX4 and ArduPilot
+            # report one in HEARTBEAT's system_status (CRITICAL; PX4 SIH's offboard loss, docs/sitl.md)
+            status = "CRITICAL" if self.view.system_status == M.MAV_STATE_CRITICAL else "EMERGENCY"
+            self.exit(EXIT_ABORTED, f"vehicle taken out of control mode by the autopilot's own failsafe (system "
+                                    f"status {status}, mode {mode}): yielding"
+                                    f"{self.reason_text(self.clock.wall - 2.0)}", now)
         else:
             self.exit(EXIT_ABORTED, f"vehicle taken out of control mode by the pilot or a ground station "
                                     f"(mode {mode}): yielding{self.reason_text(self.clock.wall - 2.0)}", now)
