@@ -45,7 +45,8 @@ def test_offboard_gating_needs_a_fresh_setpoint():
 
 @pytest.mark.parametrize("action, mode, armed, status", [
     (A.OBL_HOLD, MODE_HOLD, True, A.MAV_STATE_CRITICAL),
-    (A.OBL_POSITION, MODE_HOLD, True, A.MAV_STATE_CRITICAL),       # no RC: Position falls back to Hold
+    (A.OBL_POSITION, A.MODE_POSCTL, True, A.MAV_STATE_CRITICAL),   # PX4 SIH, no RC: POSCTL (docs/sitl.md)
+    (A.OBL_ALTITUDE, MODE_HOLD, True, A.MAV_STATE_CRITICAL),       # not measured without RC: Hold
     (A.OBL_LAND, MODE_LAND, True, A.MAV_STATE_CRITICAL),
     (A.OBL_RETURN, MODE_RTL, True, A.MAV_STATE_CRITICAL),
     (A.OBL_DISARM, MODE_HOLD, False, A.MAV_STATE_CRITICAL),
@@ -62,6 +63,26 @@ def test_offboard_loss_failsafe_actions(action, mode, armed, status):
     assert any("Failsafe" in t for _s, t in c.pop_events())
     if action == A.OBL_TERMINATE:
         assert c.request_arm(11 * S, True, False).result == DENIED
+
+
+def test_the_offboard_loss_to_posctl_holds_the_position_and_a_hold_request_leaves_it():
+    """PX4's default COM_OBL_RC_ACT 0: POSCTL, in which PX4 SIH without RC hovers where it was (and
+    a companion asks HOLD before leaving the vehicle); POSCTL itself cannot be asked for (RC)."""
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 2.0))
+    assert ap.set_param("COM_OBL_RC_ACT", 0) == (True, "")
+    q = np.array([math.cos(0.05), 0.0, math.sin(0.05), 0.0])        # pitched: moving along x
+    ap.setpoint_attitude(q, ap.hover_thrust / math.cos(0.1), 7)
+    assert ap.request_mode(1, 6, 0).ok
+    run(ap, 1.0, each=lambda a: a.setpoint_attitude(q, a.hover_thrust / math.cos(0.1), 7))
+    c = ap.commander
+    run(ap, 1.05)                                                   # setpoints stop: COM_OF_LOSS_T 1 s
+    assert c.mode == A.MODE_POSCTL and c.failsafe and c.system_status == A.MAV_STATE_CRITICAL
+    x0 = float(ap.obs[0])
+    run(ap, 6.0)
+    assert abs(ap.obs[3]) < 0.05 and abs(ap.obs[0] - x0) < 0.8 and abs(ap.obs[2] - 2.0) < 0.2   # held
+    assert A.mode_name(c.mode) == "POSCTL"
+    assert ap.request_mode(1, 3, 0).result == DENIED                # asked for: needs RC
+    assert ap.request_mode(1, 4, 3).ok and c.mode == MODE_HOLD
 
 
 def test_every_accepted_setpoint_keeps_offboard_alive():

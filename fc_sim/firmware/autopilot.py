@@ -21,7 +21,7 @@ import numpy as np
 
 from fc_sim import plant as sp
 from fc_sim.firmware import copter_attitude, params
-from fc_sim.firmware.commander import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_RTL, MODE_TAKEOFF,
+from fc_sim.firmware.commander import (MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_POSCTL, MODE_RTL, MODE_TAKEOFF,
                                        MAV_RESULT_DENIED, SEV_INFO, SEV_WARNING, START_MODES, Commander, Result,
                                        encode_custom_mode, mode_name)
 from fc_sim.firmware.config import FirmwareConfig, ScenarioConfig, StartConfig
@@ -272,7 +272,7 @@ class Autopilot:
         if retarget:
             if new == MODE_OFFBOARD and old != MODE_OFFBOARD:
                 self._on_engage()
-            if new == MODE_HOLD or (new != old and new in (MODE_LAND, MODE_TAKEOFF, MODE_RTL)):
+            if new == MODE_HOLD or (new != old and new in (MODE_LAND, MODE_TAKEOFF, MODE_RTL, MODE_POSCTL)):
                 if new != old or now_us == 0:
                     self._hold_target_here()
             if new == MODE_TAKEOFF:
@@ -329,7 +329,7 @@ class Autopilot:
                 s[SP_Q:SP_TORQUE + 3] = self.offboard_sp[SP_Q:SP_TORQUE + 3]   # q, rates, thrust, torque
             return
         p = self.params
-        if mode == MODE_HOLD:
+        if mode == MODE_HOLD or mode == MODE_POSCTL:   # POSCTL without sticks: PX4 holds the position
             s[SP_KIND] = KIND_IDLE if c.landed else KIND_POS
             s[SP_ZVEL] = 0.0
             s[SP_VZ_UP] = 0.0

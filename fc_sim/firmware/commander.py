@@ -3,8 +3,9 @@ failsafes; pure Python, every method takes the sim time ``now_us`` (µs since bo
 so unit tests drive it with a fake clock.
 
 Modes (PX4 numbers, ``fc_common.modes``: custom_mode = main << 16 | sub << 24): AUTO/LOITER (HOLD),
-AUTO/TAKEOFF, AUTO/LAND, AUTO/RTL, OFFBOARD. Manual-class modes (MANUAL, ALTCTL, POSCTL, ACRO,
-STABILIZED) need RC, which the sim has not: refused. Arming checks, OFFBOARD gating (last setpoint
+AUTO/TAKEOFF, AUTO/LAND, AUTO/RTL, OFFBOARD; POSCTL as the offboard-loss failsafe's (COM_OBL_RC_ACT 0,
+PX4's default: it holds position without sticks). Manual-class modes (MANUAL, ALTCTL, POSCTL, ACRO,
+STABILIZED) need RC, which the sim has not: asked for, refused. Arming checks, OFFBOARD gating (last setpoint
 younger than COM_OF_LOSS_T), offboard-loss failsafe (COM_OBL_RC_ACT, PX4 enum), the geofence
 failsafe (GF_ACTION on leaving the cylinder GF_MAX_HOR_DIST / GF_MAX_VER_DIST about home), takeoff to
 MIS_TAKEOFF_ALT, land (descend, touchdown, auto-disarm after COM_DISARM_LAND), pre-flight
@@ -22,14 +23,16 @@ from dataclasses import dataclass
 from fc_common.modes import PX4_AUTO_SUB_NAMES, PX4_MAIN_NAMES, px4_custom_mode, px4_mode, px4_mode_name
 from fc_sim.firmware.layout import KIND_OFF
 from fc_sim.firmware.params import (GF_HOLD, GF_LAND, GF_NAMES, GF_NONE, GF_RETURN, GF_TERMINATE, GF_WARN, OBL_DISARM,
-                                    OBL_LAND, OBL_MANUAL, OBL_NAMES, OBL_RETURN, OBL_TERMINATE)
+                                    OBL_LAND, OBL_MANUAL, OBL_NAMES, OBL_POSITION, OBL_RETURN, OBL_TERMINATE)
 
-# the failsafes' actions (COM_OBL_RC_ACT's Position, Altitude, Manual and Hold: Hold, no RC here)
-_OBL_ACTIONS = {OBL_TERMINATE: "terminate", OBL_DISARM: "disarm", OBL_LAND: "land", OBL_RETURN: "rtl"}
+# the failsafes' actions: COM_OBL_RC_ACT's Position is POSCTL, holding position without sticks (PX4 SIH,
+# no RC, measured: docs/sitl.md); Altitude and Manual, not measured without RC, Hold
+_OBL_ACTIONS = {OBL_TERMINATE: "terminate", OBL_DISARM: "disarm", OBL_LAND: "land", OBL_RETURN: "rtl",
+                OBL_POSITION: "posctl"}
 _GF_ACTIONS = {GF_HOLD: "hold", GF_RETURN: "rtl", GF_TERMINATE: "terminate", GF_LAND: "land"}
 
 __all__ = ["Commander", "Result", "Refusal", "MODE_NAMES", "mode_name", "encode_custom_mode", "decode_custom_mode",
-           "MODE_HOLD", "MODE_TAKEOFF", "MODE_LAND", "MODE_RTL", "MODE_OFFBOARD", "START_MODES"]
+           "MODE_HOLD", "MODE_TAKEOFF", "MODE_LAND", "MODE_RTL", "MODE_OFFBOARD", "MODE_POSCTL", "START_MODES"]
 
 _log = logging.getLogger(__name__)
 
@@ -46,9 +49,10 @@ MODE_TAKEOFF = (MAIN_AUTO, SUB_TAKEOFF)
 MODE_LAND = (MAIN_AUTO, SUB_LAND)
 MODE_RTL = (MAIN_AUTO, SUB_RTL)
 MODE_OFFBOARD = (MAIN_OFFBOARD, 0)
+MODE_POSCTL = (MAIN_POSCTL, 0)       # only a failsafe's (COM_OBL_RC_ACT 0): a request needs RC
 # the names the sim logs and says (PX4's user-facing names: "Hold" is AUTO.LOITER)
 MODE_NAMES = {MODE_HOLD: "HOLD", MODE_TAKEOFF: "TAKEOFF", MODE_LAND: "LAND", MODE_RTL: "RTL",
-              MODE_OFFBOARD: "OFFBOARD"}
+              MODE_OFFBOARD: "OFFBOARD", MODE_POSCTL: "POSCTL"}
 START_MODES = {"hold": MODE_HOLD, "takeoff": MODE_TAKEOFF, "land": MODE_LAND}
 
 encode_custom_mode = px4_custom_mode
@@ -313,7 +317,7 @@ class Commander:
         self._failsafe_action(now_us, _GF_ACTIONS[act])
 
     def _failsafe_action(self, now_us: int, action: str) -> None:
-        """A failsafe's action: "hold", "land", "rtl", or "terminate" / "disarm" (motors off, in Hold)."""
+        """A failsafe's action: "hold", "posctl", "land", "rtl", or "terminate" / "disarm" (motors off, in Hold)."""
         if action in ("terminate", "disarm"):
             if action == "terminate":
                 self.terminated = True
@@ -322,7 +326,7 @@ class Commander:
                              SEV_CRITICAL)
             self._set_mode(MODE_HOLD, now_us)
         else:
-            self._set_mode(MODE_LAND if action == "land" else MODE_RTL if action == "rtl" else MODE_HOLD, now_us)
+            self._set_mode({"land": MODE_LAND, "rtl": MODE_RTL, "posctl": MODE_POSCTL}.get(action, MODE_HOLD), now_us)
 
     def update(self, now_us: int, contact_s: float, air_s: float, crash: str = "",
                takeoff_done: bool = False, rtl_over_home: bool = False) -> None:
@@ -355,7 +359,7 @@ class Commander:
             act = int(p["COM_OBL_RC_ACT"])
             self.failsafe = True
             self._say(SEV_CRITICAL, f"Failsafe: offboard lost, action {OBL_NAMES[act]}"
-                      + (" (no RC: Hold)" if act <= OBL_MANUAL else ""))
+                      + (" (no RC: Hold)" if OBL_POSITION < act <= OBL_MANUAL else ""))
             self._failsafe_action(now_us, _OBL_ACTIONS.get(act, "hold"))
         # auto modes
         if self.armed and self.mode == MODE_TAKEOFF and takeoff_done:
