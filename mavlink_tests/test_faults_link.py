@@ -187,13 +187,14 @@ def test_outage_autopilot_failsafe_then_land_or_resume(procs, tmp_path, after, r
 @pytest.mark.timeout(90)
 def test_outage_into_px4s_default_posctl_failsafe_is_made_safe_before_yielding(procs, tmp_path):
     """PX4's default offboard-loss action (COM_OBL_RC_ACT 0) is POSCTL, a mode that needs a pilot (PX4
-    SIH, no RC: it hovers there; docs/sitl.md). The same 2 s outage as above with ``after_link_loss:
-    hold``: the sim takes POSCTL ~1 s after the last setpoint; the daemon's own stale-state
-    failsafe asks HOLD, re-sent while the link is down, and when the link is back HOLD is taken from
-    POSCTL: the vehicle is left in a mode without a pilot, and OFFBOARD is never asked again (exit 1). (From the ground: airborne in HOLD at the start, a
-    vehicle whose own failsafe mode is POSCTL is a pilot's, and never taken over.)"""
+    SIH without RC descends there and lands: the recorded SIGKILL flight). The same 2 s outage as
+    above with ``after_link_loss: hold``, at 2 m: the sim takes POSCTL ~1 s after the last setpoint
+    and starts down; the daemon's own stale-state failsafe asks HOLD, re-sent while the link is
+    down, and when the link is back HOLD is taken from POSCTL, in the air: the vehicle is left in a
+    mode that needs no pilot, and OFFBOARD is never asked again (exit 1). (From the ground: airborne
+    in HOLD at the start, a vehicle whose own failsafe mode is POSCTL is a pilot's: never taken over.)"""
     m = start_mission(procs, tmp_path, mode="attitude", trajectory_s=12.0, sim_config=SIM_RIGID,
-                      sim_sets=FAST_LAND + ("firmware.offboard.loss_action=0",), trajectory_pos=(0.0, 0.0, 1.0),
+                      sim_sets=FAST_LAND + ("firmware.offboard.loss_action=0",), trajectory_pos=(0.0, 0.0, 2.0),
                       daemon_overrides={"failsafe": {"after_link_loss": "hold"}},
                       linkem_args=["--outage-on-signal", "2"], gcs=False)
     m.wait_flying(30)
@@ -205,11 +206,15 @@ def test_outage_into_px4s_default_posctl_failsafe_is_made_safe_before_yielding(p
     s = m.daemon_summary()
     log_text = m.daemon_log()
     frames = sim_tlog(m.sim_dir / "sim.tlog")
-    changes = mode_changes(truth_rows(m.sim_dir / "truth.csv"))
+    truth = truth_rows(m.sim_dir / "truth.csv")
+    changes = mode_changes(truth)
     t_fs = next(t for t, a, b in changes if (a, b) == ("OFFBOARD", "POSCTL"))
     assert any("Failsafe: offboard lost, action Position" in x for t, x in statustexts(frames) if abs(t - t_fs) < 0.05)
     assert rc == 1 and "vehicle in AUTO.LOITER" in s["reason"], (s.get("reason"), log_text[-3000:])
     reqs = [(mn, sb) for t, mn, sb in mode_requests(frames) if t > t_fs]
     assert reqs and set(reqs) == {(4, 3)}, reqs                     # HOLD (AUTO.LOITER) only, never OFFBOARD
     assert [c[1:] for c in changes if c[0] >= t_fs] == [("OFFBOARD", "POSCTL"), ("POSCTL", "HOLD")], changes
+    t_hold = changes[-1][0]
+    held = [r for r in truth if float(r["t_s"]) >= t_hold]
+    assert held[0]["landed_state"] != "1" and held[-1]["armed"] == "1", held[0]     # held in the air
     assert not [f for f in daemon_frames(frames, "SET_ATTITUDE_TARGET") if f.t_s > t_fs + 3.0]

@@ -65,24 +65,43 @@ def test_offboard_loss_failsafe_actions(action, mode, armed, status):
         assert c.request_arm(11 * S, True, False).result == DENIED
 
 
-def test_the_offboard_loss_to_posctl_holds_the_position_and_a_hold_request_leaves_it():
-    """PX4's default COM_OBL_RC_ACT 0: POSCTL, in which PX4 SIH without RC hovers where it was (and
-    a companion asks HOLD before leaving the vehicle); POSCTL itself cannot be asked for (RC)."""
-    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 2.0))
-    assert ap.set_param("COM_OBL_RC_ACT", 0) == (True, "")
-    q = np.array([math.cos(0.05), 0.0, math.sin(0.05), 0.0])        # pitched: moving along x
-    ap.setpoint_attitude(q, ap.hover_thrust / math.cos(0.1), 7)
+def _offboard_then_silence(ap: Autopilot, action: int) -> None:
+    assert ap.set_param("COM_OBL_RC_ACT", action) == (True, "")
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    ap.setpoint_attitude(q, ap.hover_thrust, 7)
     assert ap.request_mode(1, 6, 0).ok
-    run(ap, 1.0, each=lambda a: a.setpoint_attitude(q, a.hover_thrust / math.cos(0.1), 7))
-    c = ap.commander
+    run(ap, 1.0, each=lambda a: a.setpoint_attitude(q, a.hover_thrust, 7))
     run(ap, 1.05)                                                   # setpoints stop: COM_OF_LOSS_T 1 s
+
+
+def test_the_offboard_loss_to_posctl_lands_and_shows_offboard_again_disarmed():
+    """PX4's default COM_OBL_RC_ACT 0: POSCTL; PX4 SIH without RC descends there and lands, disarms,
+    and then shows the mode selected before the failsafe, OFFBOARD, disarmed (the recorded SIGKILL
+    flight: POSCTL, ~0.6 m/s down, disarmed 7.1 s after the switch, OFFBOARD after). POSCTL itself
+    cannot be asked for (RC)."""
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 3.0))
+    _offboard_then_silence(ap, A.OBL_POSITION)
+    c = ap.commander
     assert c.mode == A.MODE_POSCTL and c.failsafe and c.system_status == A.MAV_STATE_CRITICAL
-    x0 = float(ap.obs[0])
-    run(ap, 6.0)
-    assert abs(ap.obs[3]) < 0.05 and abs(ap.obs[0] - x0) < 0.8 and abs(ap.obs[2] - 2.0) < 0.2   # held
-    assert A.mode_name(c.mode) == "POSCTL"
-    assert ap.request_mode(1, 3, 0).result == DENIED                # asked for: needs RC
-    assert ap.request_mode(1, 4, 3).ok and c.mode == MODE_HOLD
+    assert A.mode_name(c.mode) == "POSCTL" and ap.request_mode(1, 3, 0).result == DENIED   # asked: needs RC
+    x0, t0, zs = float(ap.obs[0]), ap.t_s, []
+    while c.armed and ap.t_s < t0 + 20.0:
+        run(ap, 0.1, each=lambda a: zs.append(float(a.obs[2])))
+    assert not c.armed and c.landed and not c.crashed, (ap.t_s - t0, ap.obs[2])
+    assert 5.5 <= ap.t_s - t0 <= 9.0                                 # 3 m at MPC_LAND_SPEED, COM_DISARM_LAND
+    assert abs(ap.obs[0] - x0) < 0.1                                 # straight down
+    assert c.mode == MODE_OFFBOARD and not c.failsafe and c.system_status == A.MAV_STATE_STANDBY
+    assert c.request_arm(int(ap.t_s * S), True, False).result == DENIED   # OFFBOARD without setpoints
+
+
+def test_a_request_after_the_failsafe_forgets_the_mode_it_took_the_vehicle_from():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 1.5))
+    _offboard_then_silence(ap, A.OBL_LAND)
+    c = ap.commander
+    assert c.mode == MODE_LAND
+    assert ap.request_mode(1, 4, 3).ok and ap.request_land().ok      # the user's: HOLD, then LAND
+    run(ap, 8.0)
+    assert not c.armed and c.landed and c.mode == MODE_HOLD           # a commanded landing: HOLD after
 
 
 def test_every_accepted_setpoint_keeps_offboard_alive():

@@ -329,7 +329,7 @@ class Autopilot:
                 s[SP_Q:SP_TORQUE + 3] = self.offboard_sp[SP_Q:SP_TORQUE + 3]   # q, rates, thrust, torque
             return
         p = self.params
-        if mode == MODE_HOLD or mode == MODE_POSCTL:   # POSCTL without sticks: PX4 holds the position
+        if mode == MODE_HOLD:
             s[SP_KIND] = KIND_IDLE if c.landed else KIND_POS
             s[SP_ZVEL] = 0.0
             s[SP_VZ_UP] = 0.0
@@ -337,7 +337,9 @@ class Autopilot:
             s[SP_KIND] = KIND_POS
             s[SP_ZVEL] = 0.0
             s[SP_VZ_UP] = p["MPC_TKO_SPEED"]
-        elif mode == MODE_LAND:
+        elif mode == MODE_LAND or mode == MODE_POSCTL:
+            # POSCTL as the offboard-loss failsafe's, without RC: PX4 SIH descends where it is and lands
+            # (~0.6 m/s, disarmed 7.1 s after the switch: autopilot_records/px4_sih/sigkill_gcs_watch.json)
             s[SP_KIND] = KIND_IDLE if c.landed else KIND_POS
             s[SP_ZVEL] = 1.0
             s[SP_VEL + 2] = -p["MPC_LAND_SPEED"]

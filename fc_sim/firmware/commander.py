@@ -4,11 +4,11 @@ so unit tests drive it with a fake clock.
 
 Modes (PX4 numbers, ``fc_common.modes``: custom_mode = main << 16 | sub << 24): AUTO/LOITER (HOLD),
 AUTO/TAKEOFF, AUTO/LAND, AUTO/RTL, OFFBOARD; POSCTL as the offboard-loss failsafe's (COM_OBL_RC_ACT 0,
-PX4's default: it holds position without sticks). Manual-class modes (MANUAL, ALTCTL, POSCTL, ACRO,
-STABILIZED) need RC, which the sim has not: asked for, refused. Arming checks, OFFBOARD gating (last setpoint
-younger than COM_OF_LOSS_T), offboard-loss failsafe (COM_OBL_RC_ACT, PX4 enum), the geofence
-failsafe (GF_ACTION on leaving the cylinder GF_MAX_HOR_DIST / GF_MAX_VER_DIST about home), takeoff to
-MIS_TAKEOFF_ALT, land (descend, touchdown, auto-disarm after COM_DISARM_LAND), pre-flight
+PX4's default: without RC, PX4 SIH descends in it and lands). Manual-class modes (MANUAL, ALTCTL,
+POSCTL, ACRO, STABILIZED) need RC, which the sim has not: asked for, refused. Arming checks, OFFBOARD
+gating (last setpoint younger than COM_OF_LOSS_T), offboard-loss failsafe (COM_OBL_RC_ACT, PX4 enum),
+the geofence failsafe (GF_ACTION on leaving the cylinder GF_MAX_HOR_DIST / GF_MAX_VER_DIST about
+home), takeoff to MIS_TAKEOFF_ALT, land (descend, touchdown, auto-disarm after COM_DISARM_LAND), pre-flight
 auto-disarm (COM_DISARM_PRFLT), crash handling (impact speed, tilt: motors stop, arming refused
 until a reboot command). The land detector reads the plant's ground contact (truth) instead of
 estimating it.
@@ -25,8 +25,8 @@ from fc_sim.firmware.layout import KIND_OFF
 from fc_sim.firmware.params import (GF_HOLD, GF_LAND, GF_NAMES, GF_NONE, GF_RETURN, GF_TERMINATE, GF_WARN, OBL_DISARM,
                                     OBL_LAND, OBL_MANUAL, OBL_NAMES, OBL_POSITION, OBL_RETURN, OBL_TERMINATE)
 
-# the failsafes' actions: COM_OBL_RC_ACT's Position is POSCTL, holding position without sticks (PX4 SIH,
-# no RC, measured: docs/sitl.md); Altitude and Manual, not measured without RC, Hold
+# the failsafes' actions: COM_OBL_RC_ACT's Position is POSCTL, in which PX4 SIH without RC descends and
+# lands (the recorded SIGKILL flight); Altitude and Manual, not recorded without RC, Hold
 _OBL_ACTIONS = {OBL_TERMINATE: "terminate", OBL_DISARM: "disarm", OBL_LAND: "land", OBL_RETURN: "rtl",
                 OBL_POSITION: "posctl"}
 _GF_ACTIONS = {GF_HOLD: "hold", GF_RETURN: "rtl", GF_TERMINATE: "terminate", GF_LAND: "land"}
@@ -111,6 +111,7 @@ class Commander:
         self.airborne_start = airborne
         self.failsafe = False
         self.crashed = False
+        self._user_mode = None     # the mode selected when a failsafe took the vehicle (PX4's user intention)
         self.terminated = False
         self.landed = not airborne
         self.last_setpoint_us: int | None = None
@@ -208,6 +209,7 @@ class Commander:
             # harmless on the ground (PX4 accepts); nothing to do
             pass
         self.failsafe = False
+        self._user_mode = None
         self._set_mode(mode, now_us)
         return Result(MAV_RESULT_ACCEPTED, f"Mode: {mode_name(mode)}", SEV_INFO)
 
@@ -233,6 +235,7 @@ class Commander:
             self.armed_at_us = now_us
             self.took_off = not self.landed
             self.failsafe = False
+            self._user_mode = None
             if self.on_arm_change is not None:
                 self.on_arm_change(True, now_us)
             return Result(MAV_RESULT_ACCEPTED, "Armed by external command", SEV_INFO)
@@ -260,6 +263,7 @@ class Commander:
         if self.crashed or self.terminated:
             return Result(MAV_RESULT_DENIED, "Takeoff denied: crashed, reboot", SEV_ERROR)
         self.failsafe = False
+        self._user_mode = None
         self._set_mode(MODE_TAKEOFF, now_us)
         return Result(MAV_RESULT_ACCEPTED, "Takeoff" + ("" if self.armed else ": arm to start"), SEV_INFO)
 
@@ -267,6 +271,7 @@ class Commander:
         if self.crashed or self.terminated:
             return Result(MAV_RESULT_DENIED, "Land denied: crashed, reboot", SEV_ERROR)
         self.failsafe = False
+        self._user_mode = None
         self._set_mode(MODE_LAND, now_us)
         return Result(MAV_RESULT_ACCEPTED, "Landing", SEV_INFO)
 
@@ -274,6 +279,7 @@ class Commander:
         if self.crashed or self.terminated:
             return Result(MAV_RESULT_DENIED, "RTL denied: crashed, reboot", SEV_ERROR)
         self.failsafe = False
+        self._user_mode = None
         self._set_mode(MODE_RTL, now_us)
         return Result(MAV_RESULT_ACCEPTED, "Returning to launch", SEV_INFO)
 
@@ -317,7 +323,13 @@ class Commander:
         self._failsafe_action(now_us, _GF_ACTIONS[act])
 
     def _failsafe_action(self, now_us: int, action: str) -> None:
-        """A failsafe's action: "hold", "posctl", "land", "rtl", or "terminate" / "disarm" (motors off, in Hold)."""
+        """A failsafe's action: "hold", "posctl", "land", "rtl", or "terminate" / "disarm" (motors off,
+        in Hold).
+        The mode selected before it (OFFBOARD) is kept: a failsafe that ends in a landing and the
+        disarm shows it again, disarmed, as PX4 does (its user intention; docs/sitl.md, the recorded
+        SIGKILL flight); a request of the user's in between forgets it."""
+        if self._user_mode is None:
+            self._user_mode = self.mode
         if action in ("terminate", "disarm"):
             if action == "terminate":
                 self.terminated = True
@@ -337,6 +349,7 @@ class Commander:
         if crash and not self.crashed:
             self.crashed = True
             self.failsafe = False
+            self._user_mode = None
             if self.armed:
                 self._disarm(now_us, f"Crash detected ({crash}): motors stopped", SEV_CRITICAL)
             else:
@@ -354,8 +367,8 @@ class Commander:
             self.landed_since_us = now_us
         if self.landed and not was_landed and self.armed:
             self._say(SEV_INFO, "Landing detected")
-        # offboard loss
-        if self.mode == MODE_OFFBOARD and not self.setpoint_fresh(now_us):
+        # offboard loss (armed: disarmed in OFFBOARD, after a failsafe's landing, PX4 stays there)
+        if self.mode == MODE_OFFBOARD and self.armed and not self.setpoint_fresh(now_us):
             act = int(p["COM_OBL_RC_ACT"])
             self.failsafe = True
             self._say(SEV_CRITICAL, f"Failsafe: offboard lost, action {OBL_NAMES[act]}"
@@ -378,7 +391,11 @@ class Commander:
                 if t_dis > 0.0 and on_ground_s >= t_dis:
                     self._disarm(now_us, "Disarmed after landing")
                     self.took_off = False
-                    if self.mode in (MODE_LAND, MODE_RTL, MODE_TAKEOFF):
+                    if self._user_mode is not None:          # a failsafe's landing: the user's mode again
+                        mode, self._user_mode = self._user_mode, None
+                        self.failsafe = False
+                        self._set_mode(mode, now_us)
+                    elif self.mode in (MODE_LAND, MODE_RTL, MODE_TAKEOFF):
                         self._set_mode(MODE_HOLD, now_us)
             else:
                 t_pre = p["COM_DISARM_PRFLT"]
