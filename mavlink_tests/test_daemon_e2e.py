@@ -92,6 +92,32 @@ def test_ground_lifecycle_rigid_body(procs, tmp_path):
     assert truth[-1]["armed"] in ("0", "False") and int(truth[-1]["landed_state"]) == 1
 
 
+@pytest.mark.timeout(180)
+def test_position_mode_the_autopilots_position_controller_flies_the_mission(procs, tmp_path):
+    """``output.mode: position`` (the autopilot's own position controller, the comparison the
+    project's figures make): SET_POSITION_TARGET_LOCAL_NED with the reference's position, velocity
+    and yaw, flown by fc-sim's PX4-like position controller in OFFBOARD, from the ground to the end."""
+    traj = tmp_path / "square.yaml"
+    traj.write_text("kind: waypoints\nduration_s: 14.0\nwaypoints:\n  timing: constant_speed\n  speed_m_s: 0.5\n"
+                    "  points:\n    - {pos_m: [0.0, 0.0, 1.5], dwell_s: 2.0}\n    - {pos_m: [2.0, 0.0, 1.5]}\n"
+                    "    - {pos_m: [2.0, 2.0, 1.5], dwell_s: 2.0}\n")
+    f = fly(procs, tmp_path, mode="position", lockstep=True, sim_config=bundled_config("sim.yaml"),
+            daemon_extra=["--trajectory", str(traj)], name="position")
+    assert f.daemon_rc == 0, f.daemon_proc.stderr_text()[-3000:]
+    s = f.daemon
+    assert s["reason"] == "mission flown; landed" and s["output_mode"] == "position", s["reason"]
+    assert s["counters"]["sent"].get("SET_POSITION_TARGET_LOCAL_NED", 0) > 1000, s["counters"]["sent"]
+    refused = {k: v for k, v in f.sim["refusals"].items() if k.startswith("set_position_target") and v}
+    assert not refused, refused
+    rows = [r for r in csv_rows(f.daemon_dir / "flight.csv") if r["phase"] == "fly"]
+    err = np.array([[float(r[f"{c}_m"]) - float(r[f"{c}_ref_m"]) for c in ("x", "y", "z")] for r in rows])
+    # PX4-like P position loop on the reference's velocity feed-forward: a lag, bounded
+    assert len(rows) > 1300 and np.abs(err).max() < 0.5 and np.sqrt((err ** 2).mean(axis=0)).max() < 0.2, \
+        (np.abs(err).max(axis=0), np.sqrt((err ** 2).mean(axis=0)))
+    truth = csv_rows(f.sim_dir / "truth.csv")
+    assert "position" in {r["control"] for r in truth if r["mode"] == "OFFBOARD"}
+
+
 HOLDS = 0.99         # a rate "holds" when at least this fraction of its control ticks ran (the bench's rule)
 # judged where the machine left a loop of that rate with the daemon's work a tick alone during the
 # flight: its deadlines all but met. Where a bare loop (no work) met 0.99-0.999 over the whole run

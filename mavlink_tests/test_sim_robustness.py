@@ -33,6 +33,15 @@ def test_hostile_input_refused_counted_and_records_complete(procs, tmp_path):
         M.MAVLink_set_actuator_control_target_message(0, 1, 1, 1, [0.0] * 8),                  # group 1
         M.MAVLink_set_actuator_control_target_message(0, 0, 1, 1, [2.0, 0, 0, 0.5, 0, 0, 0, 0]),
         M.MAVLink_set_actuator_control_target_message(0, 0, 1, 1, [0.0, 0, 0, math.nan, 0, 0, 0, 0]),
+        # position targets: body frame; position ignored; some velocity; acceleration; a yaw rate; NaN
+        M.MAVLink_set_position_target_local_ned_message(0, 1, 1, M.MAV_FRAME_BODY_NED, 448 | 3584, 1, 0, -2, 0, 0, 0,
+                                                        0, 0, 0, 0, 0),
+        M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 7 | 448 | 3072, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0),
+        M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 8 | 448 | 3072, 1, 0, -2, 0, 1, 0, 0, 0, 0, 0, 0),
+        M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 56 | 3072, 1, 0, -2, 0, 0, 0, 1, 0, 0, 0, 0),
+        M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 56 | 448 | 1024, 1, 0, -2, 0, 0, 0, 0, 0, 0, 0, 0.5),
+        M.MAVLink_set_position_target_local_ned_message(0, 1, 1, 1, 56 | 448 | 2048, math.nan, 0, -2, 0, 0, 0, 0, 0, 0,
+                                                        0, 0),
         M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 1e9, 0, 0, 0, 0, 0),
         M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, -3, 0, 0, 0, 0, 0),
         M.MAVLink_set_mode_message(1, 1, 0xFFFFFFFF),
@@ -61,7 +70,10 @@ def test_hostile_input_refused_counted_and_records_complete(procs, tmp_path):
                 "set_attitude_target.non_finite", "set_attitude_target.thrust_range",
                 "set_attitude_target.partial_rates", "set_attitude_target.target_ids",
                 "set_actuator_control_target.control_group", "set_actuator_control_target.controls_range",
-                "set_actuator_control_target.non_finite", "datagram.bad_crc", "datagram.unknown_msgid"):
+                "set_actuator_control_target.non_finite", "set_position_target_local_ned.frame",
+                "set_position_target_local_ned.no_position", "set_position_target_local_ned.partial_velocity",
+                "set_position_target_local_ned.acceleration", "set_position_target_local_ned.yaw_rate",
+                "set_position_target_local_ned.non_finite", "datagram.bad_crc", "datagram.unknown_msgid"):
         assert s.get(key, 0) >= 1, (key, s)
     assert s["set_attitude_target.thrust_range"] == 2 and s["set_attitude_target.non_finite"] == 3
     # records complete after SIGTERM

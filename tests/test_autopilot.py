@@ -104,6 +104,16 @@ def test_a_request_after_the_failsafe_forgets_the_mode_it_took_the_vehicle_from(
     assert not c.armed and c.landed and c.mode == MODE_HOLD           # a commanded landing: HOLD after
 
 
+def test_an_offboard_position_target_is_flown_by_the_position_controller():
+    ap = rigid(airborne=True, pos_m=(0.0, 0.0, 2.0))
+    ap.setpoint_position((1.0, -0.5, 2.5), (0.0, 0.0, 0.0), 0.3, 0)
+    assert ap.request_mode(1, 6, 0).ok and ap.control_kind == A.KIND_POS
+    run(ap, 8.0, each=lambda a: a.setpoint_position((1.0, -0.5, 2.5), (0.0, 0.0, 0.0), 0.3, 0))
+    assert ap.obs[0:3] == pytest.approx((1.0, -0.5, 2.5), abs=0.05)
+    assert ap.obs[12] == pytest.approx(0.3, abs=0.02)                # yaw (OB_EULER + 2)
+    assert ap.commander.mode == MODE_OFFBOARD and not ap.commander.failsafe
+
+
 def test_every_accepted_setpoint_keeps_offboard_alive():
     c = airborne_commander()
     c.setpoint_accepted(0, A.KIND_ATT)

@@ -19,7 +19,7 @@ output:
   hover_thrust_param: MPC_THR_HOVER
 profile:
   autopilot: px4
-  allowed_outputs: [attitude, rates, torque]
+  allowed_outputs: [attitude, rates, torque, position]
 mission:
   on_ground: takeoff
   on_airborne: engage               # the bundled sim starts some scenarios airborne (the paper's): engage in the air

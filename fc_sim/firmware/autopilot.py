@@ -214,6 +214,19 @@ class Autopilot:
         self.offboard_type_mask = type_mask
         self._accepted(KIND_RATE)
 
+    def setpoint_position(self, pos_paper, vel_paper, yaw_paper: float | None, type_mask: int) -> None:
+        """OFFBOARD position target (paper frame), its velocity as feed-forward, its yaw (None: the
+        heading now): flown by the position controller, as PX4's offboard trajectory setpoint."""
+        s = self.offboard_sp
+        s[SP_KIND] = KIND_POS
+        s[SP_POS:SP_POS + 3] = pos_paper
+        s[SP_VEL:SP_VEL + 3] = vel_paper
+        s[SP_YAW] = self.obs[OB_EULER + 2] if yaw_paper is None else yaw_paper
+        s[SP_ZVEL] = 0.0
+        s[SP_VZ_UP] = 0.0
+        self.offboard_type_mask = type_mask
+        self._accepted(KIND_POS)
+
     def setpoint_torque(self, controls_flu, thrust_norm: float) -> None:
         """``controls_flu``: normalised torques −1..1 already in body FLU."""
         s = self.offboard_sp
@@ -327,6 +340,8 @@ class Autopilot:
             else:
                 s[SP_KIND] = kind
                 s[SP_Q:SP_TORQUE + 3] = self.offboard_sp[SP_Q:SP_TORQUE + 3]   # q, rates, thrust, torque
+                if kind == KIND_POS:                                          # position, velocity, yaw
+                    s[SP_POS:SP_VZ_UP + 1] = self.offboard_sp[SP_POS:SP_VZ_UP + 1]
             return
         p = self.params
         if mode == MODE_HOLD:

@@ -46,8 +46,8 @@ class CopterReceiver(Receiver):
             return None
         if mid == 82:
             return self._set_attitude_target(ln, m)
-        if mid == 139:
-            self.counters["unhandled.SET_ACTUATOR_CONTROL_TARGET"] += 1
+        if mid == 139 or mid == 84:         # GUIDED's position targets: not modelled (docs/sim_ardupilot.md)
+            self.counters[f"unhandled.{m.get_type()}"] += 1
             return None
         if mid == 76 or mid == 75:
             return self._command(ln, m, addr)

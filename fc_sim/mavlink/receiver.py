@@ -127,6 +127,8 @@ class Receiver:
             self._set_attitude_target(ln, m)
         elif mid == 139:
             self._set_actuator_control_target(ln, m)
+        elif mid == 84:
+            self._set_position_target_local_ned(ln, m)
         elif mid == 76 or mid == 75:
             self._command(ln, m, addr)
         elif mid == 0:
@@ -230,6 +232,38 @@ class Receiver:
         if not 0.0 <= c[3] <= 1.0:
             return self._refuse_sp(K, "thrust_range", f"Actuator setpoint refused: thrust {c[3]:g} outside [0, 1]")
         self.ap.setpoint_torque(frames.ned_to_paper((c[0], c[1], c[2])), c[3])
+        return None
+
+    def _set_position_target_local_ned(self, ln: Link, m) -> None:
+        """OFFBOARD position (+ velocity feed-forward, + yaw) in MAV_FRAME_LOCAL_NED, as PX4's offboard
+        trajectory setpoint. What the sim's position controller cannot fly is refused, said so:
+        other frames, no position, some of the velocity, acceleration or force, a yaw rate."""
+        K = "set_position_target_local_ned"
+        if not self._for_us(m.target_system, m.target_component):
+            return self._refuse_sp(K, "target_ids", f"Position setpoint refused: target {m.target_system}/"
+                                                    f"{m.target_component} is not us")
+        self._echo(ln, m.time_boot_ms == (self.stamp_us // 1000) & 0xFFFFFFFF)
+        mask = m.type_mask
+        if m.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
+            return self._refuse_sp(K, "frame", f"Position setpoint refused: frame {m.coordinate_frame} "
+                                               "(the sim flies MAV_FRAME_LOCAL_NED only)")
+        if mask & 7:
+            return self._refuse_sp(K, "no_position", "Position setpoint refused: position ignored "
+                                                     "(the sim flies position targets only)")
+        if (mask & 0o70) not in (0, 0o70):
+            return self._refuse_sp(K, "partial_velocity", "Position setpoint refused: only some velocity given")
+        if (mask & 0o700) != 0o700 or mask & 512:
+            return self._refuse_sp(K, "acceleration", "Position setpoint refused: acceleration or force "
+                                                      "given (not modelled in the sim)")
+        if mask & 1024 and not mask & 2048:
+            return self._refuse_sp(K, "yaw_rate", "Position setpoint refused: yaw rate given (not modelled)")
+        vel = (m.vx, m.vy, m.vz) if not mask & 0o70 else (0.0, 0.0, 0.0)
+        yaw = None if mask & 1024 else m.yaw
+        vals = (m.x, m.y, m.z, *vel) + (() if yaw is None else (yaw,))
+        if not all(math.isfinite(v) for v in vals):
+            return self._refuse_sp(K, "non_finite", "Position setpoint refused: non-finite field")
+        self.ap.setpoint_position(frames.ned_to_paper((m.x, m.y, m.z)), frames.ned_to_paper(vel),
+                                  None if yaw is None else -yaw, mask)
         return None
 
     # -- commands
