@@ -178,7 +178,10 @@ def test_mission_behind_mavproxy_flies_as_direct(procs, tmp_path, row, router, r
     # 0.21 m direct, 0.21 m behind MAVProxy with its groups reset every 15 s (the issue's target,
     # ArduPilot behind MAVProxy: 0.25 m); on a loaded machine up to 0.34 m. Sanity
     # bounds for a loaded machine (the 4 Hz flight of the issue: 0.74 m); the figures are recorded
-    assert fig["hover_rms_m"] < 0.1 and fig["square_rms_m"] < 0.5, fig
+    # (on failure, what the daemon saw: its re-anchorings on position jumps, the stream-rate lines)
+    seen = {"estimator_resets": s["counters"].get("estimator_resets"),
+            "lines": [ln for ln in log.splitlines() if "Hz" in ln or "re-anchored" in ln][-12:]}
+    assert fig["hover_rms_m"] < 0.1 and fig["square_rms_m"] < 0.5, (fig, seen)
 
 
 def _throttle_row():
