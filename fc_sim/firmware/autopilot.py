@@ -422,12 +422,8 @@ class Autopilot:
         dt = self.dt_s
         c.update(self.now_us, self.cs[CS_CONTACT_STEPS] * dt, self.cs[CS_AIR_STEPS] * dt, crash,
                  takeoff_done, rtl_home)
-        p = self.params
-        if p["GF_ACTION"] and (p["GF_MAX_HOR_DIST"] > 0.0 or p["GF_MAX_VER_DIST"] > 0.0):
-            h = self.home_pos               # the estimate against home (PX4's geofence reads its estimate)
-            c.check_geofence(self.now_us, math.hypot(o[OB_POS] - h[0], o[OB_POS + 1] - h[1]), o[OB_POS + 2] - h[2])
-        else:
-            c.geofence_breached = False
+        h = self.home_pos                   # the estimate against home (PX4's geofence reads its estimate)
+        c.check_geofence(self.now_us, math.hypot(o[OB_POS] - h[0], o[OB_POS + 1] - h[1]), o[OB_POS + 2] - h[2])
         if c.landed != landed0 or c.mode != mode0 or c.armed != armed0 or c._rtl_landing != rtl0:
             if c.mode == MODE_HOLD and c.landed != landed0 and not c.landed:
                 self._hold_target_here()

@@ -17,15 +17,14 @@ from fc_common import frames
 from fc_common.fastmav import FastPacker
 from fc_common.fastmav import available as _fast_available
 from fc_common.mav import mavlink2
-from fc_common.modes import PX4_MAIN_AUTO, PX4_MAIN_NAMES, PX4_MAIN_OFFBOARD, px4_custom_mode
+from fc_common.modes import PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD, px4_custom_mode
 from fc_sim.config import STREAM_MESSAGES, SimConfig
-from fc_sim.firmware import KIND_ATT, KIND_POS, KIND_RATE, Autopilot
+from fc_sim.firmware import KIND_ATT, KIND_POS, KIND_RATE, MAIN_POSCTL, Autopilot
 from fc_sim.mavlink.links import Link, Links, Stream
 
 __all__ = ["Streams", "VERSION", "CAPABILITIES", "STATE_MSGS", "MSG_ID_BY_NAME", "NAME_BY_MSG_ID",
            "ONE_SHOT"]
 
-_PX4_MAIN_POSCTL = next(n for n, name in PX4_MAIN_NAMES.items() if name == "POSCTL")
 M = mavlink2
 VERSION = (0, 1, 0)
 # Honest capability bits: only what the sim implements.
@@ -132,7 +131,7 @@ class Streams:
             base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
         elif c.mode[0] == PX4_MAIN_OFFBOARD:
             base |= M.MAV_MODE_FLAG_GUIDED_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        elif c.mode[0] == _PX4_MAIN_POSCTL:        # (PX4's get_mavlink_navigation_mode for POSCTL)
+        elif c.mode[0] == MAIN_POSCTL:        # (PX4's get_mavlink_navigation_mode for POSCTL)
             base |= (M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
                      | M.MAV_MODE_FLAG_GUIDED_ENABLED)
         return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
