@@ -537,6 +537,13 @@ class LinkConfig:
     command_retries: int = param(3, lo=0, hi=20, doc="retries of an unacknowledged command")
     state_source: str = param("auto", choices=("auto", "odometry", "attitude_position"),
                               doc="ODOMETRY, or ATTITUDE_QUATERNION + LOCAL_POSITION_NED; auto: ODOMETRY if seen")
+    position_extrapolation_s: float = param(
+        0.5, lo=0.0, hi=2.0, unit="s",
+        doc="attitude_position: a LOCAL_POSITION_NED more than 50 ms after the one before, or behind the "
+            "attitude by more (a router's 4 Hz), is carried forward to each attitude's stamp (its "
+            "velocity, the commanded thrust's acceleration) up to this lag, so the state keeps the attitude's rate; "
+            "its staleness still counts from the position's arrival (0: off, the state waits for both; "
+            "never in lockstep)")
     reboot_backstep_s: float = param(1.0, lo=0.01, hi=3600.0, unit="s",
                                      doc="autopilot time going back by more than this is a reboot")
     timesync_interval_s: float = param(1.0, lo=0.0, hi=60.0, unit="s",

@@ -88,7 +88,8 @@ class Daemon:
         self.dialect = dialect(cfg.profile)
         self.view = VehicleView(self.dialect, lc.target_system, lc.target_component,
                                 lc.reboot_backstep_s, lc.state_source, lc.source_system, lc.source_component,
-                                clock=self.apclock if self.use_apclock else None)
+                                clock=self.apclock if self.use_apclock else None,
+                                position_extrapolation_s=0.0 if cfg.loop.lockstep else lc.position_extrapolation_s)
         self.mission_clock = MissionClock(self.apclock, self.use_apclock, self.view, clock())
         self.timesync = TimeSync()
         self.commands = CommandQueue(lc.command_timeout_s, lc.command_retries)
@@ -422,6 +423,8 @@ class Daemon:
         elif not position_mode and (v.landed_state == LANDED_ON_GROUND or m.spooling(now)):
             thrust = self.cfg.mission.idle_thrust         # level setpoint on the ground: idle
         self.last_cmd = cmd
+        # a position carried between slow LOCAL_POSITION_NEDs follows the thrust commanded (vehicle.py)
+        v.note_thrust(None if cmd is None else cmd.thrust_n, self.period)
         sent = self.output.send(cmd, state, sample.stamp_ms, self._target(), ref=ref, thrust=thrust)
         t_send = self.clock()
         handed = getattr(self.link.transport, "handed_at", None)
@@ -457,7 +460,9 @@ class Daemon:
         here since it arrived, bounded to [0, 2] s."""
         rtt = self.timesync.rtt_s
         s = self.view.sample
-        here = self.state_age() if s is not None else 0.0          # arrival -> now, autopilot s
+        # arrival -> now, autopilot s (of the state's newest part: a position carried forward to the
+        # attitude's stamp is as old as the attitude)
+        here = self.mission_clock.age(s.rx_s) if s is not None else 0.0
         return min(2.0, max(0.0, here + (rtt if rtt is not None else 0.0) * self.clock_rate))
 
     def _run_controller(self, t: float, state, ref: Reference, now: float) -> Command | None:

@@ -49,13 +49,21 @@ EST_ACCEL_ERROR = 1024
 class StateSample:
     state: VehicleState        # paper frame; t_s = autopilot time (s since its boot)
     stamp_ms: int              # autopilot time of the sample, ms (lockstep echo)
-    rx_s: float                # our arrival time (monotonic)
+    rx_s: float                # our arrival time (monotonic) of its newest part
+    # the position's own arrival when it was carried forward to the attitude's stamp (None: rx_s);
+    # the state's staleness counts from it
+    position_rx_s: float | None = None
+
+    @property
+    def fresh_rx_s(self) -> float:
+        """The arrival its staleness counts from: the position's when it was carried forward."""
+        return self.rx_s if self.position_rx_s is None else self.position_rx_s
 
 
 class VehicleView:
     def __init__(self, dialect, target_system: int = 0, target_component: int = 1,
                  reboot_backstep_s: float = 1.0, state_source: str = "auto", our_system: int = 1,
-                 our_component: int = 191, clock=None):
+                 our_component: int = 191, clock=None, position_extrapolation_s: float = 0.0):
         self.dialect = dialect             # the autopilot's dialect (autopilots/): its modes, encodings
         self.clock = clock                 # AutopilotClock fed with every stamp (or None)
         self.param_bytewise = dialect.param_bytewise
@@ -65,6 +73,9 @@ class VehicleView:
         self.target_component = target_component
         self.reboot_backstep_ms = int(reboot_backstep_s * 1000)
         self.state_source = state_source
+        # ATTITUDE_QUATERNION + LOCAL_POSITION_NED: the longest lag of the position behind the
+        # attitude carried forward to the attitude's stamp (0: never; _combine)
+        self.extrapolate_ms = int(round(position_extrapolation_s * 1000))
         self.hb_rx_s: float | None = None
         self.hb_autopilot: tuple[int, float | None] | None = None   # (clock generation, its newest stamp) at it
         self.hb_count = 0
@@ -86,6 +97,9 @@ class VehicleView:
         self.sample: StateSample | None = None
         self._att = None               # (stamp_ms, q, rates, rx)
         self._pos = None               # (stamp_ms, pos, vel, rx)
+        self._pos_gap_ms = 0           # LOCAL_POSITION_NED's last interval (its own stamps)
+        self._carry = None             # (stamp_ms, pos, vel): the position carried forward (_combine)
+        self._thrust = None            # (the last commanded thrust, its low-passed vertical part), N
         self._last_ms: dict[str, int] = {}   # newest autopilot time per stamped message type
         self.saw_odometry = False
         self.rates = None              # runtime.stream_rates.StreamRates fed with every new state stamp (or None)
@@ -127,7 +141,7 @@ class VehicleView:
         return None if now is None else max(0.0, now - hb[1])
 
     def state_age(self, now: float) -> float:
-        return math.inf if self.sample is None else now - self.sample.rx_s
+        return math.inf if self.sample is None else now - self.sample.fresh_rx_s
 
     # ------------------------------------------------------------------ input
     def handle(self, msg, rx_s: float, addr=None) -> list[str]:
@@ -246,7 +260,8 @@ class VehicleView:
         """The held sample arrived again: it is still the autopilot's current state (fresh)."""
         self.counters["repeated_sample"] += 1
         if self.sample is not None:
-            self.sample = StateSample(self.sample.state, self.sample.stamp_ms, rx)
+            s = self.sample
+            self.sample = StateSample(s.state, s.stamp_ms, rx, s.position_rx_s)
             return ["state_repeat"]
         return []
 
@@ -339,6 +354,8 @@ class VehicleView:
         verdict = self._stamp("LOCAL_POSITION_NED", m.time_boot_ms)
         if verdict != "new":
             return self._verdict(verdict, rx)
+        if self._pos is not None:
+            self._pos_gap_ms = m.time_boot_ms - self._pos[0]
         self._pos = (m.time_boot_ms, (m.x, m.y, m.z), (m.vx, m.vy, m.vz), rx)
         if self.clock is not None:
             self.clock.observe(m.time_boot_ms / 1000.0, rx)
@@ -346,12 +363,20 @@ class VehicleView:
 
     def _combine(self) -> list[str]:
         """A state from the newest attitude and position samples; its stamp is the older of the two
-        (in lockstep both carry the same stamp and the state appears once both have arrived)."""
+        (in lockstep both carry the same stamp and the state appears once both have arrived). A
+        position that comes more than EXTRAPOLATE_AFTER_MS apart, or lags the attitude by more (a
+        router's 4 Hz stream, a slow radio), is carried forward to the attitude's stamp, by at most
+        ``extrapolate_ms``: the state keeps the attitude's rate and the controller is not left
+        holding one command a whole position period (``_carried``)."""
         if self._att is None or self._pos is None:
             return []
         a, p = self._att, self._pos
-        stamp = min(a[0], p[0])
-        if self.sample is not None and stamp <= self.sample.stamp_ms:
+        held = self.sample
+        lag_ms = a[0] - p[0]
+        carried = 0 < lag_ms <= self.extrapolate_ms and (lag_ms > EXTRAPOLATE_AFTER_MS
+                                                         or self._pos_gap_ms > EXTRAPOLATE_AFTER_MS)
+        stamp = a[0] if carried else min(a[0], p[0])
+        if held is not None and stamp <= held.stamp_ms:
             return []
         q = quat_ned_to_paper(a[1])
         n = math.sqrt(sum(c * c for c in q))
@@ -359,11 +384,62 @@ class VehicleView:
             self.counters["bad_quaternion"] += 1
             return []
         q = tuple(c / n for c in q)
-        st = make_state(stamp / 1000.0, ned_to_paper(p[1]), ned_to_paper(p[2]), quat_to_euler(q),
+        pos, vel = self._carried(a) if carried else (p[1], p[2])
+        st = make_state(stamp / 1000.0, ned_to_paper(pos), ned_to_paper(vel), quat_to_euler(q),
                           ned_to_paper(a[2]))
-        self.sample = StateSample(st, stamp, max(a[3], p[3]))
+        if carried:
+            self.counters["position_carried"] += 1
+            self.sample = StateSample(st, stamp, max(a[3], p[3]), p[3])
+        else:
+            self._carry = None
+            self.sample = StateSample(st, stamp, max(a[3], p[3]))
         return ["state"]
 
+    def note_thrust(self, thrust_n: float | None, dt_s: float) -> None:
+        """The thrust commanded this tick (the controller's newtons; None: none), and its vertical
+        part low-passed over THRUST_MEAN_TAU_S of autopilot time ``dt_s`` steps: the level that
+        holds the altitude, in the controller's own units, for ``_carried``."""
+        if thrust_n is None or self._att is None or not self.extrapolate_ms:
+            return
+        w, x, y, z = self._att[1]
+        vertical = thrust_n * (1.0 - 2.0 * (x * x + y * y))
+        old = self._thrust
+        mean = vertical if old is None else old[1] + (vertical - old[1]) * min(1.0, max(0.0, dt_s) / THRUST_MEAN_TAU_S)
+        self._thrust = (thrust_n, mean)
+
+    def _carried(self, a) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        """The position and velocity (NED) carried from the newest LOCAL_POSITION_NED (or the last
+        carried ones since it) to the attitude sample ``a``'s stamp with the acceleration of the
+        thrust commanded last along the attitude's thrust axis, scaled so that its recent vertical
+        mean holds the altitude (the controller's model of the thrust is off by what its integral
+        holds: 5 % in hover on the ArduPilot personality, and a carried hover sank on it unscaled);
+        before any command, a thrust that holds the altitude: g·tan(tilt) along its lean."""
+        p, c = self._pos, self._carry
+        t0, pos, vel = (p[0], p[1], p[2]) if c is None or c[0] <= p[0] else c
+        dt = (a[0] - t0) * 1e-3
+        w, x, y, z = a[1]
+        up = 1.0 - 2.0 * (x * x + y * y)        # the body z axis's vertical part (NED: down)
+        th = self._thrust
+        if th is not None and th[1] > 0.0:
+            f = GRAVITY_M_S2 * th[0] / th[1]       # specific force, m/s²
+        else:
+            f = GRAVITY_M_S2 / up if up > 0.1 else 0.0       # holding the altitude (tilt below ~84°)
+        # the thrust along the body's −z axis: −f · R·e_z, gravity down (NED)
+        ax = -f * 2.0 * (x * z + w * y)
+        ay = -f * 2.0 * (y * z - w * x)
+        az = GRAVITY_M_S2 - f * up
+        hh = 0.5 * dt * dt
+        pos = (pos[0] + vel[0] * dt + ax * hh, pos[1] + vel[1] * dt + ay * hh, pos[2] + vel[2] * dt + az * hh)
+        vel = (vel[0] + ax * dt, vel[1] + ay * dt, vel[2] + az * dt)
+        self._carry = (a[0], pos, vel)
+        return pos, vel
+
+
+# a position this much apart, or behind the attitude, is carried forward (VehicleView._combine);
+# below it (both streams every period, in some phase) the state carries the older stamp
+EXTRAPOLATE_AFTER_MS = 50
+GRAVITY_M_S2 = 9.81
+THRUST_MEAN_TAU_S = 2.0      # the commanded thrust's vertical level that holds the altitude (note_thrust)
 
 _WORLD_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_FRD)
 # message type -> its handler (VehicleView._on_<TYPE>), looked up once per message

@@ -211,8 +211,9 @@ def test_position_throttled_from_the_start_refuses_before_arming(procs, tmp_path
 @pytest.mark.parametrize("duration_s", [3.0, 0.0], ids=["for-a-moment", "for-good"])
 def test_position_throttled_in_flight(procs, tmp_path, duration_s, record_property):
     """LOCAL_POSITION_NED at 4 Hz once flying (the state stale limit of the ArduPilot profile, 0.5 s:
-    a 4 Hz state is not stale, it would fly blind): warned and asked again; for a moment, the
-    mission flies on; for good, control is handed back (HOLD) with the reason."""
+    a 4 Hz state is not stale, it would fly blind): warned and asked again, the position carried to
+    the attitude's stamps meanwhile; for a moment, the mission flies on; for good, control is
+    handed back (HOLD) with the reason."""
     start = 25.0          # the sim's proxy-relative time: flying by then (take-off ~10 s after start)
     m, rc, s = _fly(procs, tmp_path, _throttle_row(), f"thr-{duration_s:g}",
                     linkem_args=["--ab-throttle", f"{M_LPOS}:4:{start}:{duration_s}"],
@@ -222,6 +223,10 @@ def test_position_throttled_in_flight(procs, tmp_path, duration_s, record_proper
     assert "LOCAL_POSITION_NED delivered at" in log and "asking for it again" in log, log[-3000:]
     lp = s["state_rates"]["messages"]["LOCAL_POSITION_NED"]
     assert lp["below_episodes"] >= 1 and lp["min_hz"] < 6, lp
+    # meanwhile the state kept the attitude's rate: the position carried to each attitude's stamp
+    # (vehicle._combine; at least 3 s at 50 Hz, half of it on a loaded machine)
+    carried = s["counters"]["vehicle"].get("position_carried", 0)
+    assert carried >= 75, carried
     if duration_s:
         assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), log[-3000:])
         assert "LOCAL_POSITION_NED delivered at" in log and "Hz again" in log

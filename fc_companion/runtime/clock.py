@@ -196,4 +196,4 @@ class MissionClock:
 
     def state_age(self) -> float:
         s = self.view.sample
-        return math.inf if s is None else self.age(s.rx_s)
+        return math.inf if s is None else self.age(s.fresh_rx_s)
