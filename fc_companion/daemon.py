@@ -90,6 +90,8 @@ class Daemon:
                                 lc.reboot_backstep_s, lc.state_source, lc.source_system, lc.source_component,
                                 clock=self.apclock if self.use_apclock else None,
                                 position_extrapolation_s=0.0 if cfg.loop.lockstep else lc.position_extrapolation_s)
+        il = cfg.controller.inner_loop
+        self.view.thrust_tau_s = il.thrust_tau_s if il.enabled else 0.0
         self.mission_clock = MissionClock(self.apclock, self.use_apclock, self.view, clock())
         self.timesync = TimeSync()
         self.commands = CommandQueue(lc.command_timeout_s, lc.command_retries)

@@ -99,7 +99,8 @@ class VehicleView:
         self._pos = None               # (stamp_ms, pos, vel, rx)
         self._pos_gap_ms = 0           # LOCAL_POSITION_NED's last interval (its own stamps)
         self._carry = None             # (stamp_ms, pos, vel): the position carried forward (_combine)
-        self._thrust = None            # (the last commanded thrust, its low-passed vertical part), N
+        self._thrust = None            # (the commanded thrust in effect, its low-passed vertical part), N
+        self.thrust_tau_s = 0.0        # the autopilot's thrust lag (controller.inner_loop.thrust_tau_s)
         self._last_ms: dict[str, int] = {}   # newest autopilot time per stamped message type
         self.saw_odometry = False
         self.rates = None              # runtime.stream_rates.StreamRates fed with every new state stamp (or None)
@@ -396,21 +397,25 @@ class VehicleView:
         return ["state"]
 
     def note_thrust(self, thrust_n: float | None, dt_s: float) -> None:
-        """The thrust commanded this tick (the controller's newtons; None: none), and its vertical
-        part low-passed over THRUST_MEAN_TAU_S of autopilot time ``dt_s`` steps: the level that
-        holds the altitude, in the controller's own units, for ``_carried``."""
+        """The thrust commanded this tick (the controller's newtons; None: none) for ``_carried``:
+        in effect after the autopilot's lag ``thrust_tau_s`` (first order), and its vertical part
+        low-passed over THRUST_MEAN_TAU_S, the level that holds the altitude in the controller's
+        own units; ``dt_s`` the tick's autopilot time."""
         if thrust_n is None or self._att is None or not self.extrapolate_ms:
             return
         w, x, y, z = self._att[1]
-        vertical = thrust_n * (1.0 - 2.0 * (x * x + y * y))
         old = self._thrust
-        mean = vertical if old is None else old[1] + (vertical - old[1]) * min(1.0, max(0.0, dt_s) / THRUST_MEAN_TAU_S)
+        dt = max(0.0, dt_s)
+        if old is not None and self.thrust_tau_s > 0.0:
+            thrust_n = old[0] + (thrust_n - old[0]) * min(1.0, dt / self.thrust_tau_s)
+        vertical = thrust_n * (1.0 - 2.0 * (x * x + y * y))
+        mean = vertical if old is None else old[1] + (vertical - old[1]) * min(1.0, dt / THRUST_MEAN_TAU_S)
         self._thrust = (thrust_n, mean)
 
     def _carried(self, a) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """The position and velocity (NED) carried from the newest LOCAL_POSITION_NED (or the last
         carried ones since it) to the attitude sample ``a``'s stamp with the acceleration of the
-        thrust commanded last along the attitude's thrust axis, scaled so that its recent vertical
+        thrust in effect (note_thrust) along the attitude's thrust axis, scaled so that its recent vertical
         mean holds the altitude (the controller's model of the thrust is off by what its integral
         holds: 5 % in hover on the ArduPilot personality, and a carried hover sank on it unscaled);
         before any command, a thrust that holds the altitude: g·tan(tilt) along its lean."""

@@ -141,6 +141,19 @@ def test_a_carried_position_follows_the_commanded_thrust_against_its_own_hover_l
     v.note_thrust(1.2 * 0.95 * 3.0 * GRAVITY_M_S2, 0.02)
     _att(v, 1160, 1.16)
     assert v.sample.state.vel_m_s[2] == pytest.approx(0.2 * GRAVITY_M_S2 * 0.02, rel=0.02)
+    # with the autopilot's thrust lag (first order, 50 ms): a step takes effect gradually, 20 ms
+    # into it 0.4 of the way
+    lag = _view()
+    lag.thrust_tau_s = 0.05
+    for k in range(5):
+        _pos(lag, 1000 + 20 * k, 0.0)
+        _att(lag, 1000 + 20 * k, 0.0)
+        lag.note_thrust(3.0 * GRAVITY_M_S2, 0.02)
+    for t in (1100, 1120, 1140):
+        _att(lag, t, t / 1000.0)
+    lag.note_thrust(1.2 * 3.0 * GRAVITY_M_S2, 0.02)
+    _att(lag, 1160, 1.16)
+    assert lag.sample.state.vel_m_s[2] == pytest.approx(0.4 * 0.2 * GRAVITY_M_S2 * 0.02, rel=0.02)
     # none of it when carrying is off
     off = _view(0.0)
     off.note_thrust(30.0, 0.02)
