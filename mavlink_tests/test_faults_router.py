@@ -158,6 +158,8 @@ def test_mission_behind_mavproxy_flies_as_direct(procs, tmp_path, row, router, r
         assert lp["re_requests"] >= 1 and lp["delivered_hz"] >= s["state_rates"]["needed_hz"], lp
         # got back within about a second of each reset (MAVProxy's request every 15 s)
         assert lp["below_s"] <= 1.5 * lp["below_episodes"], lp
+        # meanwhile the position was carried to the attitude's stamps (vehicle._combine)
+        assert s["counters"]["vehicle"].get("position_carried", 0) >= 5, s["counters"]["vehicle"]
         # ATTITUDE_QUATERNION is in no stream group: MAVProxy's resets leave it alone (that the 4 Hz
         # request leaves its interval alone, on the sim's own clock, is test_sim_ardupilot's). Behind a
         # loaded router it can still go missing for a moment (seen once on a CI machine with every
