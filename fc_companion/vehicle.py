@@ -415,10 +415,11 @@ class VehicleView:
     def _carried(self, a) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         """The position and velocity (NED) carried from the newest LOCAL_POSITION_NED (or the last
         carried ones since it) to the attitude sample ``a``'s stamp with the acceleration of the
-        thrust in effect (note_thrust) along the attitude's thrust axis, scaled so that its recent vertical
-        mean holds the altitude (the controller's model of the thrust is off by what its integral
-        holds: 5 % in hover on the ArduPilot personality, and a carried hover sank on it unscaled);
-        before any command, a thrust that holds the altitude: g·tan(tilt) along its lean."""
+        thrust in effect (note_thrust) along the attitude's thrust axis, scaled so that its recent
+        vertical mean holds the altitude (the controller's model of the thrust is off by what its
+        integral holds: 5 % in hover on the ArduPilot personality, and a carried hover sank on it
+        unscaled), at most MAX_CARRIED_G times gravity; before any command, a thrust that holds the
+        altitude: g·tan(tilt) along its lean."""
         p, c = self._pos, self._carry
         t0, pos, vel = (p[0], p[1], p[2]) if c is None or c[0] <= p[0] else c
         dt = (a[0] - t0) * 1e-3
@@ -426,7 +427,7 @@ class VehicleView:
         up = 1.0 - 2.0 * (x * x + y * y)        # the body z axis's vertical part (NED: down)
         th = self._thrust
         if th is not None and th[1] > 0.0:
-            f = GRAVITY_M_S2 * th[0] / th[1]       # specific force, m/s²
+            f = GRAVITY_M_S2 * min(MAX_CARRIED_G, th[0] / th[1])      # specific force, m/s²
         else:
             f = GRAVITY_M_S2 / up if up > 0.1 else 0.0       # holding the altitude (tilt below ~84°)
         # the thrust along the body's −z axis: −f · R·e_z, gravity down (NED)
@@ -445,6 +446,7 @@ class VehicleView:
 EXTRAPOLATE_AFTER_MS = 50
 GRAVITY_M_S2 = 9.81
 THRUST_MEAN_TAU_S = 2.0      # the commanded thrust's vertical level that holds the altitude (note_thrust)
+MAX_CARRIED_G = 2.0          # the largest specific force a carried position follows, in g (_carried)
 
 _WORLD_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_FRD)
 # message type -> its handler (VehicleView._on_<TYPE>), looked up once per message

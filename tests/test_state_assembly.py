@@ -12,7 +12,7 @@ import pytest
 
 from fc_companion.config import ProfileConfig
 from fc_companion.autopilots import dialect
-from fc_companion.vehicle import GRAVITY_M_S2, VehicleView
+from fc_companion.vehicle import GRAVITY_M_S2, MAX_CARRIED_G, VehicleView
 
 
 def _view(extrapolation_s: float = 0.5) -> VehicleView:
@@ -158,3 +158,17 @@ def test_a_carried_position_follows_the_commanded_thrust_against_its_own_hover_l
     off = _view(0.0)
     off.note_thrust(30.0, 0.02)
     assert off._thrust is None
+
+
+def test_a_thrust_far_above_its_level_is_bounded():
+    """A command many times its recent level (a mean still settling): the carried acceleration is
+    bounded at MAX_CARRIED_G, not followed to a position metres off in 250 ms."""
+    v = _view()
+    for k in range(5):
+        _pos(v, 1000 + 20 * k, 0.0)
+        _att(v, 1000 + 20 * k, 0.0)
+    v.note_thrust(3.0, 0.02)
+    v.note_thrust(30.0, 0.02)                   # ten times the level just learnt
+    for t in (1100, 1120, 1140):
+        _att(v, t, t / 1000.0)
+    assert v.sample.state.vel_m_s[2] == pytest.approx((MAX_CARRIED_G - 1.0) * GRAVITY_M_S2 * 0.06, rel=1e-6)
