@@ -186,6 +186,31 @@ def test_mission_behind_mavproxy_flies_as_direct(procs, tmp_path, row, router, r
     assert fig["hover_rms_m"] < 0.1 and fig["square_rms_m"] < 0.5, (fig, seen)
 
 
+@pytest.mark.timeout(360)       # the speed-up halved on a busy machine (2x: real time)
+def test_ardupilot_position_at_4_hz_throughout_flies_as_direct_carried(procs, tmp_path, record_property):
+    """LOCAL_POSITION_NED at 4 Hz of the autopilot's clock from the climb to the landing, while the
+    attitude flows at 50 Hz (the recorded ArduPilot flight behind MAVProxy had it so for 218
+    intervals, its daemon not asking again), the hand-back deferred: the position carried to the
+    attitude's stamps (vehicle._combine), the mission flies as direct. Measured (quiet machine, two
+    flights each): square RMS 0.215 / 0.216 m, hover 0.2 mm carried; 0.68 / 0.62 m (max 1.7 m), hover
+    0.15-0.22 m with the state waiting for the position (link.position_extrapolation_s 0)."""
+    row = PERSONALITIES[1]
+    speedup, why = _speedup(row[0])
+    record_property("speedup", json.dumps({"speedup": speedup, "why": why}))
+    rate = 4.0 * speedup                 # fc-linkem's throttle runs on the wall clock
+    start = 52.0 / speedup               # the sim's 52 s: the climb (the position from 41.6 s)
+    m, rc, s = _fly(procs, tmp_path, row, "ap-4hz", linkem_args=["--ab-throttle", f"{M_LPOS}:{rate:g}:{start:g}:0"],
+                    daemon={"link": {"stream_rate_timeout_s": 120.0}}, speedup=speedup)
+    assert rc == 0 and s["reason"] == "mission flown; landed", (rc, s.get("reason"), m.daemon_log()[-3000:])
+    fig = _figures(m, s)
+    fig["carried"] = s["counters"]["vehicle"].get("position_carried", 0)
+    record_property("figures", json.dumps(fig))
+    lp = fig["rates"]["LOCAL_POSITION_NED"]
+    assert lp["below_s"] >= 20.0 and lp["min_hz"] < 6, lp          # 4 Hz through hover and square
+    assert fig["carried"] >= 500, fig
+    assert fig["hover_rms_m"] < 0.05 and fig["square_rms_m"] < 0.35, fig
+
+
 def _throttle_row():
     return THROTTLE_ROW
 
