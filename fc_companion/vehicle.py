@@ -401,8 +401,8 @@ class VehicleView:
         in effect after the autopilot's lag ``thrust_tau_s`` (first order), and its vertical part
         low-passed over THRUST_MEAN_TAU_S, the level that holds the altitude in the controller's
         own units; ``dt_s`` the tick's autopilot time."""
-        if thrust_n is None or self._att is None or not self.extrapolate_ms:
-            return
+        if thrust_n is None or self._att is None or self.saw_odometry or not self.extrapolate_ms:
+            return                      # nothing to carry (lockstep, ODOMETRY: PX4's every tick)
         w, x, y, z = self._att[1]
         old = self._thrust
         dt = max(0.0, dt_s)

@@ -32,6 +32,17 @@ def _pos(v: VehicleView, t_ms: int, rx: float, x=0.0, z=-2.0, vx=0.0, vz=0.0) ->
     return v._on_LOCAL_POSITION_NED(m, rx, None)
 
 
+def _both_every_period(v: VehicleView, rx=None, thrust_n=None) -> None:
+    """Five periods of both messages at 50 Hz, stamps 1000-1080 ms (received at their stamps, or at
+    ``rx``); with ``thrust_n`` commanded each period."""
+    for k in range(5):
+        t = 1000 + 20 * k
+        _pos(v, t, t / 1000.0 if rx is None else rx)
+        _att(v, t, t / 1000.0 if rx is None else rx)
+        if thrust_n is not None:
+            v.note_thrust(thrust_n, 0.02)
+
+
 def test_both_every_period_carry_the_older_stamp_as_before():
     v = _view()
     stamps = []
@@ -50,9 +61,7 @@ def test_a_slow_position_is_carried_to_each_attitude_and_restarts_at_each_new_on
     v = _view()
     # 50 Hz both, then the position at 4 Hz (every 250 ms) while the attitude keeps 50 Hz, its
     # stamps sometimes equal to the position's (ArduPilot sends both from one loop)
-    for k in range(5):
-        _pos(v, 1000 + 20 * k, 0.0)
-        _att(v, 1000 + 20 * k, 0.0)
+    _both_every_period(v, rx=0.0)
     t_pos = 1080
     seen = []
     for t in range(1100, 1600, 20):
@@ -80,9 +89,7 @@ def test_a_slow_position_is_carried_to_each_attitude_and_restarts_at_each_new_on
     assert v.counters["position_carried"] > 15
     # a tilt the other way, sideways too: the lean's direction (roll about x: east)
     v2 = _view()
-    for k in range(5):
-        _pos(v2, 1000 + 20 * k, 0.0)
-        _att(v2, 1000 + 20 * k, 0.0)
+    _both_every_period(v2, rx=0.0)
     m = SimpleNamespace(time_boot_ms=1200, q1=math.cos(0.05), q2=math.sin(0.05), q3=0.0, q4=0.0,
                         rollspeed=0.0, pitchspeed=0.0, yawspeed=0.0)
     v2._on_ATTITUDE_QUATERNION(m, 0.2, None)               # roll +0.1 rad (right wing down, NED)
@@ -92,9 +99,7 @@ def test_a_slow_position_is_carried_to_each_attitude_and_restarts_at_each_new_on
 
 def test_a_carried_state_is_as_stale_as_its_position():
     v = _view()
-    for k in range(5):
-        _pos(v, 1000 + 20 * k, (1000 + 20 * k) / 1000.0)
-        _att(v, 1000 + 20 * k, (1000 + 20 * k) / 1000.0)
+    _both_every_period(v)
     _pos(v, 1150, 1.15)               # a 70 ms gap: the position now comes slower
     _att(v, 1200, 1.20)
     assert v.sample.stamp_ms == 1200 and v.sample.position_rx_s == 1.15
@@ -104,16 +109,12 @@ def test_a_carried_state_is_as_stale_as_its_position():
 
 def test_no_carrying_beyond_the_limit_off_or_for_an_attitude_that_lags():
     v = _view(0.2)
-    for k in range(5):
-        _pos(v, 1000 + 20 * k, 0.0)
-        _att(v, 1000 + 20 * k, 0.0)
+    _both_every_period(v, rx=0.0)
     assert _att(v, 1200, 0.2) == ["state"]                # 120 ms behind: carried
     assert _att(v, 1300, 0.3) == []                        # 220 ms: beyond 0.2 s, no new state
     assert v.sample.stamp_ms == 1200                       # ages on until stale
     off = _view(0.0)
-    for k in range(5):
-        _pos(off, 1000 + 20 * k, 0.0)
-        _att(off, 1000 + 20 * k, 0.0)
+    _both_every_period(off, rx=0.0)
     assert _att(off, 1200, 0.2) == [] and off.sample.stamp_ms == 1080
     # the attitude the older one: the state waits for it (nothing carried backwards)
     lag = _view()
@@ -125,11 +126,8 @@ def test_no_carrying_beyond_the_limit_off_or_for_an_attitude_that_lags():
 
 def test_a_carried_position_follows_the_commanded_thrust_against_its_own_hover_level():
     v = _view()
-    for k in range(5):
-        _pos(v, 1000 + 20 * k, 0.0)
-        _att(v, 1000 + 20 * k, 0.0)
-        # the controller's hover thrust is 5 % below its model's weight (what its integral holds)
-        v.note_thrust(0.95 * 3.0 * GRAVITY_M_S2, 0.02)
+    # the controller's hover thrust is 5 % below its model's weight (what its integral holds)
+    _both_every_period(v, rx=0.0, thrust_n=0.95 * 3.0 * GRAVITY_M_S2)
     for t in (1100, 1120, 1140):
         _att(v, t, t / 1000.0)
     # steady at its own hover level: a carried hover does not sink
@@ -145,10 +143,7 @@ def test_a_carried_position_follows_the_commanded_thrust_against_its_own_hover_l
     # into it 0.4 of the way
     lag = _view()
     lag.thrust_tau_s = 0.05
-    for k in range(5):
-        _pos(lag, 1000 + 20 * k, 0.0)
-        _att(lag, 1000 + 20 * k, 0.0)
-        lag.note_thrust(3.0 * GRAVITY_M_S2, 0.02)
+    _both_every_period(lag, rx=0.0, thrust_n=3.0 * GRAVITY_M_S2)
     for t in (1100, 1120, 1140):
         _att(lag, t, t / 1000.0)
     lag.note_thrust(1.2 * 3.0 * GRAVITY_M_S2, 0.02)
@@ -158,15 +153,19 @@ def test_a_carried_position_follows_the_commanded_thrust_against_its_own_hover_l
     off = _view(0.0)
     off.note_thrust(30.0, 0.02)
     assert off._thrust is None
+    # nor with ODOMETRY the state's source (PX4): nothing kept a tick
+    odo = _view()
+    _both_every_period(odo, rx=0.0)
+    odo.saw_odometry = True
+    odo.note_thrust(30.0, 0.02)
+    assert odo._thrust is None
 
 
 def test_a_thrust_far_above_its_level_is_bounded():
     """A command many times its recent level (a mean still settling): the carried acceleration is
     bounded at MAX_CARRIED_G, not followed to a position metres off in 250 ms."""
     v = _view()
-    for k in range(5):
-        _pos(v, 1000 + 20 * k, 0.0)
-        _att(v, 1000 + 20 * k, 0.0)
+    _both_every_period(v, rx=0.0)
     v.note_thrust(3.0, 0.02)
     v.note_thrust(30.0, 0.02)                   # ten times the level just learnt
     for t in (1100, 1120, 1140):

@@ -54,6 +54,8 @@ MODE_POSCTL = (MAIN_POSCTL, 0)       # only a failsafe's (COM_OBL_RC_ACT 0): a r
 MODE_NAMES = {MODE_HOLD: "HOLD", MODE_TAKEOFF: "TAKEOFF", MODE_LAND: "LAND", MODE_RTL: "RTL",
               MODE_OFFBOARD: "OFFBOARD", MODE_POSCTL: "POSCTL"}
 START_MODES = {"hold": MODE_HOLD, "takeoff": MODE_TAKEOFF, "land": MODE_LAND}
+# the mode a failsafe's action flies in (the others: Hold, motors off for terminate / disarm)
+_ACTION_MODES = {"land": MODE_LAND, "rtl": MODE_RTL, "posctl": MODE_POSCTL}
 
 encode_custom_mode = px4_custom_mode
 decode_custom_mode = px4_mode
@@ -338,7 +340,7 @@ class Commander:
                              SEV_CRITICAL)
             self._set_mode(MODE_HOLD, now_us)
         else:
-            self._set_mode({"land": MODE_LAND, "rtl": MODE_RTL, "posctl": MODE_POSCTL}.get(action, MODE_HOLD), now_us)
+            self._set_mode(_ACTION_MODES.get(action, MODE_HOLD), now_us)
 
     def update(self, now_us: int, contact_s: float, air_s: float, crash: str = "",
                takeoff_done: bool = False, rtl_over_home: bool = False) -> None:
